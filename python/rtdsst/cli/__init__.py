@@ -1,0 +1,1 @@
+"""Command line of rtdsst: ``rtdsst`` (sub-commands) and ``rtdsst-up``."""
