@@ -1,0 +1,173 @@
+"""Load and validate a test description (TOML) against the schema, once.
+
+Every problem raises :class:`rtdsst.errors.ConfigError` with one message naming the
+file, the key (dotted path, e.g. ``soil.layers[2].density``), what was found and
+what was expected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import tomllib
+import typing
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from rtdsst.config.fields import bounds_text, check_bounds
+from rtdsst.config.schema import TestConfig
+from rtdsst.errors import ConfigError
+
+DEFAULT_CONFIG_NAME = "paper_ess.toml"
+
+
+def default_config_path() -> Path:
+    """Path of the built-in default test description (the paper's system)."""
+    return Path(str(resources.files("rtdsst") / "data" / DEFAULT_CONFIG_NAME))
+
+
+def load_config(path: str | Path | None = None) -> TestConfig:
+    """Read and validate a TOML test description; ``None`` loads the built-in default."""
+    path = default_config_path() if path is None else Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot be read ({exc})") from None
+    return parse_config(text, source=str(path))
+
+
+def parse_config(text: str, source: str = "<string>") -> TestConfig:
+    """Validate TOML text; ``source`` names it in error messages."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not valid TOML: {exc}") from None
+    return config_from_dict(data, source=source)
+
+
+def config_from_dict(data: dict[str, Any], source: str = "<dict>") -> TestConfig:
+    """Validate a plain dict (as TOML gives it) into a :class:`TestConfig`."""
+    config = _build(TestConfig, data, "", source)
+    return config
+
+
+def replace_in(config: TestConfig, dotted: str, value: Any, source: str = "override") -> TestConfig:
+    """A copy of ``config`` with one value (``"loop.rate"``) replaced, validated like the file."""
+    data = config_to_dict(config)
+    node = data
+    *parents, last = dotted.split(".")
+    for key in parents:
+        node = node.setdefault(key, {})
+    node[last] = value
+    return config_from_dict(data, source=source)
+
+
+def config_to_dict(config: Any) -> Any:
+    """The config as plain TOML-like data (lists for tuples), e.g. for MCAP metadata."""
+    if dataclasses.is_dataclass(config):
+        return {f.name: config_to_dict(getattr(config, f.name)) for f in dataclasses.fields(config)}
+    if isinstance(config, tuple):
+        return [config_to_dict(v) for v in config]
+    if isinstance(config, dict):
+        return {k: config_to_dict(v) for k, v in config.items()}
+    return config
+
+
+def config_digest(config: Any) -> str:
+    """A stable hash of (part of) a config, used to key cached models."""
+    blob = json.dumps(config_to_dict(config), sort_keys=True, default=repr).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+# ---------------------------------------------------------------------------
+
+
+def _where(path: str) -> str:
+    return path or "(top level)"
+
+
+def _fail(source: str, path: str, found: Any, expected: str) -> typing.NoReturn:
+    raise ConfigError(f"{source}: [{_where(path)}] = {found!r}: expected {expected}")
+
+
+def _build(cls: type, data: Any, path: str, source: str) -> Any:
+    if not isinstance(data, dict):
+        _fail(source, path, data, f"a table of {cls.__name__} keys")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        key = f"{path}.{unknown[0]}" if path else unknown[0]
+        raise ConfigError(
+            f"{source}: unknown key [{key}]; expected one of: {', '.join(sorted(fields))}"
+        )
+    values = {}
+    for name, value in data.items():
+        sub = f"{path}.{name}" if path else name
+        values[name] = _convert(hints[name], value, fields[name].metadata, sub, source)
+    try:
+        obj = cls(**values)
+    except TypeError as exc:  # a field without default left out
+        raise ConfigError(f"{source}: [{_where(path)}]: {exc}") from None
+    check = getattr(obj, "check", None)
+    if check is not None:
+        for key, expected in check():
+            sub = f"{path}.{key}" if path else key
+            found = obj
+            for part in key.split("."):
+                found = getattr(found, part, None)
+            _fail(source, sub, found, expected)
+    return obj
+
+
+def _convert(hint: Any, value: Any, meta: Any, path: str, source: str) -> Any:
+    origin = typing.get_origin(hint)
+    if dataclasses.is_dataclass(hint):
+        return _build(hint, value, path, source)
+    if origin is tuple:
+        (item_hint, _ellipsis) = typing.get_args(hint)
+        if not isinstance(value, list):
+            _fail(source, path, value, "a list")
+        if meta.get("length") is not None and len(value) != meta["length"]:
+            _fail(source, path, value, f"a list of {meta['length']} values")
+        return tuple(
+            _convert(item_hint, v, meta, f"{path}[{i}]", source) for i, v in enumerate(value)
+        )
+    if hint is dict or origin is dict:
+        if not isinstance(value, dict):
+            _fail(source, path, value, "a table")
+        return dict(value)
+    return _scalar(hint, value, meta, path, source)
+
+
+def _scalar(hint: Any, value: Any, meta: Any, path: str, source: str) -> Any:
+    unit = f" [{meta['unit']}]" if meta.get("unit") else ""
+    if hint is bool:
+        if not isinstance(value, bool):
+            _fail(source, path, value, "true or false")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            _fail(source, path, value, "a string")
+        if meta.get("choices") and value not in meta["choices"]:
+            _fail(source, path, value, "one of " + ", ".join(repr(c) for c in meta["choices"]))
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            _fail(source, path, value, f"an integer{unit}")
+    elif hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            _fail(source, path, value, f"a number{unit}")
+        value = float(value)
+        if not math.isfinite(value):
+            _fail(source, path, value, f"a finite number{unit}")
+    else:  # pragma: no cover - schema error, not user error
+        raise TypeError(f"unsupported schema type {hint!r} at {path}")
+    if not check_bounds(value, meta):
+        _fail(source, path, value, f"a value {bounds_text(meta)}{unit}")
+    return value

@@ -1,0 +1,313 @@
+"""The one config schema of rtdsst: every section of a test description and its defaults.
+
+A test is described by one TOML file (the built-in default is the paper's system,
+``rtdsst/data/paper_ess.toml``). Each TOML table maps to a frozen dataclass below;
+every value is in SI units (the unit is given with each field). Cross-field checks
+live in each section's ``check`` method and raise :class:`rtdsst.errors.ConfigError`
+through the loader, which adds the file and key to the message.
+
+Defaults that are the paper's numbers say so; the rest are stated assumptions
+(see ``ess-model-notes.md``: Poisson's ratio, soil damping and mesh size are not
+given by the paper).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rtdsst.config.fields import param
+
+# ---------------------------------------------------------------------------
+# Soil and foundation (the numerical substructure)
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SoilLayer:
+    """One horizontal soil layer, listed from the top down (paper Table 1)."""
+
+    name: str = param("layer", doc="label used in reports")
+    thickness: float = param(1.0, unit="m", gt=0.0)
+    youngs_modulus: float = param(1.0e7, unit="Pa", gt=0.0)
+    density: float = param(1800.0, unit="kg/m^3", gt=0.0)
+    poisson_ratio: float = param(0.35, gt=0.0, lt=0.5, doc="assumed: not given by the paper")
+    cohesion: float = param(0.0, unit="Pa", ge=0.0, doc="recorded only (linear soil)")
+    friction_angle: float = param(0.0, unit="deg", ge=0.0, lt=90.0, doc="recorded only")
+
+
+def _paper_layers() -> tuple[SoilLayer, ...]:
+    return (
+        SoilLayer("soil 1", 3.6, 2.11e7, 1730.0, 0.35, 1.27e5, 15.3),
+        SoilLayer("soil 2", 8.4, 5.64e7, 1950.0, 0.35, 1.65e5, 16.8),
+        SoilLayer("soil 3", 3.0, 3.37e8, 2030.0, 0.30, 1.84e5, 21.6),
+    )
+
+
+@dataclass(frozen=True)
+class MeshSpec:
+    """Element size rule h_max = wavelength_fraction * lambda_s at max_frequency (paper §3.2)."""
+
+    max_frequency: float = param(10.0, unit="Hz", gt=0.0, doc="highest frequency the mesh claims")
+    wavelength_fraction: float = param(0.2, gt=0.0, le=0.5, doc="paper: 0.125-0.2")
+    max_element_size: float = param(1.5, unit="m", gt=0.0, doc="upper cap on any element edge")
+    max_aspect_ratio: float = param(5.0, ge=1.0, doc="paper: width <= 5 x height")
+
+
+@dataclass(frozen=True)
+class BoundarySpec:
+    """Artificial boundary on the four lateral faces.
+
+    ``viscoelastic``: springs K = alpha * G / R * A and dashpots C = rho * c * A per node
+    (Liu et al. 2006), normal and tangential. ``fixed``: all lateral DOFs fixed.
+    """
+
+    kind: str = param("viscoelastic", choices=("viscoelastic", "fixed"))
+    alpha_normal: float = param(1.33, gt=0.0, doc="Liu et al. 2006, 3-D: 1.33")
+    alpha_tangential: float = param(0.67, gt=0.0, doc="Liu et al. 2006, 3-D: 0.67")
+
+
+@dataclass(frozen=True)
+class SoilSpec:
+    """Layered soil box with a fixed base (bedrock input) and lateral artificial boundaries."""
+
+    length_x: float = param(30.0, unit="m", gt=0.0, doc="along the excitation")
+    width_y: float = param(15.0, unit="m", gt=0.0)
+    damping_ratio: float = param(0.05, ge=0.0, lt=1.0, doc="Rayleigh, assumed")
+    rayleigh_frequencies: tuple[float, ...] = param(
+        (1.8, 10.0), unit="Hz", gt=0.0, length=2, doc="the two frequencies where damping_ratio holds"
+    )
+    layers: tuple[SoilLayer, ...] = param(default_factory=_paper_layers)
+    mesh: MeshSpec = param(default_factory=MeshSpec)
+    boundary: BoundarySpec = param(default_factory=BoundarySpec)
+
+    @property
+    def depth(self) -> float:
+        """Total soil depth [m] (sum of the layer thicknesses)."""
+        return float(sum(layer.thickness for layer in self.layers))
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = []
+        if not self.layers:
+            problems.append(("layers", "at least one [[soil.layers]] table"))
+        f1, f2 = self.rayleigh_frequencies
+        if not f1 < f2:
+            problems.append(("rayleigh_frequencies", "two increasing frequencies [f1, f2] with f1 < f2"))
+        return problems
+
+
+@dataclass(frozen=True)
+class FoundationSpec:
+    """Rigid foundation block embedded at the centre of the soil's top face."""
+
+    length_x: float = param(2.2, unit="m", gt=0.0)
+    width_y: float = param(2.2, unit="m", gt=0.0)
+    height: float = param(0.4, unit="m", gt=0.0, doc="embedded depth")
+    youngs_modulus: float = param(3.52e10, unit="Pa", gt=0.0)
+    density: float = param(2650.0, unit="kg/m^3", gt=0.0)
+    poisson_ratio: float = param(0.2, gt=0.0, lt=0.5)
+
+
+@dataclass(frozen=True)
+class ReductionSpec:
+    """Load-dependent Ritz-vector reduction of the soil (Wilson, Yuan and Dickens)."""
+
+    n_vectors: int = param(60, ge=1, doc="paper: 60")
+    mass_participation_target: float = param(
+        0.90, gt=0.0, le=1.0, doc="code criterion: cumulative participation >= 0.90"
+    )
+    stop: str = param("count", choices=("count", "participation"))
+
+
+# ---------------------------------------------------------------------------
+# Equipment-structure (the physical substructure)
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class NonlinearSpec:
+    """Optional hysteretic storeys (for the emulator and nonlinear reference runs)."""
+
+    model: str = param("linear", choices=("linear", "bilinear", "bouc-wen"))
+    yield_displacements: tuple[float, ...] = param(
+        (), unit="m", gt=0.0, doc="per DOF; empty: derived from the steel's yield strain"
+    )
+    post_yield_ratio: float = param(0.05, ge=0.0, lt=1.0)
+    bouc_wen_n: float = param(2.0, gt=0.0)
+    bouc_wen_beta: float = param(0.5)
+    bouc_wen_gamma: float = param(0.5)
+
+
+@dataclass(frozen=True)
+class StructureSpec:
+    """Equipment-structure shear model: storeys bottom-up, the equipment last (paper §3.2)."""
+
+    labels: tuple[str, ...] = param(("storey 1", "storey 2", "storey 3", "storey 4", "equipment"))
+    masses: tuple[float, ...] = param((1700.0, 1700.0, 1700.0, 1540.0, 90.0), unit="kg", gt=0.0)
+    stiffnesses: tuple[float, ...] = param(
+        (2423080.0, 3833120.0, 3833120.0, 3833120.0, 93046.0), unit="N/m", gt=0.0
+    )
+    dampings: tuple[float, ...] = param(
+        (4463.0, 7061.0, 7061.0, 7061.0, 42.0), unit="N s/m", ge=0.0
+    )
+    heights: tuple[float, ...] = param(
+        (0.68, 1.31, 1.94, 2.57, 3.07), unit="m", ge=0.0, doc="above the rocking pivot"
+    )
+    steel_yield_strains: tuple[float, ...] = param(
+        (339.6e6 / 202.0e9,) * 4 + (421.4e6 / 192.0e9,), gt=0.0, doc="fy / E per DOF (paper §3.1)"
+    )
+    nonlinear: NonlinearSpec = param(default_factory=NonlinearSpec)
+
+    def check(self) -> list[tuple[str, str]]:
+        n = len(self.masses)
+        problems = []
+        for name in ("labels", "stiffnesses", "dampings", "heights", "steel_yield_strains"):
+            if len(getattr(self, name)) != n:
+                problems.append((name, f"{n} values, one per DOF as in 'masses'"))
+        if any(b <= a for a, b in zip(self.heights, self.heights[1:])):
+            problems.append(("heights", "strictly increasing heights, bottom DOF first"))
+        ny = len(self.nonlinear.yield_displacements)
+        if ny not in (0, n):
+            problems.append(("nonlinear.yield_displacements", f"empty or {n} values"))
+        return problems
+
+
+# ---------------------------------------------------------------------------
+# Ground motion and the loop
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MotionSpec:
+    """Ground motion: a file path, a built-in record name or a ``synth:...`` specification."""
+
+    source: str = param("elcentro", doc="path, built-in name or synth:key=value,...")
+    level: str = param("8-frequent", doc="GB 50011 preset, e.g. 8-frequent, 8-design; '' for none")
+    pga: str = param("", doc="target PGA: m/s^2, or with suffix g or gal; overrides level")
+    duration: float = param(0.0, unit="s", ge=0.0, doc="0: the whole record")
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """The control loop."""
+
+    rate: float = param(1000.0, unit="Hz", ge=500.0, le=5000.0)
+    mode: str = param("realtime", choices=("realtime", "lockstep"))
+
+
+# ---------------------------------------------------------------------------
+# Shaking table, its emulator, the compensator and the table's limits
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """Nominal table model G(s) = num(s) / den(s), acceleration in to acceleration out [11]."""
+
+    numerator: tuple[float, ...] = param((2.611e8,))
+    denominator: tuple[float, ...] = param((1.0, 913.6, 9.525e4, 1.245e7, 2.613e8))
+
+    def check(self) -> list[tuple[str, str]]:
+        if len(self.numerator) > len(self.denominator):
+            return [("numerator", "a proper transfer function: no more coefficients than the denominator")]
+        if self.denominator[0] == 0.0:
+            return [("denominator", "a non-zero leading coefficient")]
+        return []
+
+
+@dataclass(frozen=True)
+class EmulatorSpec:
+    """The 'true' table and specimen that stand in for the lab's hardware."""
+
+    denominator_errors: tuple[float, ...] = param(
+        (), doc="relative error on each coefficient of G's denominator; empty: none"
+    )
+    gain_error: float = param(0.0, gt=-1.0, doc="relative error on G's numerator")
+    delay: float = param(0.0, unit="s", ge=0.0, le=0.1, doc="pure delay of the true table")
+    noise_rms: float = param(0.0, unit="m/s^2", ge=0.0, doc="sensor noise on every acceleration")
+    quantization: float = param(0.0, unit="m/s^2", ge=0.0, doc="sensor LSB; 0: none")
+    specimen: str = param("linear", choices=("linear", "nonlinear"))
+    substeps: int = param(10, ge=1, le=1000, doc="specimen integration steps per sample")
+    clock: str = param("sample", choices=("sample", "wall"))
+    seed: int = param(0, ge=0)
+
+
+@dataclass(frozen=True)
+class CompensatorSpec:
+    """Table compensation: the paper's inverse dynamics compensation via simulation + feedback."""
+
+    method: str = param("idcs", doc="idcs, none, or another registered method")
+    feedback_gain: float = param(0.5, ge=0.0, doc="physical closed-loop gain on the tracking error")
+    params: dict = param(default_factory=dict, doc="method-specific parameters")
+
+
+@dataclass(frozen=True)
+class LimitsSpec:
+    """The table's limits, enforced on the command path."""
+
+    stroke: float = param(0.25, unit="m", gt=0.0)
+    velocity: float = param(1.0, unit="m/s", gt=0.0)
+    acceleration: float = param(40.0, unit="m/s^2", gt=0.0)
+    force: float = param(2.0e5, unit="N", gt=0.0)
+    on_limit: str = param("saturate", choices=("saturate", "abort"))
+    ramp_down: float = param(0.5, unit="s", gt=0.0)
+
+
+# ---------------------------------------------------------------------------
+# Processes: transport, real-time settings and recording
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ZenohSpec:
+    profile: str = param("local", doc="local, multihost, or a path to a Zenoh JSON5 config")
+    run_id: str = param("default", doc="the <run> part of every key expression")
+
+
+@dataclass(frozen=True)
+class RealtimeSpec:
+    cpu: int = param(-1, ge=-1, doc="core for the critical processes; -1: no pinning")
+    policy: str = param("other", choices=("other", "fifo", "rr"))
+    priority: int = param(0, ge=0, le=99)
+    lock_memory: bool = param(False)
+    timer_slack_ns: int = param(0, ge=0, doc="0: leave the kernel default")
+    wait: str = param("block", choices=("block", "sleep", "spin"))
+
+
+@dataclass(frozen=True)
+class RecorderSpec:
+    compression: str = param("zstd", choices=("zstd", "lz4", "none"))
+    chunk_size: int = param(1 << 20, ge=1024, unit="B")
+
+
+@dataclass(frozen=True)
+class MetaSpec:
+    name: str = param("paper-ess")
+    description: str = param("")
+
+
+@dataclass(frozen=True)
+class TestConfig:
+    """A whole test description. Load one with :func:`rtdsst.config.load_config`."""
+
+    meta: MetaSpec = param(default_factory=MetaSpec)
+    soil: SoilSpec = param(default_factory=SoilSpec)
+    foundation: FoundationSpec = param(default_factory=FoundationSpec)
+    reduction: ReductionSpec = param(default_factory=ReductionSpec)
+    structure: StructureSpec = param(default_factory=StructureSpec)
+    motion: MotionSpec = param(default_factory=MotionSpec)
+    loop: LoopSpec = param(default_factory=LoopSpec)
+    table: TableSpec = param(default_factory=TableSpec)
+    emulator: EmulatorSpec = param(default_factory=EmulatorSpec)
+    compensator: CompensatorSpec = param(default_factory=CompensatorSpec)
+    limits: LimitsSpec = param(default_factory=LimitsSpec)
+    zenoh: ZenohSpec = param(default_factory=ZenohSpec)
+    realtime: RealtimeSpec = param(default_factory=RealtimeSpec)
+    recorder: RecorderSpec = param(default_factory=RecorderSpec)
+
+    def check(self) -> list[tuple[str, str]]:
+        problems = []
+        if self.foundation.length_x >= self.soil.length_x or self.foundation.width_y >= self.soil.width_y:
+            problems.append(("foundation.length_x", "a foundation smaller than the soil box"))
+        if self.foundation.height >= self.soil.layers[0].thickness if self.soil.layers else False:
+            problems.append(("foundation.height", "an embedment shallower than the first soil layer"))
+        return problems
