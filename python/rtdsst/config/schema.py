@@ -289,6 +289,8 @@ class MetaSpec:
 class TestConfig:
     """A whole test description. Load one with :func:`rtdsst.config.load_config`."""
 
+    __test__ = False  # not a pytest test class, despite the name
+
     meta: MetaSpec = param(default_factory=MetaSpec)
     soil: SoilSpec = param(default_factory=SoilSpec)
     foundation: FoundationSpec = param(default_factory=FoundationSpec)
