@@ -1,0 +1,1 @@
+"""Structural models of the substructures (soil FE model, its reduction, the ES model)."""

@@ -1,0 +1,156 @@
+"""The soil + foundation model as the rest of rtdsst sees it: K, M, C and the interface DOFs.
+
+A :class:`SoilModel` is built from the config (:func:`build_soil_model`, a layered
+hexahedral FE box) or imported from matrices written by another FE code
+(:func:`load_soil_model`). Either way it is validated once here and immutable.
+
+Equation of motion (displacements u relative to the rigid bedrock, SI units)::
+
+    M u'' + C u' + K u = -M iota a_g + f_interface
+
+with ``a_g`` the x-direction ground (bedrock) acceleration [m/s^2].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+import scipy.sparse as sp
+
+from rtdsst.errors import ModelError
+
+#: ``progress(stage, fraction)``: optional callback for long builds and reductions.
+Progress = Callable[[str, float], None]
+
+#: Relative tolerance of the symmetry check, relative to the largest entry.
+SYMMETRY_TOL = 1e-9
+
+
+def _frozen_csr(name: str, matrix: Any, n: int | None) -> sp.csr_matrix:
+    """A canonical CSR copy of ``matrix`` with read-only arrays; checks shape and finiteness."""
+    try:
+        a = sp.csr_matrix(matrix, dtype=float, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise ModelError(f"soil model: {name} is not a real matrix ({exc})") from exc
+    if a.ndim != 2 or a.shape[0] != a.shape[1]:
+        raise ModelError(f"soil model: {name} must be square, got shape {a.shape}")
+    if n is not None and a.shape != (n, n):
+        raise ModelError(f"soil model: {name} has shape {a.shape}, expected ({n}, {n}) like K")
+    a.sum_duplicates()
+    a.sort_indices()
+    a.eliminate_zeros()
+    if not np.all(np.isfinite(a.data)):
+        raise ModelError(f"soil model: {name} holds NaN or infinite entries")
+    scale = float(np.max(np.abs(a.data))) if a.nnz else 0.0
+    asym = abs(a - a.T)
+    if asym.nnz and float(asym.max()) > SYMMETRY_TOL * max(scale, 1e-300):
+        raise ModelError(
+            f"soil model: {name} is not symmetric (largest |A - A^T| = {float(asym.max()):.3g}, "
+            f"largest |A| = {scale:.3g}); FE stiffness, mass and damping matrices must be symmetric"
+        )
+    for arr in (a.data, a.indices, a.indptr):
+        arr.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True)
+class SoilModel:
+    """Soil + rigid foundation: sparse matrices and the two interface DOFs.
+
+    Parameters
+    ----------
+    K : scipy.sparse.csr_matrix, (n, n)
+        Stiffness, boundary springs included [N/m, N/rad, N m/rad].
+    M : scipy.sparse.csr_matrix, (n, n)
+        Mass, symmetric positive definite [kg, kg m, kg m^2].
+    C : scipy.sparse.csr_matrix, (n, n)
+        Damping: Rayleigh soil damping plus boundary dashpots [N s/m, ...].
+    iota : numpy.ndarray, (n,)
+        Influence vector of the x ground acceleration: 1 on every x translation DOF
+        (the foundation's master translation included), 0 elsewhere (rocking included).
+    dof_h : int
+        Index of the foundation's x translation master DOF [m].
+    dof_phi : int
+        Index of the foundation's rocking master DOF [rad]: rotation about y through
+        the top centre of the foundation, ``u_x = u_h + phi * (z - z_top)`` (z upward).
+    metadata : dict
+        How the model was made (mesh, boundary formula, source files, ...).
+    """
+
+    K: sp.csr_matrix
+    M: sp.csr_matrix
+    C: sp.csr_matrix
+    iota: np.ndarray
+    dof_h: int
+    dof_phi: int
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        K = _frozen_csr("K", self.K, None)
+        n = K.shape[0]
+        M = _frozen_csr("M", self.M, n)
+        C = _frozen_csr("C", self.C, n)
+        if n < 2:
+            raise ModelError(f"soil model: needs at least 2 DOFs (h and phi), got {n}")
+        diag = M.diagonal()
+        if not np.all(diag > 0.0):
+            bad = int(np.flatnonzero(~(diag > 0.0))[0])
+            raise ModelError(
+                f"soil model: M must have a positive diagonal; M[{bad}, {bad}] = {diag[bad]:.6g}"
+            )
+        if not np.all(K.diagonal() > 0.0):
+            bad = int(np.flatnonzero(~(K.diagonal() > 0.0))[0])
+            raise ModelError(
+                f"soil model: K must have a positive diagonal (a DOF without stiffness is a "
+                f"mechanism); K[{bad}, {bad}] = {K.diagonal()[bad]:.6g}"
+            )
+        if np.any(C.diagonal() < 0.0):
+            raise ModelError("soil model: C has a negative diagonal entry (negative damping)")
+        iota = np.array(self.iota, dtype=float, copy=True).reshape(-1)
+        if iota.shape != (n,):
+            raise ModelError(f"soil model: iota has {iota.size} entries, expected {n} (one per DOF)")
+        if not np.all(np.isfinite(iota)):
+            raise ModelError("soil model: iota holds NaN or infinite entries")
+        for name in ("dof_h", "dof_phi"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or not 0 <= int(value) < n:
+                raise ModelError(f"soil model: {name} = {value!r} is not a DOF index in [0, {n})")
+        dof_h, dof_phi = int(self.dof_h), int(self.dof_phi)
+        if dof_h == dof_phi:
+            raise ModelError(f"soil model: dof_h and dof_phi are the same DOF ({dof_h})")
+        if iota[dof_h] != 1.0:
+            raise ModelError(f"soil model: iota[dof_h={dof_h}] = {iota[dof_h]:g}, expected 1 (x translation)")
+        if iota[dof_phi] != 0.0:
+            raise ModelError(f"soil model: iota[dof_phi={dof_phi}] = {iota[dof_phi]:g}, expected 0 (rotation)")
+        iota.flags.writeable = False
+        meta = dict(self.metadata)
+        meta.setdefault("n_dofs", n)
+        for name, value in (("K", K), ("M", M), ("C", C), ("iota", iota), ("dof_h", dof_h),
+                            ("dof_phi", dof_phi), ("metadata", meta)):
+            object.__setattr__(self, name, value)
+
+    @property
+    def n_dofs(self) -> int:
+        """Number of DOFs n."""
+        return int(self.K.shape[0])
+
+    @property
+    def total_x_mass(self) -> float:
+        """iota^T M iota [kg]: the mass moving with a rigid x translation."""
+        return float(self.iota @ (self.M @ self.iota))
+
+
+def build_soil_model(soil, foundation, *, progress: Progress | None = None, **options) -> SoilModel:
+    """Build the layered hexahedral soil model from the config; see :func:`rtdsst.models.soil_fe.build_soil_model`."""
+    from rtdsst.models.soil_fe import build_soil_model as _build
+
+    return _build(soil, foundation, progress=progress, **options)
+
+
+def load_soil_model(matrices, dof_map, **options) -> SoilModel:
+    """Import K, M (C) and a DOF map; see :func:`rtdsst.models.matrix_import.load_soil_model`."""
+    from rtdsst.models.matrix_import import load_soil_model as _load
+
+    return _load(matrices, dof_map, **options)
