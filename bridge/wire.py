@@ -1,0 +1,469 @@
+"""The wire contract of the split real-time process: every key expression and message layout.
+
+This module is the ONE table that defines what travels between the processes
+(soil, compensator, emulator, recorder, ``rtdsst-up``). Anything that talks to the
+bus, including tools outside rtdsst, can be written from this page alone: it uses
+only the standard library (``struct``).
+
+Key expressions
+---------------
+``<run>`` is :attr:`rtdsst.config.schema.ZenohSpec.run_id`.
+
+==========================================  ============  =========================  ==========
+key expression                              layout        publisher                  rate
+==========================================  ============  =========================  ==========
+``rtdsst/<run>/soil/reference``             reference     soil                       every step
+``rtdsst/<run>/table/command``              command       compensator                every step
+``rtdsst/<run>/table/measurement``          measurement   emulator (or the lab)      every step
+``rtdsst/<run>/node/<name>/status``         status        every node                 ~10 Hz
+``rtdsst/<run>/control``                    control       ``rtdsst-up``              on demand
+==========================================  ============  =========================  ==========
+
+Message layout
+--------------
+Every message is fixed-size little-endian binary: a 32-byte header, then
+``n_fields`` IEEE-754 float64 values in the order of the layout's fields.
+
+======  =====  ================  ==========================================================
+offset  type   name              meaning
+======  =====  ================  ==========================================================
+0       u16    version           :data:`LAYOUT_VERSION`; a reader rejects any other value
+2       u16    type_id           :class:`MessageType` (1 reference ... 6 probe)
+4       u16    n_fields          number of float64 fields that follow (checks the size)
+6       u16    reserved          0
+8       u64    step              control step k (status: steps done; control: 0)
+16      i64    sample_time_ns    simulated time of the sample, k * dt [ns]
+24      i64    send_time_ns      sender's wall clock at send, ``time.time_ns()`` [ns]
+32      f64[]  fields            see :func:`layouts`
+======  =====  ================  ==========================================================
+
+For a ``control`` message the header's ``sample_time_ns`` carries the start time t0
+(``time.time_ns()`` epoch, the deadline of step 0) when ``code`` is START.
+
+Handshake (no message lost at start)
+------------------------------------
+Zenoh drops the first puts until declarations have propagated, so before the test:
+
+1. Each node declares its publishers and subscribers, then repeatedly (every ~20 ms)
+   sends a *probe* (type 6, zero fields, step 0) on each of its data output keys and
+   its status with ``state = READY`` once it has received a probe on EVERY key it
+   subscribes to (``state = WAITING`` before).
+2. ``rtdsst-up`` sends ``control`` START (with t0) when every node reports READY.
+   Zenoh delivery is reliable and in order per publisher once a route exists, so the
+   data that follows a received probe is not lost.
+3. A node stops probing when it sees START; a reader ignores probes (type 6).
+
+Units are SI: m, s, m/s, m/s^2, rad, rad/s^2, N, N m.
+"""
+
+from __future__ import annotations
+
+import enum
+import struct
+from dataclasses import dataclass
+
+#: Version of every layout below; bump it on any change of this table.
+LAYOUT_VERSION = 1
+
+#: Header: version, type_id, n_fields, reserved (u16 each), step (u64),
+#: sample_time_ns, send_time_ns (i64 each). Little-endian, no padding.
+HEADER = struct.Struct("<HHHHQqq")
+HEADER_SIZE = HEADER.size  # 32 bytes
+
+#: Number of ES degrees of freedom carried by a measurement (paper: 4 storeys + equipment).
+N_FLOORS = 5
+
+#: Key expression prefix.
+PREFIX = "rtdsst"
+
+
+class MessageType(enum.IntEnum):
+    """The ``type_id`` of the header."""
+
+    REFERENCE = 1
+    COMMAND = 2
+    MEASUREMENT = 3
+    STATUS = 4
+    CONTROL = 5
+    PROBE = 6
+
+
+class NodeState(enum.IntEnum):
+    """Value of the status field ``state``."""
+
+    STARTING = 0
+    WAITING = 1  # declared, waiting for probes on its inputs
+    READY = 2  # heard a probe on every input: handshake done
+    RUNNING = 3
+    DONE = 4  # ran all steps
+    STOPPED = 5  # stopped by control STOP or a signal before the end
+    FAILED = 6  # stopped by an error (a limit, a timeout, an exception)
+
+
+class ControlCode(enum.IntEnum):
+    """Value of the control field ``code``."""
+
+    START = 1
+    STOP = 2
+
+
+@dataclass(frozen=True)
+class Field:
+    """One float64 field of a layout: name, unit and meaning."""
+
+    name: str
+    unit: str
+    doc: str
+
+
+@dataclass(frozen=True)
+class Layout:
+    """One message layout: header + ``fields`` as float64.
+
+    Use :meth:`pack_into` with a preallocated ``bytearray(layout.size)`` on the hot path.
+    """
+
+    name: str
+    type_id: MessageType
+    fields: tuple[Field, ...]
+    doc: str
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_body", struct.Struct("<" + "d" * len(self.fields)))
+        object.__setattr__(self, "_whole", struct.Struct("<HHHHQqq" + "d" * len(self.fields)))
+
+    @property
+    def size(self) -> int:
+        """Message size [bytes]."""
+        return HEADER_SIZE + 8 * len(self.fields)
+
+    @property
+    def field_names(self) -> tuple[str, ...]:
+        return tuple(f.name for f in self.fields)
+
+    def index(self, name: str) -> int:
+        """Position of field ``name`` among the float64 fields."""
+        for i, f in enumerate(self.fields):
+            if f.name == name:
+                return i
+        raise KeyError(f"layout {self.name!r} has no field {name!r}; fields: {', '.join(self.field_names)}")
+
+    def pack_into(self, buffer, step: int, sample_time_ns: int, send_time_ns: int, values) -> None:
+        """Write one message into ``buffer`` (at least :attr:`size` bytes) without allocating."""
+        self._whole.pack_into(
+            buffer, 0, LAYOUT_VERSION, int(self.type_id), len(self.fields), 0,
+            step, sample_time_ns, send_time_ns, *values,
+        )
+
+    def pack(self, step: int, sample_time_ns: int, send_time_ns: int, values) -> bytes:
+        """One message as ``bytes``; ``values`` in field order."""
+        if len(values) != len(self.fields):
+            raise ValueError(f"layout {self.name!r} takes {len(self.fields)} values, got {len(values)}")
+        return self._whole.pack(
+            LAYOUT_VERSION, int(self.type_id), len(self.fields), 0,
+            step, sample_time_ns, send_time_ns, *values,
+        )
+
+    def unpack(self, data) -> "Message":
+        """Decode and check one message of this layout."""
+        header = unpack_header(data)
+        if header.type_id != self.type_id:
+            raise WireError(f"expected a {self.name} message (type {int(self.type_id)}), got type {header.type_id}")
+        if len(data) != self.size or header.n_fields != len(self.fields):
+            raise WireError(
+                f"{self.name} message of {len(data)} bytes with {header.n_fields} fields; "
+                f"expected {self.size} bytes with {len(self.fields)} fields"
+            )
+        values = self._body.unpack_from(data, HEADER_SIZE)
+        return Message(header.type_id, header.step, header.sample_time_ns, header.send_time_ns, values)
+
+    def describe(self) -> dict:
+        """Plain-data description (for JSON schemas, docs and recorders)."""
+        return {
+            "name": self.name,
+            "type_id": int(self.type_id),
+            "version": LAYOUT_VERSION,
+            "size": self.size,
+            "doc": self.doc,
+            "header": [dict(name=n, type=t, unit=u, doc=d) for n, t, u, d in HEADER_FIELDS],
+            "fields": [dict(name=f.name, type="float64", unit=f.unit, doc=f.doc) for f in self.fields],
+        }
+
+    def json_schema(self) -> dict:
+        """JSON schema (draft 2020-12) of a message decoded to a flat dict (header + fields)."""
+        props = {}
+        for name, typ, unit, doc in HEADER_FIELDS:
+            props[name] = {"type": "integer", "description": f"{doc} [{unit}]" if unit else doc}
+        for f in self.fields:
+            props[f.name] = {"type": "number", "description": f"{f.doc} [{f.unit}]" if f.unit else f.doc}
+        return {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": f"rtdsst.{self.name}.v{LAYOUT_VERSION}",
+            "description": self.doc,
+            "type": "object",
+            "properties": props,
+            "required": list(props),
+        }
+
+    def as_dict(self, message: "Message") -> dict:
+        """A decoded message as a flat dict: header fields then named float fields."""
+        out = {
+            "version": LAYOUT_VERSION,
+            "type_id": int(message.type_id),
+            "step": message.step,
+            "sample_time_ns": message.sample_time_ns,
+            "send_time_ns": message.send_time_ns,
+        }
+        out.update(zip(self.field_names, message.values))
+        return out
+
+
+#: (name, struct type, unit, meaning) of the header fields, in wire order.
+HEADER_FIELDS = (
+    ("version", "uint16", "", "layout version"),
+    ("type_id", "uint16", "", "message type id"),
+    ("n_fields", "uint16", "", "number of float64 fields after the header"),
+    ("reserved", "uint16", "", "zero"),
+    ("step", "uint64", "", "control step k"),
+    ("sample_time_ns", "int64", "ns", "simulated time k*dt (control START: t0, time.time_ns epoch)"),
+    ("send_time_ns", "int64", "ns", "sender wall clock at send, time.time_ns epoch"),
+)
+
+
+@dataclass(frozen=True)
+class Header:
+    version: int
+    type_id: int
+    n_fields: int
+    step: int
+    sample_time_ns: int
+    send_time_ns: int
+
+
+@dataclass(frozen=True)
+class Message:
+    """A decoded message: header values and the float64 fields (tuple, field order)."""
+
+    type_id: int
+    step: int
+    sample_time_ns: int
+    send_time_ns: int
+    values: tuple[float, ...]
+
+
+class WireError(ValueError):
+    """A message that does not match the contract (version, type, size)."""
+
+
+def unpack_header(data) -> Header:
+    """Decode and check the header of any message."""
+    if len(data) < HEADER_SIZE:
+        raise WireError(f"message of {len(data)} bytes is shorter than the {HEADER_SIZE}-byte header")
+    version, type_id, n_fields, _reserved, step, t_ns, send_ns = HEADER.unpack_from(data, 0)
+    if version != LAYOUT_VERSION:
+        raise WireError(f"message layout version {version}; this build reads version {LAYOUT_VERSION}")
+    return Header(version, type_id, n_fields, step, t_ns, send_ns)
+
+
+def _floors(prefix: str, unit: str, what: str) -> tuple[Field, ...]:
+    return tuple(Field(f"{prefix}{i}", unit, f"{what}, DOF {i} (1: storey 1 ... 5: equipment)") for i in range(1, N_FLOORS + 1))
+
+
+REFERENCE = Layout(
+    "reference",
+    MessageType.REFERENCE,
+    (
+        Field("u_eq", "m/s^2", "table reference: equivalent horizontal acceleration ug + uh_ddot + hbar*uphi_ddot [9]"),
+        Field("ug", "m/s^2", "ground (bedrock) acceleration at this step"),
+        Field("uh_ddot", "m/s^2", "foundation horizontal acceleration relative to bedrock"),
+        Field("uphi_ddot", "rad/s^2", "foundation rocking acceleration"),
+        Field("V", "N", "interface base shear used (from measurement k-1; 0 at k=0)"),
+        Field("M", "N m", "interface overturning moment used (from measurement k-1; 0 at k=0)"),
+    ),
+    "soil output at step k: the table's reference and the inputs that produced it",
+)
+
+COMMAND = Layout(
+    "command",
+    MessageType.COMMAND,
+    (
+        Field("drive", "m/s^2", "table drive command for step k (after limits)"),
+        Field("reference", "m/s^2", "the reference u_eq(k) this command answers"),
+        Field("measured", "m/s^2", "measured table acceleration used (measurement k-1; 0 at k=0)"),
+        Field("limited", "", "1 if a table limit changed the drive at this step, else 0"),
+    ),
+    "compensator output at step k",
+)
+
+MEASUREMENT = Layout(
+    "measurement",
+    MessageType.MEASUREMENT,
+    (
+        Field("a_table", "m/s^2", "measured table (platen) acceleration"),
+        *_floors("a", "m/s^2", "measured absolute floor acceleration"),
+        *_floors("d", "m", "floor displacement relative to the table"),
+        Field("x_table", "m", "table displacement"),
+        Field("v_table", "m/s", "table velocity"),
+        Field("base_shear", "N", "base shear of the ES, sum m_i * a_i (absolute accelerations)"),
+        Field("command_applied", "m/s^2", "drive command applied over this sample (held if late)"),
+        Field("command_step", "", "step of the command applied (k, or older when held)"),
+    ),
+    "table and specimen response over sample k (the emulator, or the lab's sensors)",
+)
+
+STATUS = Layout(
+    "status",
+    MessageType.STATUS,
+    (
+        Field("state", "", "NodeState code"),
+        Field("steps", "", "steps completed"),
+        Field("late", "", "input messages that arrived after their deadline"),
+        Field("lost", "", "input messages never received (gaps in step numbers)"),
+        Field("held", "", "samples where a previous value was held (emulator wall clock)"),
+        Field("overruns", "", "cycles that ended after their deadline (realtime)"),
+        Field("cycle_last", "s", "last cycle latency (soil: reference k sent -> measurement k received)"),
+        Field("cycle_max", "s", "largest cycle latency so far"),
+    ),
+    "heartbeat of one node",
+)
+
+CONTROL = Layout(
+    "control",
+    MessageType.CONTROL,
+    (
+        Field("code", "", "ControlCode: 1 START, 2 STOP"),
+        Field("n_steps", "", "number of steps of the test (START), else 0"),
+    ),
+    "commands from rtdsst-up to all nodes; START carries t0 in sample_time_ns",
+)
+
+PROBE = Layout("probe", MessageType.PROBE, (), "handshake probe sent on a data key before START")
+
+#: Every layout, by name.
+LAYOUTS: dict[str, Layout] = {lay.name: lay for lay in (REFERENCE, COMMAND, MEASUREMENT, STATUS, CONTROL, PROBE)}
+_BY_TYPE = {int(lay.type_id): lay for lay in LAYOUTS.values()}
+
+
+def layout_for_type(type_id: int) -> Layout:
+    try:
+        return _BY_TYPE[int(type_id)]
+    except KeyError:
+        raise WireError(f"unknown message type {type_id}") from None
+
+
+def unpack(data) -> tuple[Layout, Message]:
+    """Decode any message: its layout and contents."""
+    layout = layout_for_type(unpack_header(data).type_id)
+    return layout, layout.unpack(data)
+
+
+def layouts() -> dict[str, dict]:
+    """Description of every layout (field names, types, units), by name."""
+    return {name: lay.describe() for name, lay in LAYOUTS.items()}
+
+
+# ---------------------------------------------------------------------------
+# Key expressions
+# ---------------------------------------------------------------------------
+
+#: Node names (the ``<name>`` in status keys).
+NODES = ("soil", "compensator", "emulator", "recorder")
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One data channel: key template (``{run}``, ``{name}``), layout and publisher."""
+
+    name: str
+    key_template: str
+    layout: Layout
+    publisher: str
+
+    def key(self, run: str, name: str = "*") -> str:
+        return self.key_template.format(prefix=PREFIX, run=run, name=name)
+
+
+CHANNELS: dict[str, Channel] = {
+    "reference": Channel("reference", "{prefix}/{run}/soil/reference", REFERENCE, "soil"),
+    "command": Channel("command", "{prefix}/{run}/table/command", COMMAND, "compensator"),
+    "measurement": Channel("measurement", "{prefix}/{run}/table/measurement", MEASUREMENT, "emulator"),
+    "status": Channel("status", "{prefix}/{run}/node/{name}/status", STATUS, "each node"),
+    "control": Channel("control", "{prefix}/{run}/control", CONTROL, "rtdsst-up"),
+}
+
+#: The data channels each node subscribes to and publishes (probes go on the outputs).
+NODE_INPUTS = {
+    "soil": ("measurement",),
+    "compensator": ("reference", "measurement"),
+    "emulator": ("command",),
+    "recorder": ("reference", "command", "measurement"),
+}
+NODE_OUTPUTS = {
+    "soil": ("reference",),
+    "compensator": ("command",),
+    "emulator": ("measurement",),
+    "recorder": (),
+}
+
+
+def check_run_id(run: str) -> str:
+    """A run id usable as one key-expression chunk (no '/', '*', '$', '?', '#', spaces)."""
+    if not run or any(c in run for c in "/*$?# \t\n"):
+        raise WireError(f"run id {run!r}: expected a non-empty name without '/', '*', '$', '?', '#' or spaces")
+    return run
+
+
+@dataclass(frozen=True)
+class Keys:
+    """The concrete key expressions of one run."""
+
+    run: str
+
+    def __post_init__(self) -> None:
+        check_run_id(self.run)
+
+    @property
+    def reference(self) -> str:
+        return CHANNELS["reference"].key(self.run)
+
+    @property
+    def command(self) -> str:
+        return CHANNELS["command"].key(self.run)
+
+    @property
+    def measurement(self) -> str:
+        return CHANNELS["measurement"].key(self.run)
+
+    @property
+    def control(self) -> str:
+        return CHANNELS["control"].key(self.run)
+
+    def status(self, name: str = "*") -> str:
+        """Status key of node ``name`` (``*``: every node)."""
+        return CHANNELS["status"].key(self.run, name)
+
+    def data(self, channel: str) -> str:
+        """Key of a data channel by name (reference, command, measurement)."""
+        return CHANNELS[channel].key(self.run)
+
+    def all(self) -> str:
+        """Key expression matching every message of the run."""
+        return f"{PREFIX}/{self.run}/**"
+
+
+def channel_for_key(key: str) -> Channel:
+    """The channel a concrete key expression belongs to."""
+    parts = str(key).split("/")
+    if len(parts) >= 3 and parts[0] == PREFIX:
+        tail = "/".join(parts[2:])
+        if tail == "soil/reference":
+            return CHANNELS["reference"]
+        if tail == "table/command":
+            return CHANNELS["command"]
+        if tail == "table/measurement":
+            return CHANNELS["measurement"]
+        if tail == "control":
+            return CHANNELS["control"]
+        if len(parts) == 5 and parts[2] == "node" and parts[4] == "status":
+            return CHANNELS["status"]
+    raise WireError(f"key {key!r} is not an rtdsst key expression")

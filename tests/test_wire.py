@@ -1,0 +1,117 @@
+"""The wire contract: byte layouts pinned by hand-written vectors, round trips, keys."""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import pytest
+
+from rtdsst.bridge import wire
+
+# reference, step 3, t = 3 ms, sent at 42 ns, fields 1..6, written out by hand:
+# version 1 | type 1 | 6 fields | reserved 0 | step 3 | 3_000_000 ns | 42 ns | 1.0 2.0 3.0 4.0 5.0 6.0
+REFERENCE_VECTOR = (
+    b"\x01\x00" b"\x01\x00" b"\x06\x00" b"\x00\x00"
+    b"\x03\x00\x00\x00\x00\x00\x00\x00"
+    b"\xc0\xc6\x2d\x00\x00\x00\x00\x00"
+    b"\x2a\x00\x00\x00\x00\x00\x00\x00"
+    b"\x00\x00\x00\x00\x00\x00\xf0\x3f"  # 1.0
+    b"\x00\x00\x00\x00\x00\x00\x00\x40"  # 2.0
+    b"\x00\x00\x00\x00\x00\x00\x08\x40"  # 3.0
+    b"\x00\x00\x00\x00\x00\x00\x10\x40"  # 4.0
+    b"\x00\x00\x00\x00\x00\x00\x14\x40"  # 5.0
+    b"\x00\x00\x00\x00\x00\x00\x18\x40"  # 6.0
+)
+
+# control START, t0 = 1 s epoch in sample_time_ns, fields code 1.0, n_steps 2000.0 (0x409F400000000000)
+CONTROL_VECTOR = (
+    b"\x01\x00" b"\x05\x00" b"\x02\x00" b"\x00\x00"
+    b"\x00\x00\x00\x00\x00\x00\x00\x00"
+    b"\x00\xca\x9a\x3b\x00\x00\x00\x00"
+    b"\xff\xff\xff\xff\xff\xff\xff\xff"  # send time -1 ns (signed)
+    b"\x00\x00\x00\x00\x00\x00\xf0\x3f"
+    b"\x00\x00\x00\x00\x00\x40\x9f\x40"
+)
+
+
+def test_reference_bytes_match_the_hand_written_vector():
+    assert wire.REFERENCE.pack(3, 3_000_000, 42, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]) == REFERENCE_VECTOR
+
+
+def test_pack_into_writes_the_same_bytes_without_allocating_a_new_buffer():
+    buf = bytearray(wire.REFERENCE.size)
+    wire.REFERENCE.pack_into(buf, 3, 3_000_000, 42, (1.0, 2.0, 3.0, 4.0, 5.0, 6.0))
+    assert bytes(buf) == REFERENCE_VECTOR
+
+
+def test_control_bytes_and_signed_times():
+    msg = wire.CONTROL.pack(0, 1_000_000_000, -1, [wire.ControlCode.START, 2000])
+    assert msg == CONTROL_VECTOR
+    layout, decoded = wire.unpack(CONTROL_VECTOR)
+    assert layout is wire.CONTROL and decoded.send_time_ns == -1 and decoded.values == (1.0, 2000.0)
+
+
+def test_decoding_the_vector_gives_the_hand_written_values():
+    layout, msg = wire.unpack(REFERENCE_VECTOR)
+    assert layout.name == "reference"
+    assert (msg.step, msg.sample_time_ns, msg.send_time_ns) == (3, 3_000_000, 42)
+    assert wire.REFERENCE.as_dict(msg)["uphi_ddot"] == 4.0
+
+
+@pytest.mark.parametrize("name", sorted(wire.LAYOUTS))
+def test_every_layout_is_header_plus_float64s_and_round_trips(name):
+    lay = wire.LAYOUTS[name]
+    values = [0.5 * i - 1.0 for i in range(len(lay.fields))]
+    data = lay.pack(2**40 + 7, -5, 2**62, values)
+    assert len(data) == 32 + 8 * len(lay.fields) == lay.size
+    # independent decoding with struct alone, as an outside tool would
+    head = struct.unpack_from("<HHHHQqq", data)
+    assert head == (1, int(lay.type_id), len(lay.fields), 0, 2**40 + 7, -5, 2**62)
+    assert list(struct.unpack_from("<" + "d" * len(lay.fields), data, 32)) == values
+    assert list(lay.unpack(data).values) == values
+
+
+def test_measurement_field_order_is_pinned():
+    names = wire.MEASUREMENT.field_names
+    assert names[:6] == ("a_table", "a1", "a2", "a3", "a4", "a5")
+    assert names[6:11] == ("d1", "d2", "d3", "d4", "d5")
+    assert names[11:] == ("x_table", "v_table", "base_shear", "command_applied", "command_step")
+
+
+def test_bad_messages_are_rejected_with_a_reason():
+    with pytest.raises(wire.WireError, match="version"):
+        wire.unpack(b"\x02\x00" + REFERENCE_VECTOR[2:])
+    with pytest.raises(wire.WireError, match="shorter"):
+        wire.unpack(REFERENCE_VECTOR[:10])
+    with pytest.raises(wire.WireError, match="bytes"):
+        wire.REFERENCE.unpack(REFERENCE_VECTOR[:-8])
+    with pytest.raises(wire.WireError, match="expected a command"):
+        wire.COMMAND.unpack(REFERENCE_VECTOR)
+    with pytest.raises(wire.WireError, match="unknown message type"):
+        wire.unpack(b"\x01\x00\x63\x00" + REFERENCE_VECTOR[4:])
+
+
+def test_layouts_description_has_units_and_makes_a_json_schema():
+    desc = wire.layouts()
+    assert set(desc) == {"reference", "command", "measurement", "status", "control", "probe"}
+    ref = {f["name"]: f for f in desc["reference"]["fields"]}
+    assert ref["uphi_ddot"]["unit"] == "rad/s^2" and ref["M"]["unit"] == "N m"
+    schema = wire.MEASUREMENT.json_schema()
+    json.dumps(schema)
+    assert set(schema["required"]) >= {"step", "a_table", "base_shear"}
+
+
+def test_keys_and_channel_lookup():
+    keys = wire.Keys("lab1")
+    assert keys.reference == "rtdsst/lab1/soil/reference"
+    assert keys.command == "rtdsst/lab1/table/command"
+    assert keys.measurement == "rtdsst/lab1/table/measurement"
+    assert keys.status("soil") == "rtdsst/lab1/node/soil/status"
+    assert keys.control == "rtdsst/lab1/control"
+    assert wire.channel_for_key("rtdsst/lab1/node/emulator/status").name == "status"
+    assert wire.channel_for_key(keys.measurement).layout is wire.MEASUREMENT
+    with pytest.raises(wire.WireError):
+        wire.Keys("a/b")
+    with pytest.raises(wire.WireError):
+        wire.channel_for_key("other/lab1/soil/reference")
