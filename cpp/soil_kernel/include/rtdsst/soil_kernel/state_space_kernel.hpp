@@ -1,0 +1,98 @@
+// Discrete-time state-space kernel of the soil substructure (ess-model-notes §4).
+//
+//   y_k     = Cd x_k + Dd u_k
+//   x_{k+1} = Ad x_k + Bd u_k
+//
+// Built once (validated, discretised, workspace preallocated); step() then
+// allocates nothing and throws nothing, so it can run in a hard real-time loop.
+#pragma once
+
+#include <Eigen/Core>
+#include <vector>
+
+#include "rtdsst/soil_kernel/discretisation.hpp"
+#include "rtdsst/soil_kernel/modal_structure.hpp"
+
+namespace rtdsst {
+
+/// Which step path to use.
+enum class ModalMode {
+  automatic,  ///< O(n) block path if Ad is block-diagonal with 1x1/2x2 blocks, else dense
+  required,   ///< block path, or ModelInvalid if the model is not block-diagonal
+  dense,      ///< always the dense matrix-vector path
+};
+
+/// Options fixed at construction.
+struct KernelOptions {
+  ModalMode modal = ModalMode::automatic;
+  /// If false, a discrete system with spectral radius >= 1 is refused (ModelInvalid).
+  bool allow_unstable = true;
+};
+
+class StateSpaceKernel {
+ public:
+  /// Discretise continuous (A, B, C, D) with time step dt [s] by ZOH or FOH.
+  static StateSpaceKernel from_continuous(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B,
+                                          const Eigen::MatrixXd& C, const Eigen::MatrixXd& D,
+                                          double dt, HoldMethod method,
+                                          const KernelOptions& options = {});
+
+  /// Use discrete (Ad, Bd, Cd, Dd) directly; dt [s] is the sample time they belong to.
+  static StateSpaceKernel from_discrete(const Eigen::MatrixXd& Ad, const Eigen::MatrixXd& Bd,
+                                        const Eigen::MatrixXd& Cd, const Eigen::MatrixXd& Dd,
+                                        double dt, const KernelOptions& options = {});
+
+  /// One step: y = Cd x + Dd u, then x <- Ad x + Bd u.
+  ///
+  /// ``u`` holds n_inputs() values, ``y`` room for n_outputs(); they may alias.
+  /// Sizes are the caller's contract (the Python binding checks them).
+  void step(const double* u, double* y) noexcept;
+
+  /// ``n_steps`` steps: U is row-major (n_steps, n_inputs), Y row-major (n_steps, n_outputs).
+  void run(const double* U, Eigen::Index n_steps, double* Y) noexcept;
+
+  /// Set the state to zero.
+  void reset() noexcept;
+
+  /// Set the state; throws ArgumentInvalid on wrong size or non-finite values.
+  void set_state(const Eigen::Ref<const Eigen::VectorXd>& x);
+
+  const Eigen::VectorXd& state() const noexcept { return x_; }
+
+  Eigen::Index n_states() const noexcept { return Ad_.rows(); }
+  Eigen::Index n_inputs() const noexcept { return Bd_.cols(); }
+  Eigen::Index n_outputs() const noexcept { return Cd_.rows(); }
+  double dt() const noexcept { return dt_; }
+  HoldMethod method() const noexcept { return method_; }
+  /// True if the O(n) block path is used.
+  bool is_modal() const noexcept { return modal_; }
+  /// max |eigenvalue of Ad|; >= 1 means the discrete system does not decay.
+  double spectral_radius() const noexcept { return spectral_radius_; }
+
+  const Eigen::MatrixXd& Ad() const noexcept { return Ad_; }
+  const Eigen::MatrixXd& Bd() const noexcept { return Bd_; }
+  const Eigen::MatrixXd& Cd() const noexcept { return Cd_; }
+  const Eigen::MatrixXd& Dd() const noexcept { return Dd_; }
+
+ private:
+  StateSpaceKernel(DiscreteMatrices matrices, double dt, HoldMethod method,
+                   const std::vector<StateBlock>* blocks, const KernelOptions& options);
+
+  // Ad x for the block path, written into x_next_.
+  void propagate_blocks() noexcept;
+
+  Eigen::MatrixXd Ad_, Bd_, Cd_, Dd_;
+  double dt_;
+  HoldMethod method_;
+  bool modal_ = false;
+  double spectral_radius_ = 0.0;
+
+  // Block path: per block the state indices and the (up to) four entries of Ad.
+  std::vector<Eigen::Index> block_first_, block_second_;  // second == -1: 1x1 block
+  std::vector<double> block_a11_, block_a12_, block_a21_, block_a22_;
+
+  // State and preallocated workspace (each instance owns its own: no shared state).
+  Eigen::VectorXd x_, x_next_, u_work_;
+};
+
+}  // namespace rtdsst

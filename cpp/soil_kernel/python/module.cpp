@@ -1,0 +1,503 @@
+// pybind11 binding of the soil kernel: module rtdsst._soil_kernel.
+//
+// All argument checking happens here, before the C++ core is called, so the
+// core's hot path (step) can stay allocation-free and exception-free.
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+
+#include <Eigen/Core>
+#include <atomic>
+#include <memory>
+#include <sstream>
+#include <string>
+
+#include "rtdsst/soil_kernel/errors.hpp"
+#include "rtdsst/soil_kernel/state_space_kernel.hpp"
+#include "rtdsst/soil_kernel/validation.hpp"
+
+namespace py = pybind11;
+
+namespace {
+
+using rtdsst::ArgumentInvalid;
+using rtdsst::ModelInvalid;
+using rtdsst::StateSpaceKernel;
+using Eigen::Index;
+using RowMajorMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using DoubleArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+// The kernel plus a flag that is set while run() works without the GIL, so
+// that another Python thread touching the same instance gets an error instead
+// of a data race. Each instance owns everything it mutates: no shared statics.
+struct PyKernel {
+  explicit PyKernel(StateSpaceKernel&& kernel) : core(std::move(kernel)) {}
+  StateSpaceKernel core;
+  std::atomic<bool> busy{false};
+};
+
+void require_idle(const PyKernel& kernel) {
+  if (kernel.busy.load(std::memory_order_acquire)) {
+    throw std::runtime_error(
+        "this StateSpaceKernel is inside run() in another thread; use one instance per thread");
+  }
+}
+
+std::string shape_of(const py::array& array) {
+  std::ostringstream text;
+  text << "(";
+  for (py::ssize_t d = 0; d < array.ndim(); ++d) {
+    text << array.shape(d) << (array.ndim() == 1 ? "," : (d + 1 < array.ndim() ? ", " : ""));
+  }
+  text << ")";
+  return text.str();
+}
+
+std::string type_name(py::handle obj) { return py::str(py::type::of(obj).attr("__name__")); }
+
+// obj as a float64 C-contiguous array (copied only if needed); refuses
+// non-numeric input. ``model`` selects the error type (ModelInvalid / ArgumentInvalid).
+template <class Error>
+DoubleArray as_float64(py::handle obj, const std::string& name, const std::string& expected) {
+  if (obj.is_none()) throw Error(name + " is None; expected an array of shape " + expected);
+  py::array array = py::array::ensure(obj);
+  if (!array) {
+    throw Error(name + " must be an array of real numbers of shape " + expected + "; got a " +
+                type_name(obj) + " that NumPy cannot turn into an array");
+  }
+  const char kind = array.dtype().kind();
+  if (kind != 'f' && kind != 'i' && kind != 'u') {
+    throw Error(name + " must hold real numbers (float or int) of shape " + expected +
+                "; got dtype " + std::string(py::str(array.dtype())));
+  }
+  return DoubleArray::ensure(array);
+}
+
+Eigen::MatrixXd to_matrix(py::handle obj, const std::string& name, const std::string& expected) {
+  DoubleArray array = as_float64<ModelInvalid>(obj, name, expected);
+  if (array.ndim() != 2) {
+    throw ModelInvalid(name + " must be a 2-D array of shape " + expected + "; got shape " +
+                       shape_of(array));
+  }
+  return Eigen::Map<const RowMajorMatrix>(array.data(), array.shape(0), array.shape(1));
+}
+
+[[noreturn]] void raise_not_finite(const std::string& name, const double* values, Index count,
+                                   Index row_length) {
+  for (Index i = 0; i < count; ++i) {
+    if (!std::isfinite(values[i])) {
+      std::ostringstream text;
+      text << name << " must hold finite numbers; found " << values[i];
+      if (row_length > 0) {
+        text << " at row " << i / row_length << ", column " << i % row_length;
+      } else {
+        text << " at [" << i << "]";
+      }
+      throw ArgumentInvalid(text.str());
+    }
+  }
+  throw ArgumentInvalid(name + " must hold finite numbers");
+}
+
+// Pointer to the n values of a 1-D input vector. A C-contiguous float64 array
+// is used in place (no copy); anything else is converted into ``keep``.
+const double* input_vector(py::handle obj, Index n, const std::string& name, py::object& keep) {
+  const double* data = nullptr;
+  if (py::array_t<double>::check_(obj)) {
+    auto array = py::reinterpret_borrow<py::array>(obj);
+    if (array.ndim() == 1 && array.shape(0) == n &&
+        (n == 1 || array.strides(0) == static_cast<py::ssize_t>(sizeof(double)))) {
+      data = static_cast<const double*>(array.data());
+    }
+  }
+  if (data == nullptr) {
+    const std::string expected = "(" + std::to_string(n) + ",)";
+    DoubleArray array = as_float64<ArgumentInvalid>(obj, name, expected);
+    const bool scalar_ok = array.ndim() == 0 && n == 1;  // a plain float for one input
+    if (!scalar_ok && !(array.ndim() == 1 && array.shape(0) == n)) {
+      throw ArgumentInvalid(name + " must have shape (n_inputs,) = " + expected + "; got shape " +
+                            shape_of(array));
+    }
+    data = array.data();
+    keep = std::move(array);
+  }
+  if (!rtdsst::all_finite(data, n)) raise_not_finite(name, data, n, 0);
+  return data;
+}
+
+double* output_vector(py::handle obj, Index n, const std::string& name) {
+  const std::string expected = "a writeable C-contiguous float64 array of shape (n_outputs,) = (" +
+                               std::to_string(n) + ",)";
+  if (!py::array_t<double>::check_(obj)) {
+    if (py::isinstance<py::array>(obj)) {
+      throw ArgumentInvalid(name + " must be " + expected + "; got dtype " +
+                            std::string(py::str(py::reinterpret_borrow<py::array>(obj).dtype())));
+    }
+    throw ArgumentInvalid(name + " must be " + expected + "; got a " + type_name(obj));
+  }
+  auto array = py::reinterpret_borrow<py::array>(obj);
+  if (array.ndim() != 1 || array.shape(0) != n) {
+    throw ArgumentInvalid(name + " must be " + expected + "; got shape " + shape_of(array));
+  }
+  if (n > 1 && array.strides(0) != static_cast<py::ssize_t>(sizeof(double))) {
+    throw ArgumentInvalid(name + " must be " + expected + "; got a non-contiguous view");
+  }
+  if (!array.writeable()) throw ArgumentInvalid(name + " must be " + expected + "; got a read-only array");
+  return static_cast<double*>(array.mutable_data());
+}
+
+py::array_t<double> readonly_copy(const Eigen::MatrixXd& matrix) {
+  py::array_t<double> out({matrix.rows(), matrix.cols()});
+  Eigen::Map<RowMajorMatrix>(out.mutable_data(), matrix.rows(), matrix.cols()) = matrix;
+  out.attr("setflags")(py::arg("write") = false);
+  return out;
+}
+
+rtdsst::KernelOptions parse_options(const std::string& on_unstable, py::handle modal) {
+  rtdsst::KernelOptions options;
+  if (on_unstable == "warn") {
+    options.allow_unstable = true;
+  } else if (on_unstable == "raise") {
+    options.allow_unstable = false;
+  } else {
+    throw ArgumentInvalid("on_unstable must be 'warn' or 'raise'; got '" + on_unstable + "'");
+  }
+  if (modal.is_none()) {
+    options.modal = rtdsst::ModalMode::automatic;
+  } else if (py::isinstance<py::bool_>(modal)) {
+    options.modal = modal.cast<bool>() ? rtdsst::ModalMode::required : rtdsst::ModalMode::dense;
+  } else {
+    throw ArgumentInvalid("modal must be None (automatic), True or False; got a " +
+                          type_name(modal));
+  }
+  return options;
+}
+
+double to_time_step(py::handle dt) {
+  try {
+    return dt.cast<double>();
+  } catch (const py::cast_error&) {
+    throw ModelInvalid("dt (the sample time, s) must be a number; got a " + type_name(dt));
+  }
+}
+
+void warn_if_unstable(const StateSpaceKernel& kernel) {
+  if (kernel.spectral_radius() < 1.0) return;
+  std::ostringstream text;
+  text.precision(12);
+  text << "the discrete system is unstable: spectral radius of Ad = " << kernel.spectral_radius()
+       << " >= 1 (dt = " << kernel.dt() << " s, method " << rtdsst::hold_method_name(kernel.method())
+       << "), so its response does not decay; pass on_unstable='raise' to refuse such a model";
+  py::object category = py::module_::import("rtdsst._soil_kernel").attr("UnstableSystemWarning");
+  if (PyErr_WarnEx(category.ptr(), text.str().c_str(), 1) != 0) throw py::error_already_set();
+}
+
+// D may be None: zero feedthrough of the shape C and B imply.
+Eigen::MatrixXd feedthrough_or_zero(py::handle D, const std::string& name, const Eigen::MatrixXd& C,
+                                    const Eigen::MatrixXd& B) {
+  if (D.is_none()) return Eigen::MatrixXd::Zero(C.rows(), B.cols());
+  return to_matrix(D, name, "(n_outputs, n_inputs)");
+}
+
+std::unique_ptr<PyKernel> make_continuous(py::handle A, py::handle B, py::handle C, py::handle D,
+                                          py::handle dt, const std::string& method,
+                                          const std::string& on_unstable, py::handle modal) {
+  const rtdsst::KernelOptions options = parse_options(on_unstable, modal);
+  const Eigen::MatrixXd a = to_matrix(A, "A", "(n_states, n_states)");
+  const Eigen::MatrixXd b = to_matrix(B, "B", "(n_states, n_inputs)");
+  const Eigen::MatrixXd c = to_matrix(C, "C", "(n_outputs, n_states)");
+  const Eigen::MatrixXd d = feedthrough_or_zero(D, "D", c, b);
+  auto kernel = std::make_unique<PyKernel>(StateSpaceKernel::from_continuous(
+      a, b, c, d, to_time_step(dt), rtdsst::parse_hold_method(method), options));
+  warn_if_unstable(kernel->core);
+  return kernel;
+}
+
+std::unique_ptr<PyKernel> make_discrete(py::handle Ad, py::handle Bd, py::handle Cd, py::handle Dd,
+                                        py::handle dt, const std::string& on_unstable,
+                                        py::handle modal) {
+  const rtdsst::KernelOptions options = parse_options(on_unstable, modal);
+  const Eigen::MatrixXd a = to_matrix(Ad, "Ad", "(n_states, n_states)");
+  const Eigen::MatrixXd b = to_matrix(Bd, "Bd", "(n_states, n_inputs)");
+  const Eigen::MatrixXd c = to_matrix(Cd, "Cd", "(n_outputs, n_states)");
+  const Eigen::MatrixXd d = feedthrough_or_zero(Dd, "Dd", c, b);
+  auto kernel = std::make_unique<PyKernel>(
+      StateSpaceKernel::from_discrete(a, b, c, d, to_time_step(dt), options));
+  warn_if_unstable(kernel->core);
+  return kernel;
+}
+
+py::array_t<double> step(PyKernel& kernel, py::handle u) {
+  require_idle(kernel);
+  py::object keep;
+  const double* input = input_vector(u, kernel.core.n_inputs(), "u", keep);
+  py::array_t<double> y(kernel.core.n_outputs());
+  kernel.core.step(input, y.mutable_data());
+  return y;
+}
+
+void step_into(PyKernel& kernel, py::handle u, py::handle y_out) {
+  require_idle(kernel);
+  py::object keep;
+  const double* input = input_vector(u, kernel.core.n_inputs(), "u", keep);
+  double* output = output_vector(y_out, kernel.core.n_outputs(), "y_out");
+  kernel.core.step(input, output);
+}
+
+// Clears the busy flag however run() leaves.
+struct BusyGuard {
+  explicit BusyGuard(std::atomic<bool>& flag) : flag_(flag) { flag_.store(true, std::memory_order_release); }
+  ~BusyGuard() { flag_.store(false, std::memory_order_release); }
+  std::atomic<bool>& flag_;
+};
+
+py::array_t<double> run(PyKernel& kernel, py::handle U) {
+  require_idle(kernel);
+  const Index m = kernel.core.n_inputs(), p = kernel.core.n_outputs();
+  const std::string expected = "(n_steps, n_inputs) = (n_steps, " + std::to_string(m) + ")";
+  DoubleArray inputs = as_float64<ArgumentInvalid>(U, "U", expected);
+  Index n_steps = 0;
+  if (inputs.ndim() == 2 && inputs.shape(1) == m) {
+    n_steps = inputs.shape(0);
+  } else if (inputs.ndim() == 1 && m == 1) {  // one input: a plain 1-D series is fine
+    n_steps = inputs.shape(0);
+  } else {
+    throw ArgumentInvalid("U must have shape " + expected + "; got shape " + shape_of(inputs));
+  }
+  const double* source = inputs.data();
+  if (!rtdsst::all_finite(source, n_steps * m)) raise_not_finite("U", source, n_steps * m, m);
+  py::array_t<double> outputs({n_steps, p});
+  double* target = outputs.mutable_data();
+  {
+    BusyGuard guard(kernel.busy);
+    py::gil_scoped_release release;
+    kernel.core.run(source, n_steps, target);
+  }
+  return outputs;
+}
+
+// Set the state from obj; ``name`` is the argument named in errors.
+void set_state(PyKernel& kernel, py::handle obj, const std::string& name) {
+  require_idle(kernel);
+  const Index n = kernel.core.n_states();
+  const std::string expected = "(n_states,) = (" + std::to_string(n) + ",)";
+  DoubleArray state = as_float64<ArgumentInvalid>(obj, name, expected);
+  if (state.ndim() != 1 || state.shape(0) != n) {
+    throw ArgumentInvalid(name + " must have shape " + expected + "; got shape " + shape_of(state));
+  }
+  if (!rtdsst::all_finite(state.data(), n)) raise_not_finite(name, state.data(), n, 0);
+  kernel.core.set_state(Eigen::Map<const Eigen::VectorXd>(state.data(), n));
+}
+
+void reset(PyKernel& kernel, py::handle x0) {
+  require_idle(kernel);
+  if (x0.is_none()) {
+    kernel.core.reset();
+  } else {
+    set_state(kernel, x0, "x0");
+  }
+}
+
+void translate_model_error(std::exception_ptr error) {
+  try {
+    if (error) std::rethrow_exception(error);
+  } catch (const ModelInvalid& invalid) {
+    py::object model_error;
+    try {
+      model_error = py::module_::import("rtdsst.errors").attr("ModelError");
+    } catch (const py::error_already_set&) {
+      PyErr_SetString(PyExc_ValueError, invalid.what());  // package not importable
+      return;
+    }
+    PyErr_SetString(model_error.ptr(), invalid.what());
+  }
+}
+
+const char* const kClassDoc = R"doc(
+Discrete-time linear state-space model stepped in C++ (Eigen).
+
+    y_k     = Cd x_k + Dd u_k
+    x_{k+1} = Ad x_k + Bd u_k
+
+Built from continuous-time matrices by exact zero- or first-order-hold
+discretisation (matrix exponential of the augmented matrix, with the
+conventions of ``scipy.signal.cont2discrete``, so results equal
+``cont2discrete`` + ``dlsim``), or from discrete matrices with
+:meth:`from_discrete`. Everything is validated once here; :meth:`step_into`
+then allocates nothing and :meth:`run` releases the GIL.
+
+Parameters
+----------
+A : array_like, shape (n_states, n_states)
+    State matrix [1/s].
+B : array_like, shape (n_states, n_inputs)
+    Input matrix.
+C : array_like, shape (n_outputs, n_states)
+    Output matrix.
+D : array_like, shape (n_outputs, n_inputs), or None
+    Direct feedthrough (None: zero).
+dt : float
+    Sample time [s], finite and > 0.
+method : {'zoh', 'foh'}
+    Input hold between samples. With 'foh' the state is scipy's
+    ``xi_k = x(t_k) - Gamma2 u_k`` and ``Dd = D + C Gamma2``.
+on_unstable : {'warn', 'raise'}
+    What to do if the spectral radius of Ad is >= 1: emit
+    :class:`UnstableSystemWarning`, or raise ``ModelError``.
+modal : bool or None
+    None: use the O(n) block path if A is block-diagonal with 1x1/2x2
+    blocks (modal coordinates, any state order), else the dense path.
+    True: require the block path (``ModelError`` otherwise). False: dense.
+
+Raises
+------
+rtdsst.errors.ModelError
+    (a ``ValueError``) if a matrix has the wrong shape or non-finite
+    entries, dt is not > 0, method is unknown, or the system is unstable
+    and ``on_unstable='raise'``.
+
+Notes
+-----
+Not for concurrent use of ONE instance from several threads (use one
+instance per thread; touching an instance while its run() is working in
+another thread raises RuntimeError). Different instances are independent.
+)doc";
+
+}  // namespace
+
+PYBIND11_MODULE(_soil_kernel, module) {
+  module.doc() = "C++ state-space kernel of the soil substructure (see rtdsst.kernel).";
+
+  py::object warning_base = py::reinterpret_borrow<py::object>(PyExc_RuntimeWarning);
+  py::object warning = py::reinterpret_steal<py::object>(PyErr_NewExceptionWithDoc(
+      "rtdsst._soil_kernel.UnstableSystemWarning",
+      "The discrete system has spectral radius >= 1: its response does not decay.",
+      warning_base.ptr(), nullptr));
+  if (!warning) throw py::error_already_set();
+  module.attr("UnstableSystemWarning") = warning;
+
+  py::register_exception_translator(&translate_model_error);
+
+  py::class_<PyKernel>(module, "StateSpaceKernel", kClassDoc)
+      .def(py::init(&make_continuous), py::arg("A"), py::arg("B"), py::arg("C"), py::arg("D"),
+           py::arg("dt"), py::arg("method") = "zoh", py::kw_only(),
+           py::arg("on_unstable") = "warn", py::arg("modal") = py::none(),
+           "Discretise continuous (A, B, C, D) with sample time dt [s]; see the class docstring.")
+      .def_static("from_discrete", &make_discrete, py::arg("Ad"), py::arg("Bd"), py::arg("Cd"),
+                  py::arg("Dd"), py::arg("dt"), py::kw_only(), py::arg("on_unstable") = "warn",
+                  py::arg("modal") = py::none(),
+                  R"doc(Kernel from discrete matrices used as given.
+
+Parameters
+----------
+Ad, Bd, Cd, Dd : array_like
+    Discrete matrices, shapes (n, n), (n, m), (p, n), (p, m); Dd may be None.
+dt : float
+    Sample time [s] they belong to, > 0.
+on_unstable, modal
+    As for the constructor (the block pattern is read from Ad's exact zeros).
+
+Returns
+-------
+StateSpaceKernel
+    With ``method == 'discrete'``.
+)doc")
+      .def("step", &step, py::arg("u"),
+           R"doc(Advance one sample: return y = Cd x + Dd u, then set x = Ad x + Bd u.
+
+Parameters
+----------
+u : array_like, shape (n_inputs,)
+    Input at this sample (a float is accepted if n_inputs == 1). Must be finite.
+
+Returns
+-------
+numpy.ndarray, shape (n_outputs,)
+    Output at this sample (a new array; use step_into to avoid it).
+
+Raises
+------
+ValueError
+    Wrong shape, non-numeric or non-finite u (the state is left unchanged).
+)doc")
+      .def("step_into", &step_into, py::arg("u"), py::arg("y_out"),
+           R"doc(Like step, but write the output into y_out: allocation-free for the real-time loop.
+
+Parameters
+----------
+u : array_like, shape (n_inputs,)
+    Input at this sample; a C-contiguous float64 array is used without a copy.
+y_out : numpy.ndarray, shape (n_outputs,)
+    Writeable C-contiguous float64 array that receives the output.
+
+Raises
+------
+ValueError
+    Wrong shape/dtype/layout of u or y_out, or non-finite u (state unchanged).
+)doc")
+      .def("run", &run, py::arg("U"),
+           R"doc(Advance len(U) samples in one call (GIL released while stepping).
+
+Parameters
+----------
+U : array_like, shape (n_steps, n_inputs)
+    One input row per sample (1-D allowed if n_inputs == 1). Must be finite.
+
+Returns
+-------
+numpy.ndarray, shape (n_steps, n_outputs)
+    Outputs; the state ends after the last sample, exactly as repeated step().
+
+Raises
+------
+ValueError
+    Wrong shape, non-numeric or non-finite U (checked before any step).
+)doc")
+      .def("reset", &reset, py::arg("x0") = py::none(),
+           R"doc(Set the state to x0 (shape (n_states,)), or to zero if x0 is None.)doc")
+      .def_property(
+          "state",
+          [](PyKernel& kernel) {
+            require_idle(kernel);
+            const Eigen::VectorXd& x = kernel.core.state();
+            py::array_t<double> out(x.size());
+            Eigen::Map<Eigen::VectorXd>(out.mutable_data(), x.size()) = x;
+            return out;
+          },
+          [](PyKernel& kernel, py::handle x) { set_state(kernel, x, "state"); },
+          "Copy of the state x_k, shape (n_states,); assigning copies the values in "
+          "(same checks as reset). With method 'foh' it is xi_k = x(t_k) - Gamma2 u_k.")
+      .def_property_readonly("n_states", [](const PyKernel& k) { return k.core.n_states(); },
+                             "Number of states.")
+      .def_property_readonly("n_inputs", [](const PyKernel& k) { return k.core.n_inputs(); },
+                             "Number of inputs.")
+      .def_property_readonly("n_outputs", [](const PyKernel& k) { return k.core.n_outputs(); },
+                             "Number of outputs.")
+      .def_property_readonly("dt", [](const PyKernel& k) { return k.core.dt(); },
+                             "Sample time [s].")
+      .def_property_readonly(
+          "method", [](const PyKernel& k) { return rtdsst::hold_method_name(k.core.method()); },
+          "'zoh', 'foh' or 'discrete' (built by from_discrete).")
+      .def_property_readonly("modal", [](const PyKernel& k) { return k.core.is_modal(); },
+                             "True if the O(n) block-diagonal step path is used.")
+      .def_property_readonly("spectral_radius",
+                             [](const PyKernel& k) { return k.core.spectral_radius(); },
+                             "max |eigenvalue of Ad|; < 1 for a stable discrete system.")
+      .def_property_readonly("Ad", [](const PyKernel& k) { return readonly_copy(k.core.Ad()); },
+                             "Read-only copy of the discrete state matrix, (n_states, n_states).")
+      .def_property_readonly("Bd", [](const PyKernel& k) { return readonly_copy(k.core.Bd()); },
+                             "Read-only copy of the discrete input matrix, (n_states, n_inputs).")
+      .def_property_readonly("Cd", [](const PyKernel& k) { return readonly_copy(k.core.Cd()); },
+                             "Read-only copy of the output matrix, (n_outputs, n_states).")
+      .def_property_readonly("Dd", [](const PyKernel& k) { return readonly_copy(k.core.Dd()); },
+                             "Read-only copy of the feedthrough matrix, (n_outputs, n_inputs).")
+      .def("__repr__", [](const PyKernel& k) {
+        std::ostringstream text;
+        text.precision(6);
+        text << "StateSpaceKernel(n_states=" << k.core.n_states()
+             << ", n_inputs=" << k.core.n_inputs() << ", n_outputs=" << k.core.n_outputs()
+             << ", dt=" << k.core.dt() << ", method='" << rtdsst::hold_method_name(k.core.method())
+             << "', modal=" << (k.core.is_modal() ? "True" : "False")
+             << ", spectral_radius=" << k.core.spectral_radius() << ")";
+        return text.str();
+      });
+}
