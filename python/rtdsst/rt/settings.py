@@ -1,0 +1,375 @@
+"""Apply the real-time settings of a process: placement, policy, memory locking, timer slack.
+
+Each setting of :class:`rtdsst.config.schema.RealtimeSpec` is tried on its own. A
+setting the machine does not permit (not root, no RT limits, a core that does not
+exist) is skipped with ONE warning per process and the process keeps running: a
+laptop without RT privileges still runs a test, only with worse timing. What was
+actually applied is returned as :class:`AppliedSettings` for the run summary and
+the recording's metadata.
+
+Linux applies affinity, scheduling policy and timer slack per *thread*; threads
+inherit them from the thread that creates them. Call :func:`apply_realtime` first
+thing in a process, before opening the Zenoh session, so that Zenoh's own threads
+inherit the placement; existing threads are also updated (``all_threads=True``).
+
+Safety: a SCHED_FIFO/RR thread that never sleeps starves everything else on its
+core. The kernel's RT throttle (``/proc/sys/kernel/sched_rt_runtime_us``, default
+95 % of each second) is the last line of defence; we refuse ``wait="spin"``
+together with an RT policy and warn when the throttle is disabled. RT policies are
+set with ``SCHED_RESET_ON_FORK`` so that child processes start as normal ones.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import logging
+import os
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from rtdsst.config.schema import RealtimeSpec
+from rtdsst.errors import ConfigError
+
+__all__ = [
+    "AppliedSettings",
+    "RealtimeSettingWarning",
+    "apply_off_critical",
+    "apply_realtime",
+    "restore_normal",
+    "rt_throttle",
+]
+
+_log = logging.getLogger(__name__)
+
+_MCL_CURRENT = 1
+_MCL_FUTURE = 2
+_PR_SET_TIMERSLACK = 29
+_PR_GET_TIMERSLACK = 30
+_POLICY_NAMES = {"other": "SCHED_OTHER", "fifo": "SCHED_FIFO", "rr": "SCHED_RR"}
+_RT_THROTTLE_PATH = Path("/proc/sys/kernel/sched_rt_runtime_us")
+
+_warned: set[str] = set()
+
+
+class RealtimeSettingWarning(UserWarning):
+    """A real-time setting was not permitted here; the process runs without it."""
+
+
+@dataclass(frozen=True)
+class AppliedSettings:
+    """What a process actually runs with, after :func:`apply_realtime`.
+
+    Attributes
+    ----------
+    role : str
+        Process role (``soil``, ``compensator``, ``emulator``, ``recorder``, ...).
+    cpus : tuple of int
+        CPU affinity in effect (all allowed CPUs when not pinned).
+    policy : str
+        ``other``, ``fifo``, ``rr`` (or ``batch``/``idle``) as read back from the kernel.
+    priority : int
+        Static RT priority (0 for normal policies).
+    nice : int
+        Nice value of the process.
+    memory_locked : bool
+        True when ``mlockall(MCL_CURRENT | MCL_FUTURE)`` succeeded.
+    timer_slack_ns : int or None
+        Timer slack of the calling thread [ns]; None when unknown.
+    rt_runtime_us : int or None
+        The kernel's RT throttle budget per period [us]; -1: throttle disabled.
+    wait : str
+        Waiting strategy asked for in the spec.
+    not_applied : tuple of str
+        One line per requested setting that was not permitted.
+    """
+
+    role: str
+    cpus: tuple[int, ...]
+    policy: str
+    priority: int
+    nice: int
+    memory_locked: bool
+    timer_slack_ns: int | None
+    rt_runtime_us: int | None
+    wait: str
+    not_applied: tuple[str, ...] = field(default=())
+
+    def as_dict(self) -> dict:
+        """Plain dict (lists instead of tuples) for JSON and MCAP metadata."""
+        d = asdict(self)
+        d["cpus"] = list(self.cpus)
+        d["not_applied"] = list(self.not_applied)
+        return d
+
+
+# ---------------------------------------------------------------------------
+# Small wrappers (module-level so tests can monkeypatch them)
+# ---------------------------------------------------------------------------
+
+
+def _libc() -> ctypes.CDLL | None:
+    name = ctypes.util.find_library("c") or "libc.so.6"
+    try:
+        return ctypes.CDLL(name, use_errno=True)
+    except OSError:
+        return None
+
+
+def _mlockall(flags: int) -> None:
+    libc = _libc()
+    if libc is None or not hasattr(libc, "mlockall"):
+        raise OSError("mlockall is not available (no libc)")
+    if libc.mlockall(ctypes.c_int(flags)) != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, os.strerror(err))
+
+
+def _munlockall() -> None:
+    libc = _libc()
+    if libc is not None and hasattr(libc, "munlockall"):
+        libc.munlockall()
+
+
+def _prctl(option: int, arg: int) -> int:
+    libc = _libc()
+    if libc is None or not hasattr(libc, "prctl"):
+        raise OSError("prctl is not available (no libc)")
+    res = libc.prctl(ctypes.c_int(option), ctypes.c_ulong(arg), ctypes.c_ulong(0),
+                     ctypes.c_ulong(0), ctypes.c_ulong(0))
+    if res == -1:
+        err = ctypes.get_errno()
+        raise OSError(err, os.strerror(err))
+    return int(res)
+
+
+def _thread_ids() -> list[int]:
+    """Kernel thread ids of this process (0 = the calling thread when /proc is missing)."""
+    try:
+        return sorted(int(p.name) for p in Path("/proc/self/task").iterdir())
+    except OSError:
+        return [0]
+
+
+def rt_throttle() -> int | None:
+    """The kernel's RT runtime budget per period [us]; -1 when throttling is off, None if unknown."""
+    try:
+        return int(_RT_THROTTLE_PATH.read_text().strip())
+    except (OSError, ValueError):
+        return None
+
+
+def _warn_once(problems: list[str], role: str) -> None:
+    if not problems:
+        return
+    text = f"rtdsst {role}: real-time settings not applied, running without them: " + "; ".join(problems)
+    if text in _warned:
+        return
+    _warned.add(text)
+    _log.warning(text)
+    warnings.warn(text, RealtimeSettingWarning, stacklevel=3)
+
+
+def _policy_name(code: int) -> str:
+    code &= ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+    for name in ("other", "fifo", "rr"):
+        if code == getattr(os, _POLICY_NAMES[name], None):
+            return name
+    if code == getattr(os, "SCHED_BATCH", None):
+        return "batch"
+    if code == getattr(os, "SCHED_IDLE", None):
+        return "idle"
+    return str(code)
+
+
+def _read_back(role: str, wait: str, locked: bool, problems: list[str]) -> AppliedSettings:
+    try:
+        cpus = tuple(sorted(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        cpus = ()
+    try:
+        policy = _policy_name(os.sched_getscheduler(0))
+        priority = int(os.sched_getparam(0).sched_priority)
+    except (AttributeError, OSError):
+        policy, priority = "other", 0
+    try:
+        nice = os.getpriority(os.PRIO_PROCESS, 0)
+    except (AttributeError, OSError):
+        nice = 0
+    try:
+        slack = _prctl(_PR_GET_TIMERSLACK, 0)
+    except OSError:
+        slack = None
+    return AppliedSettings(role, cpus, policy, priority, nice, locked, slack, rt_throttle(), wait,
+                           tuple(problems))
+
+
+# ---------------------------------------------------------------------------
+# Steps
+# ---------------------------------------------------------------------------
+
+
+def _set_affinity(cpus: set[int], all_threads: bool, problems: list[str]) -> None:
+    try:
+        allowed = os.sched_getaffinity(0)
+    except (AttributeError, OSError) as exc:
+        problems.append(f"CPU affinity {sorted(cpus)}: not supported here ({exc})")
+        return
+    missing = cpus - set(range(os.cpu_count() or 1))
+    if missing:
+        problems.append(f"CPU affinity: core(s) {sorted(missing)} do not exist "
+                        f"(this machine has cores {sorted(allowed)})")
+        return
+    tids = _thread_ids() if all_threads else [0]
+    try:
+        for tid in tids:
+            try:
+                os.sched_setaffinity(tid, cpus)
+            except ProcessLookupError:  # the thread ended meanwhile
+                pass
+    except (PermissionError, OSError) as exc:
+        problems.append(f"CPU affinity {sorted(cpus)}: {exc.strerror or exc}")
+
+
+def _set_policy(policy: str, priority: int, all_threads: bool, problems: list[str]) -> None:
+    code = getattr(os, _POLICY_NAMES[policy], None)
+    if code is None or not hasattr(os, "sched_setscheduler"):
+        problems.append(f"policy {policy}: not supported on this system")
+        return
+    prio = priority if policy in ("fifo", "rr") else 0
+    if policy in ("fifo", "rr"):
+        code |= getattr(os, "SCHED_RESET_ON_FORK", 0)
+    tids = _thread_ids() if all_threads else [0]
+    try:
+        for tid in tids:
+            try:
+                os.sched_setscheduler(tid, code, os.sched_param(prio))
+            except ProcessLookupError:
+                pass
+    except (PermissionError, OSError) as exc:
+        hint = " (needs root, CAP_SYS_NICE or an rtprio limit)" if isinstance(exc, PermissionError) else ""
+        problems.append(f"policy {policy} priority {prio}: {exc.strerror or exc}{hint}")
+
+
+def _lock_memory(problems: list[str]) -> bool:
+    try:
+        _mlockall(_MCL_CURRENT | _MCL_FUTURE)
+        return True
+    except OSError as exc:
+        problems.append(f"memory locking: {exc.strerror or exc} (needs root, CAP_IPC_LOCK or a memlock limit)")
+        return False
+
+
+def _set_timer_slack(ns: int, problems: list[str]) -> None:
+    try:
+        _prctl(_PR_SET_TIMERSLACK, ns)
+    except OSError as exc:
+        problems.append(f"timer slack {ns} ns: {exc.strerror or exc}")
+
+
+def _check_spec(spec: RealtimeSpec) -> None:
+    if spec.policy in ("fifo", "rr") and not 1 <= spec.priority <= 99:
+        raise ConfigError(
+            f"realtime.priority: found {spec.priority} with policy '{spec.policy}'; "
+            "expected 1..99 (SCHED_FIFO/RR need a priority of at least 1)"
+        )
+    if spec.policy in ("fifo", "rr") and spec.wait == "spin":
+        raise ConfigError(
+            f"realtime.wait: 'spin' with policy '{spec.policy}' would starve the critical core "
+            "(the kernel's RT throttle stops it); use wait = 'block' or 'sleep', or policy = 'other'"
+        )
+
+
+# ---------------------------------------------------------------------------
+# Public API
+# ---------------------------------------------------------------------------
+
+
+def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True) -> AppliedSettings:
+    """Apply ``spec`` to the calling process; warn once about what is not permitted.
+
+    Parameters
+    ----------
+    spec : RealtimeSpec
+        ``cpu`` (-1: no pinning), ``policy`` and ``priority``, ``lock_memory``,
+        ``timer_slack_ns`` (0: kernel default) and ``wait``.
+    role : str
+        Name of the process, used in the warning and the returned record.
+    all_threads : bool
+        Also apply affinity and policy to the threads that already exist (Zenoh's,
+        when the session is already open). Threads created later inherit them.
+
+    Returns
+    -------
+    AppliedSettings
+        The settings read back from the kernel.
+
+    Raises
+    ------
+    ConfigError
+        For combinations that are never right: an RT policy with priority 0, or
+        ``wait="spin"`` with an RT policy.
+    """
+    _check_spec(spec)
+    problems: list[str] = []
+    if spec.cpu >= 0:
+        _set_affinity({spec.cpu}, all_threads, problems)
+    if spec.policy != "other":
+        throttle = rt_throttle()
+        if throttle is not None and throttle < 0:
+            _warn_once(["the kernel's RT throttle is disabled (sched_rt_runtime_us = -1): "
+                        "a runaway RT loop can lock this core"], role)
+    _set_policy(spec.policy, spec.priority, all_threads, problems)
+    locked = _lock_memory(problems) if spec.lock_memory else False
+    if spec.timer_slack_ns > 0:
+        _set_timer_slack(spec.timer_slack_ns, problems)
+    _warn_once(problems, role)
+    return _read_back(role, spec.wait, locked, problems)
+
+
+def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
+                       all_threads: bool = True) -> AppliedSettings:
+    """Keep an off-critical-path process (the recorder, a monitor) away from the critical core.
+
+    The process is pinned to every allowed core except ``spec.cpu`` and runs with
+    the normal policy and a raised nice value. When ``spec.cpu`` is -1 (no
+    pinning) only the policy and nice value are set.
+
+    Parameters
+    ----------
+    spec : RealtimeSpec
+        The critical processes' spec (its ``cpu`` is the core to avoid).
+    role : str
+        Process name for the warning and the record.
+    nice : int
+        Nice value to add (0..19); higher is kinder to the critical processes.
+    """
+    problems: list[str] = []
+    if spec.cpu >= 0:
+        try:
+            others = set(os.sched_getaffinity(0)) | set(range(os.cpu_count() or 1))
+        except (AttributeError, OSError):
+            others = set(range(os.cpu_count() or 1))
+        others.discard(spec.cpu)
+        if others:
+            _set_affinity(others, all_threads, problems)
+        else:
+            problems.append(f"no core other than the critical core {spec.cpu} for the {role}")
+    _set_policy("other", 0, all_threads, problems)
+    if nice > 0:
+        try:
+            current = os.getpriority(os.PRIO_PROCESS, 0)
+            if current < nice:
+                os.setpriority(os.PRIO_PROCESS, 0, nice)
+        except (AttributeError, OSError) as exc:
+            problems.append(f"nice {nice}: {exc}")
+    _warn_once(problems, role)
+    return _read_back(role, "block", False, problems)
+
+
+def restore_normal(*, all_threads: bool = True) -> None:
+    """Return the calling process to SCHED_OTHER and unlock its memory (used by tests and benches)."""
+    problems: list[str] = []
+    _set_policy("other", 0, all_threads, problems)
+    _munlockall()
