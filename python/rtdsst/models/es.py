@@ -1,0 +1,284 @@
+"""The equipment-structure (ES) shear model: 4 storeys + the equipment (paper §3.2).
+
+DOF ``i`` is the horizontal displacement of storey ``i`` (the equipment last)
+relative to the ES base. Spring/dashpot ``i`` joins DOF ``i`` to DOF ``i - 1`` (the
+first to the base): the equipment's spring joins DOF 5 to DOF 4.
+
+:class:`ESModel` holds M, K, C [kg, N/m, N s/m], the heights above the rocking pivot
+[m] and the modal properties. :class:`ESStepper` advances the ES under a base
+acceleration sample by sample (the emulator's specimen): linear path by the exact
+first-order-hold discretisation (exact for a base acceleration that varies linearly
+over the sample), nonlinear path by Newmark + Newton on ``n_substeps`` substeps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+
+from rtdsst.errors import ModelError
+from rtdsst.models.hysteresis import HystereticSprings, yield_drifts_from_strain
+
+
+def _frozen(a) -> np.ndarray:
+    arr = np.array(a, dtype=float, copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class ESModel:
+    """Linear chain shear model of the ES; arrays are read-only.
+
+    Parameters
+    ----------
+    masses, stiffnesses, dampings, heights : array_like (n,)
+        kg, N/m (spring below each DOF), N s/m, m above the rocking pivot (increasing).
+    labels : tuple of str
+    yield_strains : array_like (n,), optional
+        fy / E of each spring's member (for the nonlinear option).
+    nonlinear : NonlinearSpec or None
+    """
+
+    masses: np.ndarray
+    stiffnesses: np.ndarray
+    dampings: np.ndarray
+    heights: np.ndarray
+    labels: tuple[str, ...] = ()
+    yield_strains: np.ndarray | None = None
+    nonlinear: object | None = None
+    M: np.ndarray = field(init=False, repr=False)
+    K: np.ndarray = field(init=False, repr=False)
+    C: np.ndarray = field(init=False, repr=False)
+    T: np.ndarray = field(init=False, repr=False)
+    frequencies_hz: np.ndarray = field(init=False)
+    modes: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        m = _frozen(self.masses)
+        n = m.size
+        arrays = {"masses": m}
+        for name in ("stiffnesses", "dampings", "heights"):
+            arrays[name] = _frozen(getattr(self, name))
+            if arrays[name].shape != (n,):
+                raise ModelError(f"ES model: {name} has {arrays[name].size} values, expected {n} (one per DOF)")
+        if n < 1 or np.any(~(m > 0)) or np.any(~(arrays["stiffnesses"] > 0)):
+            raise ModelError("ES model: masses and stiffnesses must be positive")
+        if np.any(arrays["dampings"] < 0) or not np.all(np.isfinite(arrays["dampings"])):
+            raise ModelError("ES model: dampings must be finite and >= 0")
+        if np.any(np.diff(arrays["heights"]) <= 0) or arrays["heights"][0] < 0:
+            raise ModelError(f"ES model: heights must increase from >= 0, got {list(arrays['heights'])}")
+        for name, arr in arrays.items():
+            object.__setattr__(self, name, arr)
+        labels = tuple(self.labels) or tuple(f"DOF {i + 1}" for i in range(n))
+        if len(labels) != n:
+            raise ModelError(f"ES model: {len(labels)} labels for {n} DOFs")
+        object.__setattr__(self, "labels", labels)
+        if self.yield_strains is not None:
+            object.__setattr__(self, "yield_strains", _frozen(self.yield_strains))
+        # Incidence: spring i deforms by q_i - q_{i-1}.
+        T = np.eye(n) - np.eye(n, k=-1)
+        object.__setattr__(self, "T", _frozen(T))
+        object.__setattr__(self, "M", _frozen(np.diag(m)))
+        object.__setattr__(self, "K", _frozen(T.T @ (arrays["stiffnesses"][:, None] * T)))
+        object.__setattr__(self, "C", _frozen(T.T @ (arrays["dampings"][:, None] * T)))
+        w2, phi = sla.eigh(self.K, self.M)
+        phi = phi / np.sqrt(np.einsum("ij,i,ij->j", phi, m, phi))  # mass-normalised
+        phi = phi * np.sign(phi[-1])  # equipment component positive
+        object.__setattr__(self, "frequencies_hz", _frozen(np.sqrt(w2) / (2 * np.pi)))
+        object.__setattr__(self, "modes", _frozen(phi))
+
+    # --- construction -----------------------------------------------------------------
+    @classmethod
+    def from_spec(cls, spec) -> "ESModel":
+        """Build from a :class:`rtdsst.config.schema.StructureSpec`."""
+        return cls(
+            masses=spec.masses,
+            stiffnesses=spec.stiffnesses,
+            dampings=spec.dampings,
+            heights=spec.heights,
+            labels=spec.labels,
+            yield_strains=spec.steel_yield_strains,
+            nonlinear=spec.nonlinear,
+        )
+
+    # --- derived ----------------------------------------------------------------------
+    @property
+    def n_dofs(self) -> int:
+        return int(self.masses.size)
+
+    @property
+    def total_mass(self) -> float:
+        return float(self.masses.sum())
+
+    @property
+    def equivalent_height(self) -> float:
+        """h-bar = sum m_i h_i / sum m_i [m] (the equivalent translation of eq. [9])."""
+        return float(self.masses @ self.heights / self.masses.sum())
+
+    @property
+    def spring_heights(self) -> np.ndarray:
+        """Clear height of each spring [m]: storey heights, the equipment's height."""
+        return np.diff(np.concatenate([[0.0], self.heights]))
+
+    @property
+    def damping_ratios(self) -> np.ndarray:
+        """Modal damping ratios phi_j^T C phi_j / (2 omega_j) (mass-normalised modes)."""
+        w = 2 * np.pi * self.frequencies_hz
+        return np.einsum("ij,ik,kj->j", self.modes, self.C, self.modes) / (2 * w)
+
+    @property
+    def participation_factors(self) -> np.ndarray:
+        """Gamma_j = phi_j^T M 1 (mass-normalised modes) [kg^0.5]."""
+        return self.modes.T @ self.masses
+
+    def drifts(self, q: np.ndarray) -> np.ndarray:
+        """Spring deformations (storey drifts) from relative displacements, last axis DOFs."""
+        return np.asarray(q) @ self.T.T
+
+    def yield_displacements(self) -> np.ndarray:
+        """Yield drift of each spring [m]: given, or from the steel's yield strain."""
+        spec = self.nonlinear
+        given = tuple(getattr(spec, "yield_displacements", ()) or ())
+        if given:
+            return np.array(given, dtype=float)
+        if self.yield_strains is None:
+            raise ModelError("ES model: nonlinear springs need yield displacements or yield strains")
+        return yield_drifts_from_strain(self.yield_strains, self.spring_heights)
+
+    @property
+    def is_nonlinear(self) -> bool:
+        return getattr(self.nonlinear, "model", "linear") != "linear"
+
+    def springs(self, model: str | None = None) -> HystereticSprings:
+        """A fresh set of storey springs with this model's hysteresis law (or ``model``)."""
+        spec = self.nonlinear
+        model = model or getattr(spec, "model", "linear")
+        if model == "linear":
+            return HystereticSprings(self.stiffnesses, model="linear")
+        return HystereticSprings(
+            self.stiffnesses,
+            self.yield_displacements(),
+            model=model,
+            post_yield_ratio=getattr(spec, "post_yield_ratio", 0.05),
+            bw_n=getattr(spec, "bouc_wen_n", 2.0),
+            bw_beta=getattr(spec, "bouc_wen_beta", 0.5),
+            bw_gamma=getattr(spec, "bouc_wen_gamma", 0.5),
+        )
+
+    def state_space(self):
+        """Continuous ES under base acceleration: x = [q; q_dot], u = a_base.
+
+        Returns ``(A, B, C, D)`` with outputs ``[q (n); q_dot (n); absolute acc (n); base shear]``.
+        """
+        n = self.n_dofs
+        Minv = 1.0 / self.masses
+        A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv[:, None] * self.K, -Minv[:, None] * self.C]])
+        B = np.concatenate([np.zeros(n), -np.ones(n)])[:, None]
+        # absolute acceleration = q_ddot + a_base = -M^-1 (K q + C q_dot)
+        Cabs = np.hstack([-Minv[:, None] * self.K, -Minv[:, None] * self.C])
+        Cout = np.vstack([np.hstack([np.eye(n), np.zeros((n, n))]), np.hstack([np.zeros((n, n)), np.eye(n)]), Cabs, self.masses @ Cabs])
+        return A, B, Cout, np.zeros((Cout.shape[0], 1))
+
+
+def foh_discretise(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact step for an input linear over [0, h]: ``x1 = Ad x0 + G0 u0 + G1 u1``."""
+    n, m = B.shape
+    E = np.zeros((n + 2 * m, n + 2 * m))
+    E[:n, :n] = A * h
+    E[:n, n : n + m] = B * h
+    E[n : n + m, n + m :] = np.eye(m)
+    X = sla.expm(E)
+    Ad, F1, F2 = X[:n, :n], X[:n, n : n + m], X[:n, n + m :]
+    return Ad, F1 - F2, F2
+
+
+class ESStepper:
+    """Sample-by-sample ES response to a base (table) acceleration, allocation-free outputs.
+
+    Parameters
+    ----------
+    model : ESModel
+    dt : float
+        Sample time [s] of :meth:`step`.
+    n_substeps : int
+        Newmark substeps per sample on the nonlinear path (the linear path is exact).
+    nonlinear : bool, optional
+        Use the hysteretic springs of ``model.nonlinear`` (default: when it is not linear).
+
+    Attributes (preallocated, updated in place by :meth:`step`)
+    ----------
+    displacement, velocity : ndarray (n,)
+        Relative to the base [m, m/s].
+    relative_acceleration, absolute_acceleration : ndarray (n,) [m/s^2]
+    base_shear : ndarray (1,)
+        Sum m_i * absolute acceleration_i [N] (= storey-1 spring + dashpot force).
+    """
+
+    def __init__(self, model: ESModel, dt: float, n_substeps: int = 10, *, nonlinear: bool | None = None) -> None:
+        if not dt > 0 or int(n_substeps) < 1:
+            raise ModelError(f"ES stepper: dt must be > 0 and n_substeps >= 1, got {dt}, {n_substeps}")
+        self.model = model
+        self.dt = float(dt)
+        self.n_substeps = int(n_substeps)
+        self.nonlinear = model.is_nonlinear if nonlinear is None else bool(nonlinear)
+        n = model.n_dofs
+        self.displacement = np.zeros(n)
+        self.velocity = np.zeros(n)
+        self.relative_acceleration = np.zeros(n)
+        self.absolute_acceleration = np.zeros(n)
+        self.base_shear = np.zeros(1)
+        self._masses = np.asarray(model.masses)
+        if self.nonlinear:
+            from rtdsst.sim.newmark import NewmarkNewton  # sim builds on models, not the reverse
+
+            self._nm = NewmarkNewton(model.M, model.C, np.zeros((n, n)), model.T, model.springs(), self.dt / self.n_substeps)
+            self._load = np.zeros(n)
+        else:
+            A, B, Cout, _ = model.state_space()
+            Ad, G0, G1 = foh_discretise(A, B, self.dt)
+            self._Ad, self._G0, self._G1 = Ad, G0[:, 0].copy(), G1[:, 0].copy()
+            self._x = np.zeros(2 * n)
+            self._tmp = np.zeros(2 * n)
+            self._Cabs = Cout[2 * n : 3 * n].copy()
+        self._started = False
+
+    def reset(self) -> None:
+        """At rest, springs unloaded."""
+        for a in (self.displacement, self.velocity, self.relative_acceleration, self.absolute_acceleration, self.base_shear):
+            a.fill(0.0)
+        if self.nonlinear:
+            self._nm.reset()
+        else:
+            self._x.fill(0.0)
+        self._started = False
+
+    def step(self, base_acc_start: float, base_acc_end: float) -> None:
+        """Advance one sample with the base acceleration linear from start to end [m/s^2]."""
+        n = self.model.n_dofs
+        if self.nonlinear:
+            nm = self._nm
+            if not self._started:
+                np.multiply(self._masses, -base_acc_start, out=self._load)
+                nm.start(self._load)
+                self._started = True
+            for j in range(1, self.n_substeps + 1):
+                a_g = base_acc_start + (base_acc_end - base_acc_start) * j / self.n_substeps
+                np.multiply(self._masses, -a_g, out=self._load)
+                nm.step(self._load)
+            self.displacement[:] = nm.u
+            self.velocity[:] = nm.v
+            self.relative_acceleration[:] = nm.a
+            np.add(nm.a, base_acc_end, out=self.absolute_acceleration)
+        else:
+            np.matmul(self._Ad, self._x, out=self._tmp)
+            self._tmp += self._G0 * base_acc_start
+            self._tmp += self._G1 * base_acc_end
+            self._x, self._tmp = self._tmp, self._x
+            self.displacement[:] = self._x[:n]
+            self.velocity[:] = self._x[n:]
+            np.matmul(self._Cabs, self._x, out=self.absolute_acceleration)
+            np.subtract(self.absolute_acceleration, base_acc_end, out=self.relative_acceleration)
+        self.base_shear[0] = self._masses @ self.absolute_acceleration

@@ -1,0 +1,1 @@
+"""Integrated numerical simulation of the ES, ESS and full-soil systems (Newmark-beta)."""
