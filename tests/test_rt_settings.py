@@ -1,0 +1,169 @@
+"""Real-time settings: applied when permitted, one warning and still running when not.
+
+The process running pytest is never switched to an RT policy: every kernel call
+that would change it is monkeypatched; the one real check runs in a short-lived
+child process that exits at once.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import pytest
+
+from rtdsst.config.schema import RealtimeSpec
+from rtdsst.errors import ConfigError
+from rtdsst.rt import settings
+from rtdsst.rt.settings import RealtimeSettingWarning, apply_off_critical, apply_realtime
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def fresh_warning_memory(monkeypatch):
+    monkeypatch.setattr(settings, "_warned", set())
+
+
+def _deny(*args, **kwargs):
+    raise PermissionError(1, "Operation not permitted")
+
+
+def _deny_oserror(*args, **kwargs):
+    raise OSError(1, "Operation not permitted")
+
+
+@pytest.fixture
+def nothing_permitted(monkeypatch):
+    monkeypatch.setattr(os, "sched_setaffinity", _deny)
+    monkeypatch.setattr(os, "sched_setscheduler", _deny)
+    monkeypatch.setattr(os, "setpriority", _deny)
+    monkeypatch.setattr(settings, "_mlockall", _deny_oserror)
+    real_prctl = settings._prctl
+
+    def prctl(option, arg):
+        if option == settings._PR_SET_TIMERSLACK:
+            raise OSError(1, "Operation not permitted")
+        return real_prctl(option, arg)
+
+    monkeypatch.setattr(settings, "_prctl", prctl)
+
+
+FULL_SPEC = RealtimeSpec(cpu=0, policy="fifo", priority=10, lock_memory=True, timer_slack_ns=1000)
+
+
+def test_nothing_permitted_warns_once_and_runs(nothing_permitted):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        applied = apply_realtime(FULL_SPEC, "soil")
+        again = apply_realtime(FULL_SPEC, "soil")
+    ours = [w for w in caught if issubclass(w.category, RealtimeSettingWarning)]
+    assert len(ours) == 1
+    text = str(ours[0].message)
+    for word in ("affinity", "fifo", "memory", "slack"):
+        assert word in text
+    assert len(applied.not_applied) == 4
+    assert applied.policy == "other" and applied.priority == 0
+    assert applied.memory_locked is False
+    assert again.not_applied == applied.not_applied
+
+
+def test_what_is_applied_is_requested_from_the_kernel(monkeypatch):
+    calls = {"affinity": [], "sched": [], "mlock": [], "prctl": []}
+    monkeypatch.setattr(os, "sched_setaffinity", lambda tid, cpus: calls["affinity"].append((tid, set(cpus))))
+    monkeypatch.setattr(os, "sched_setscheduler",
+                        lambda tid, pol, param: calls["sched"].append((tid, pol, param.sched_priority)))
+    monkeypatch.setattr(settings, "_mlockall", lambda flags: calls["mlock"].append(flags))
+    monkeypatch.setattr(settings, "_prctl", lambda opt, arg: calls["prctl"].append((opt, arg)) or 0)
+    monkeypatch.setattr(settings, "_thread_ids", lambda: [101, 102])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RealtimeSettingWarning)
+        applied = apply_realtime(FULL_SPEC, "compensator")
+    assert calls["affinity"] == [(101, {0}), (102, {0})]
+    fifo = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+    assert calls["sched"] == [(101, fifo, 10), (102, fifo, 10)]
+    assert calls["mlock"] == [1 | 2]  # MCL_CURRENT | MCL_FUTURE
+    assert (29, 1000) in calls["prctl"]  # PR_SET_TIMERSLACK
+    assert applied.memory_locked is True and applied.not_applied == ()
+
+
+def test_a_core_that_does_not_exist_is_a_warning_not_a_crash(monkeypatch):
+    monkeypatch.setattr(os, "sched_setaffinity", _deny)  # must not even be tried
+    spec = RealtimeSpec(cpu=(os.cpu_count() or 1) + 7)
+    with pytest.warns(RealtimeSettingWarning, match="do not exist"):
+        applied = apply_realtime(spec, "emulator")
+    assert len(applied.not_applied) == 1
+
+
+@pytest.mark.parametrize(
+    "spec, field",
+    [
+        (RealtimeSpec(policy="fifo", priority=0), "realtime.priority"),
+        (RealtimeSpec(policy="rr", priority=5, wait="spin"), "realtime.wait"),
+    ],
+)
+def test_dangerous_or_invalid_combinations_are_config_errors(spec, field):
+    with pytest.raises(ConfigError, match=field):
+        apply_realtime(spec, "soil")
+
+
+def test_off_critical_avoids_the_critical_core(monkeypatch):
+    calls = []
+    monkeypatch.setattr(os, "sched_setaffinity", lambda tid, cpus: calls.append(set(cpus)))
+    monkeypatch.setattr(os, "sched_setscheduler", lambda *a: None)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2, 3})
+    monkeypatch.setattr(os, "cpu_count", lambda: 4)
+    monkeypatch.setattr(os, "getpriority", lambda which, who: 0)
+    niced = []
+    monkeypatch.setattr(os, "setpriority", lambda which, who, value: niced.append(value))
+    monkeypatch.setattr(settings, "_thread_ids", lambda: [7])
+    apply_off_critical(RealtimeSpec(cpu=2, policy="fifo", priority=20), "recorder", nice=10)
+    assert calls == [{0, 1, 3}]
+    assert niced == [10]
+
+
+def test_off_critical_without_permission_warns_and_runs(nothing_permitted):
+    with pytest.warns(RealtimeSettingWarning):
+        applied = apply_off_critical(RealtimeSpec(cpu=0), "recorder", nice=5)
+    assert applied.role == "recorder" and applied.not_applied
+
+
+_CHILD = r"""
+import json, os, sys, warnings
+from pathlib import Path
+from rtdsst.config.schema import RealtimeSpec
+from rtdsst.rt.settings import apply_realtime, restore_normal
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    policy, priority = sys.argv[1], int(sys.argv[2])
+    applied = apply_realtime(RealtimeSpec(cpu=0, policy=policy, priority=priority, timer_slack_ns=1234), "probe")
+kernel = {
+    "policy_is_fifo": os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0) == os.SCHED_FIFO,
+    "affinity": sorted(os.sched_getaffinity(0)),
+    "slack": int(Path("/proc/self/timerslack_ns").read_text()) if Path("/proc/self/timerslack_ns").exists() else None,
+}
+restore_normal()
+print(json.dumps({"applied": applied.as_dict(), "kernel": kernel, "warnings": len(caught)}))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux scheduling API")
+@pytest.mark.parametrize("policy, priority", [("other", 0), ("fifo", 1)])
+def test_real_kernel_agrees_in_a_short_lived_child(policy, priority):
+    env = dict(os.environ, PYTHONPATH=str(REPO / "python") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", _CHILD, policy, str(priority)], capture_output=True,
+                         text=True, timeout=60, env=env, check=True)
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    applied, kernel = res["applied"], res["kernel"]
+    if applied["not_applied"]:
+        assert res["warnings"] == 1  # not permitted here: warned once, still ran
+    # Whatever was applied, the record says what the kernel reports.
+    assert (applied["policy"] == "fifo") == kernel["policy_is_fifo"]
+    assert applied["cpus"] == kernel["affinity"]
+    if kernel["slack"] is not None and not kernel["policy_is_fifo"]:
+        # /proc reads the kernel value independently of the prctl read-back
+        assert kernel["slack"] == applied["timer_slack_ns"] == 1234
