@@ -1,0 +1,41 @@
+# rtdsst: two commands do all the setup on a fresh machine (Python >= 3.11, a C++17 compiler).
+#   make run    the main job: rtdsst-up on the built-in default case (the paper's system)
+#   make test   the whole test suite: the C++ tests (ctest) and pytest
+# Both create the local virtual environment .venv on first use and install the package
+# in editable mode (the C++ extension rebuilds on import after a change).
+
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.rtdsst-installed
+# Build requirements, installed in the venv because the editable install builds without isolation.
+BUILD_DEPS := "scikit-build-core>=0.10" "pybind11>=2.12" "cmeel-eigen>=3.4" ninja cmake
+PYTEST_ARGS ?=
+
+.PHONY: run test ctest pytest install clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml CMakeLists.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet $(BUILD_DEPS)
+	$(PY) -m pip install --quiet --no-build-isolation -Ceditable.rebuild=true -e ".[test]"
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(VENV)/bin/rtdsst-up
+
+test: ctest pytest
+
+ctest: $(STAMP)
+	$(VENV)/bin/cmake -S . -B build/ctest -G Ninja -DCMAKE_MAKE_PROGRAM=$(abspath $(VENV))/bin/ninja \
+		-DCMAKE_BUILD_TYPE=Release -DRTDSST_BUILD_TESTS=ON -DPython_EXECUTABLE=$(abspath $(PY))
+	$(VENV)/bin/cmake --build build/ctest
+	$(VENV)/bin/ctest --test-dir build/ctest --output-on-failure
+
+pytest: $(STAMP)
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+clean:
+	rm -rf build $(VENV)
