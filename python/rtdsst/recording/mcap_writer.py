@@ -1,0 +1,253 @@
+"""Write one run to an MCAP file: a CDR channel per wire topic, an events channel, metadata.
+
+Channel design (see :mod:`rtdsst.recording.schemas`): each Zenoh key becomes one MCAP
+topic of the same name; its messages are the raw wire bytes behind a 4-byte CDR
+header, with a ``ros2msg`` schema naming every field and unit. Nothing is decoded on
+the way in, so recording costs one concatenation and one ``add_message`` per
+message, and the float64 values are stored bit for bit.
+
+The file is chunked and compressed. A chunk reaches the disk when it is full
+(``chunk_size``) or when :meth:`RunWriter.flush` is called; the recorder flushes
+about once a second, so a killed recorder loses at most the last second (the
+reader :func:`rtdsst.recording.read_run` recovers every complete chunk).
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+
+from rtdsst.errors import OutputError
+from rtdsst.recording import metadata as meta
+from rtdsst.recording import schemas
+
+_HEADER_PREFIX = struct.Struct("<HH")  # version, type_id: the first 4 bytes of every message
+_STEP = struct.Struct("<Q")
+_SEND_TIME = struct.Struct("<q")
+
+
+def resolve_compression(name: str) -> tuple[CompressionType, str]:
+    """The mcap compression for a :class:`RecorderSpec` name, and the name actually used.
+
+    zstd needs the ``zstandard`` package and lz4 the ``lz4`` package (both are
+    dependencies of ``mcap``). If the one asked for is missing, fall back to the
+    other, then to none, with one warning.
+    """
+    available = {"none": True, "zstd": _importable("zstandard"), "lz4": _importable("lz4.frame")}
+    if name not in available:
+        raise ValueError(f"recorder compression {name!r}: expected zstd, lz4 or none")
+    used = name
+    if not available[name]:
+        used = next(c for c in ("zstd", "lz4", "none") if available[c])
+        warnings.warn(
+            f"recorder compression {name!r} needs the package "
+            f"{'zstandard' if name == 'zstd' else 'lz4'}, which is not installed; using {used!r}",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+    return kinds[used], used
+
+
+def _importable(module: str) -> bool:
+    try:
+        __import__(module)
+    except ImportError:
+        return False
+    return True
+
+
+class _Route:
+    """Where messages of one topic go, and what they must look like to go there."""
+
+    __slots__ = ("channel_id", "size", "prefix")
+
+    def __init__(self, channel_id: int, size: int, prefix: bytes):
+        self.channel_id = channel_id
+        self.size = size
+        self.prefix = prefix
+
+
+class RunWriter:
+    """An open MCAP run file.
+
+    Parameters
+    ----------
+    path
+        File to create (overwritten if it exists).
+    compression
+        ``"zstd"``, ``"lz4"`` or ``"none"`` (:class:`rtdsst.config.schema.RecorderSpec`).
+    chunk_size
+        Uncompressed chunk size [B] at which a chunk is compressed and written.
+    events_topic
+        MCAP topic of the text events (``rtdsst/<run>/events`` for the recorder).
+
+    Notes
+    -----
+    Not thread-safe: one thread (the recorder's writer thread) owns it. All times
+    are nanoseconds of ``time.time_ns()`` (Unix epoch).
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        compression: str = "zstd",
+        chunk_size: int = 1 << 20,
+        events_topic: str = "events",
+    ):
+        self.path = Path(path)
+        kind, self.compression = resolve_compression(compression)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._stream = open(self.path, "wb")
+        except OSError as exc:
+            raise OutputError(f"cannot create the run file {self.path}: {exc.strerror or exc}") from None
+        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=kind)
+        self._writer.start(profile="", library=f"rtdsst {meta.package_versions()['rtdsst']}")
+        self._schema_ids: dict[str, int] = {}
+        self._routes: dict[str, _Route] = {}
+        self._raw_channels: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+        self.malformed: dict[str, int] = {}
+        self.closed = False
+        event_schema = self._writer.register_schema(
+            schemas.EVENT_SCHEMA_NAME,
+            SchemaEncoding.JSONSchema,
+            _json_bytes(schemas.event_json_schema()),
+        )
+        self.events_topic = events_topic
+        self._events_channel = self._writer.register_channel(events_topic, MessageEncoding.JSON, event_schema)
+        self.n_events = 0
+
+    # -- metadata -------------------------------------------------------------
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """One MCAP metadata record (written to disk at once, outside the chunks)."""
+        self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+        self._stream.flush()
+
+    def write_run_metadata(self, config: Any, run_id: str, start_time_ns: int, argv: list[str] | None = None) -> None:
+        """The records every run carries: run info, config, package versions, wire layouts."""
+        info = meta.run_info(run_id, start_time_ns, argv)
+        info["compression"] = self.compression
+        self.add_metadata(meta.RUN_RECORD, info)
+        self.add_metadata(meta.CONFIG_RECORD, meta.config_record(config))
+        self.add_metadata(meta.VERSIONS_RECORD, meta.package_versions())
+        self.add_metadata(meta.LAYOUTS_RECORD, meta.layouts_record())
+
+    # -- messages -------------------------------------------------------------
+
+    def write_wire(self, topic: str, raw: bytes, receive_time_ns: int) -> bool:
+        """Record one wire message received on ``topic``.
+
+        Returns False if ``raw`` is not a valid message of the topic's layout; it
+        is then kept on a raw channel of the same topic (``application/octet-stream``)
+        and counted in :attr:`malformed`.
+        """
+        route = self._routes.get(topic)
+        if route is None:
+            route = self._open_route(topic, raw)
+            if route is None:
+                self._write_raw(topic, raw, receive_time_ns)
+                return False
+        if len(raw) != route.size or raw[:4] != route.prefix:
+            self._write_raw(topic, raw, receive_time_ns)
+            return False
+        self._writer.add_message(
+            route.channel_id,
+            log_time=receive_time_ns,
+            data=schemas.CDR_LE_HEADER + raw,
+            publish_time=_SEND_TIME.unpack_from(raw, 24)[0],
+            sequence=_STEP.unpack_from(raw, 8)[0] & 0xFFFFFFFF,
+        )
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        return True
+
+    def _open_route(self, topic: str, raw: bytes) -> _Route | None:
+        from rtdsst.bridge import wire
+
+        try:
+            layout, _message = wire.unpack(raw)
+        except wire.WireError:
+            return None
+        schemas.check_layout(layout)
+        schema_id = self._schema_ids.get(layout.name)
+        if schema_id is None:
+            schema_id = self._writer.register_schema(
+                schemas.ros2msg_name(layout), SchemaEncoding.ROS2, schemas.ros2msg_text(layout).encode("utf-8")
+            )
+            self._schema_ids[layout.name] = schema_id
+        channel_id = self._writer.register_channel(
+            topic,
+            MessageEncoding.CDR,
+            schema_id,
+            metadata={
+                "layout": layout.name,
+                "layout_version": str(wire.LAYOUT_VERSION),
+                "wire_key": topic,
+                "wire_names": json.dumps(schemas.wire_names(layout)),
+            },
+        )
+        route = _Route(channel_id, layout.size, bytes(raw[:4]))
+        self._routes[topic] = route
+        return route
+
+    def _write_raw(self, topic: str, raw: bytes, receive_time_ns: int) -> None:
+        channel_id = self._raw_channels.get(topic)
+        if channel_id is None:
+            channel_id = self._writer.register_channel(topic, schemas.RAW_ENCODING, 0, metadata={"wire_key": topic})
+            self._raw_channels[topic] = channel_id
+        self._writer.add_message(channel_id, log_time=receive_time_ns, data=bytes(raw), publish_time=receive_time_ns)
+        self.malformed[topic] = self.malformed.get(topic, 0) + 1
+
+    def log_event(
+        self,
+        message: str,
+        level: str = "info",
+        source: str = "recorder",
+        step: int = -1,
+        time_ns: int | None = None,
+    ) -> None:
+        """Record a text event (``level``: debug, info, warning, error, fatal)."""
+        t = time.time_ns() if time_ns is None else int(time_ns)
+        payload = schemas.event_payload(t, level, message, source, step)
+        self._writer.add_message(self._events_channel, log_time=t, data=payload, publish_time=t)
+        self.n_events += 1
+
+    # -- durability -----------------------------------------------------------
+
+    def flush(self) -> None:
+        """Write the chunk in progress and flush the file (bounds what a kill loses)."""
+        self._writer.flush()
+
+    def close(self, summary: dict[str, str] | None = None) -> None:
+        """Add the ``rtdsst.summary`` record, write the index and footer, close the file."""
+        if self.closed:
+            return
+        record = {"messages": _json_text(self.counts), "malformed": _json_text(self.malformed), "events": str(self.n_events)}
+        record.update(summary or {})
+        self._writer.add_metadata(meta.SUMMARY_RECORD, {str(k): str(v) for k, v in record.items()})
+        self._writer.finish()
+        self._stream.close()
+        self.closed = True
+
+    def __enter__(self) -> "RunWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _json_bytes(data: Any) -> bytes:
+    return _json_text(data).encode("utf-8")
+
+
+def _json_text(data: Any) -> str:
+    return json.dumps(data, sort_keys=True)
