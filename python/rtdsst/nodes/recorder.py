@@ -1,0 +1,426 @@
+"""The recorder process: every message of a run, from the bus to ``RUN_DIR/run.mcap``.
+
+It never slows the loop: it only listens (no data outputs), on a core of its own
+choosing, and its Zenoh callback does nothing but append ``(key, bytes, receive
+time)`` to a deque. The calling thread drains the deque in batches and writes MCAP
+(:class:`rtdsst.recording.RunWriter`).
+
+Lifecycle (the handshake of :mod:`rtdsst.bridge.wire`):
+
+1. subscribe to ``rtdsst/<run>/**``; status ``WAITING`` every 20 ms;
+2. ``READY`` once a probe was heard on every key of ``wire.NODE_INPUTS["recorder"]``;
+3. ``RUNNING`` at control START (recorded with the rest);
+4. stop at control STOP (after a short linger for messages already on their way),
+   SIGINT/SIGTERM, ``stop_event``, or when nothing arrived for ``timeout`` seconds
+   after START; drain, close the file (index and footer), write ``recorder.json``;
+5. only then publish the last status (``DONE``, or ``STOPPED`` / ``FAILED``), so
+   ``rtdsst-up`` can wait for it to know the file is complete.
+
+If the process is killed instead, ``run.mcap`` has no footer; :func:`read_run`
+recovers every chunk on disk. The recorder writes a chunk at least every
+``flush_interval`` seconds, which bounds what a kill loses.
+
+Probes are counted, not recorded. Any key ``rtdsst/<run>/node/<name>/event``
+carrying UTF-8 text (or JSON ``{"message", "level", "step"}``) goes to the events
+channel ``rtdsst/<run>/events``.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import signal
+import struct
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rtdsst.bridge import wire
+from rtdsst.errors import OutputError
+from rtdsst.recording import RunWriter
+from rtdsst.recording.schemas import EVENT_LEVELS
+
+RUN_FILE = "run.mcap"
+REPORT_FILE = "recorder.json"
+HANDSHAKE_STATUS_PERIOD_S = 0.02
+STATUS_PERIOD_S = 0.1
+IDLE_SLEEP_S = 0.002
+STOP_LINGER_S = 0.2
+
+_PREFIX = struct.Struct("<HH")  # version, type_id
+_STEP = struct.Struct("<Q")
+
+
+@dataclass
+class RecorderReport:
+    """What the recorder did, returned by :func:`run_recorder` and saved as ``recorder.json``.
+
+    Attributes
+    ----------
+    path : str
+        The run file.
+    state : str
+        Final node state: done, stopped or failed.
+    reason : str
+        Why it stopped (control STOP, a signal, idle, an error).
+    messages : dict
+        Messages recorded per topic (key expression).
+    probes, malformed, lost : dict
+        Per key: probes heard (not recorded), payloads that were not valid wire
+        messages (kept raw), and gaps in step numbers on the data topics.
+    events : int
+        Text events written.
+    max_lag_s : float
+        Largest delay from receipt to hand-over to the MCAP writer [s].
+    """
+
+    path: str
+    state: str = "failed"
+    reason: str = ""
+    messages: dict = field(default_factory=dict)
+    probes: dict = field(default_factory=dict)
+    malformed: dict = field(default_factory=dict)
+    lost: dict = field(default_factory=dict)
+    events: int = 0
+    max_lag_s: float = 0.0
+
+    def summary_text(self) -> str:
+        """One line per topic, for the console."""
+        lines = [f"recorder: {self.state} ({self.reason}); {self.path}"]
+        for topic, n in sorted(self.messages.items()):
+            extra = f", {self.lost[topic]} lost" if self.lost.get(topic) else ""
+            lines.append(f"  {topic}: {n} messages{extra}")
+        return "\n".join(lines)
+
+
+class _Recorder:
+    """State of one recording: the queue, the writer, the handshake and the counters."""
+
+    def __init__(self, config: Any, run_dir: Path, argv, flush_interval: float):
+        self.keys = wire.Keys(config.zenoh.run_id)
+        self.run_dir = Path(run_dir)
+        self.queue: collections.deque = collections.deque()
+        self.writer = RunWriter(
+            self.run_dir / RUN_FILE,
+            compression=config.recorder.compression,
+            chunk_size=config.recorder.chunk_size,
+            events_topic=f"{wire.PREFIX}/{self.keys.run}/events",
+        )
+        self.writer.write_run_metadata(config, self.keys.run, time.time_ns(), argv)
+        self.report = RecorderReport(path=str(self.writer.path))
+        self.flush_interval = flush_interval
+        self.state = wire.NodeState.WAITING
+        self.inputs = {self.keys.data(ch): False for ch in wire.NODE_INPUTS["recorder"]}
+        self.next_step: dict[str, int] = {key: 0 for key in self.inputs}
+        self.n_steps = 0
+        self.last_data_step = -1
+        self.started_at = 0.0
+        self.stop_at: float | None = None
+        self.last_message_at = time.monotonic()
+        self.status_prefix = f"{wire.PREFIX}/{self.keys.run}/node/"
+        self.status_buffer = bytearray(wire.STATUS.size)
+
+    # Runs on Zenoh's thread: append only.
+    def callback(self, sample) -> None:
+        self.queue.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+
+    def drain(self) -> int:
+        """Hand every queued message to the writer; returns how many."""
+        n = 0
+        pop = self.queue.popleft
+        while self.queue:
+            key, data, t_ns = pop()
+            self._handle(key, data, t_ns)
+            n += 1
+        if n:
+            self.last_message_at = time.monotonic()
+            self.report.max_lag_s = max(self.report.max_lag_s, (time.time_ns() - t_ns) * 1e-9)
+        return n
+
+    def _handle(self, key: str, data: bytes, t_ns: int) -> None:
+        if key.startswith(self.status_prefix) and key.endswith("/event"):
+            self._event(key, data, t_ns)
+            return
+        if len(data) >= 4:
+            _version, type_id = _PREFIX.unpack_from(data)
+            if type_id == wire.MessageType.PROBE:
+                self.report.probes[key] = self.report.probes.get(key, 0) + 1
+                if key in self.inputs:
+                    self.inputs[key] = True
+                    if self.state == wire.NodeState.WAITING and all(self.inputs.values()):
+                        self.state = wire.NodeState.READY
+                        self.writer.log_event("handshake: a probe heard on every data key", time_ns=t_ns)
+                return
+        if not self.writer.write_wire(key, data, t_ns):
+            if self.writer.malformed[key] == 1:
+                self.writer.log_event(f"{key}: a payload that is not a valid wire message (kept raw)", "warning")
+            return
+        if key in self.next_step:
+            step = _STEP.unpack_from(data, 8)[0]
+            expected = self.next_step[key]
+            if step > expected:
+                self.report.lost[key] = self.report.lost.get(key, 0) + step - expected
+            self.next_step[key] = max(expected, step + 1)
+            if key == self.keys.measurement:
+                self.last_data_step = max(self.last_data_step, step)
+        elif key == self.keys.control:
+            self._control(data, t_ns)
+
+    def _control(self, data: bytes, t_ns: int) -> None:
+        message = wire.CONTROL.unpack(data)
+        code = int(message.values[0])
+        if code == wire.ControlCode.START:
+            self.n_steps = int(message.values[1])
+            self.state = wire.NodeState.RUNNING
+            self.started_at = time.monotonic()
+            self.writer.log_event(f"control START: {self.n_steps} steps, t0 = {message.sample_time_ns} ns", time_ns=t_ns)
+        elif code == wire.ControlCode.STOP:
+            self.writer.log_event("control STOP", time_ns=t_ns)
+            self.request_stop("control STOP", linger=STOP_LINGER_S)
+
+    def _event(self, key: str, data: bytes, t_ns: int) -> None:
+        source = key[len(self.status_prefix) :].split("/")[0]
+        text = data.decode("utf-8", errors="replace")
+        level, step = "info", -1
+        try:
+            record = json.loads(text)
+        except ValueError:
+            record = None
+        if isinstance(record, dict) and "message" in record:
+            text = str(record["message"])
+            level = record.get("level", "info") if record.get("level") in EVENT_LEVELS else "info"
+            step = int(record.get("step", -1))
+        self.writer.log_event(text, level=level, source=source, step=step, time_ns=t_ns)
+
+    def request_stop(self, reason: str, linger: float = 0.0) -> None:
+        if self.stop_at is None:
+            self.report.reason = reason
+            self.stop_at = time.monotonic() + linger
+
+    def status_values(self) -> tuple:
+        lost = sum(self.report.lost.values())
+        return (float(self.state), self.last_data_step + 1, 0, lost, 0, 0, 0.0, self.report.max_lag_s)
+
+    def final_state(self) -> wire.NodeState:
+        if self.report.reason == "control STOP" and self.n_steps and self.last_data_step + 1 >= self.n_steps:
+            return wire.NodeState.DONE
+        return wire.NodeState.STOPPED
+
+    def close(self, state: wire.NodeState) -> RecorderReport:
+        """Drain, close the file, write ``recorder.json``; returns the report."""
+        self.drain()
+        self.state = state
+        self.report.state = wire.NodeState(state).name.lower()
+        level = "error" if state == wire.NodeState.FAILED else "info"
+        self.writer.log_event(f"recorder {self.report.state}: {self.report.reason}", level)
+        self.report.messages = dict(self.writer.counts)
+        self.report.malformed = dict(self.writer.malformed)
+        self.report.events = self.writer.n_events
+        self.writer.close({"state": self.report.state, "reason": self.report.reason, "lost": json.dumps(self.report.lost)})
+        try:
+            (self.run_dir / REPORT_FILE).write_text(json.dumps(asdict(self.report), indent=2, sort_keys=True) + "\n")
+        except OSError as exc:
+            raise OutputError(f"cannot write {self.run_dir / REPORT_FILE}: {exc.strerror or exc}") from None
+        return self.report
+
+
+def run_recorder(
+    config: Any,
+    run_dir: str | Path,
+    *,
+    profile: str | None = None,
+    connect: list[str] | tuple[str, ...] | None = None,
+    listen: list[str] | tuple[str, ...] | None = None,
+    timeout: float | None = 20.0,
+    flush_interval: float = 1.0,
+    stop_event: threading.Event | None = None,
+    argv: list[str] | None = None,
+    off_critical: bool = False,
+) -> RecorderReport:
+    """Record every message of run ``config.zenoh.run_id`` to ``run_dir/run.mcap`` until told to stop.
+
+    Parameters
+    ----------
+    config : rtdsst.config.TestConfig
+        The test description (run id, recorder compression and chunk size); stored
+        whole in the file's metadata.
+    run_dir : path
+        Output folder (created); gets ``run.mcap`` and ``recorder.json``.
+    profile : str, optional
+        Zenoh profile; default ``config.zenoh.profile``.
+    connect, listen : list of str, optional
+        Endpoints replacing the profile's (``rtdsst-up``'s rendezvous).
+    timeout : float or None
+        Longest wait [s] for the handshake and START, and for any message after
+        START (then it stops with reason ``idle``); None: wait forever.
+    flush_interval : float
+        Write the chunk in progress at least this often [s] (bounds what a kill loses).
+    stop_event : threading.Event, optional
+        Set it to stop the recorder from another thread (tests, embedding).
+    argv : list of str, optional
+        Command line to record; default ``sys.argv``.
+    off_critical : bool
+        Move this process (Zenoh's threads included) off the critical core with a
+        raised nice value (:func:`rtdsst.rt.settings.apply_off_critical`); the
+        ``rtdsst node recorder`` process does, tests do not.
+
+    Returns
+    -------
+    RecorderReport
+        Messages per topic, probes, lost steps, final state and reason.
+
+    Notes
+    -----
+    SIGINT and SIGTERM stop it cleanly when it runs in the main thread.
+    """
+    import zenoh
+
+    from rtdsst.bridge.zenoh_config import load_zenoh_config
+
+    recorder = _Recorder(config, Path(run_dir), argv, flush_interval)
+    stop_event = stop_event or threading.Event()
+    restore = _install_signal_handlers(recorder)
+    session = subscriber = status_pub = None
+    state = wire.NodeState.FAILED
+    try:
+        zconf = load_zenoh_config(profile or config.zenoh.profile, listen=listen, connect=connect)
+        session = zenoh.open(zconf)
+        if off_critical:  # after open: Zenoh's threads exist and are moved too
+            from rtdsst.rt.settings import apply_off_critical
+
+            apply_off_critical(config.realtime, "recorder")
+        subscriber = session.declare_subscriber(recorder.keys.all(), recorder.callback)
+        status_pub = session.declare_publisher(
+            recorder.keys.status("recorder"), express=True, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        recorder.writer.log_event(f"recorder subscribed to {recorder.keys.all()}")
+        _loop(recorder, status_pub, stop_event, timeout, flush_interval)
+        state = recorder.final_state()
+    except BaseException as exc:
+        recorder.report.reason = f"error: {exc!r}"
+        raise
+    finally:
+        _restore_signal_handlers(restore)
+        try:
+            report = recorder.close(state)
+        finally:
+            if session is not None:
+                try:
+                    if status_pub is not None:  # the last status: the file is complete
+                        _publish_status(recorder, status_pub)
+                    if subscriber is not None:
+                        subscriber.undeclare()
+                except Exception:  # closing must not mask the recorder's own error
+                    pass
+                session.close()
+    return report
+
+
+def _loop(recorder: _Recorder, status_pub, stop_event: threading.Event, timeout, flush_interval: float) -> None:
+    begin = time.monotonic()
+    next_status = next_flush = 0.0
+    while True:
+        now = time.monotonic()
+        if not recorder.drain():
+            time.sleep(IDLE_SLEEP_S)  # releases the GIL for Zenoh's callback thread
+        if stop_event.is_set():
+            recorder.request_stop("stop requested")
+        if timeout is not None and recorder.stop_at is None:
+            if recorder.state in (wire.NodeState.WAITING, wire.NodeState.READY) and now - begin > timeout:
+                missing = [k for k, heard in recorder.inputs.items() if not heard]
+                recorder.writer.log_event(
+                    f"no START within {timeout:g} s" + (f"; no probe on {', '.join(missing)}" if missing else ""), "error"
+                )
+                recorder.request_stop("handshake timeout")
+            elif recorder.state == wire.NodeState.RUNNING and now - recorder.last_message_at > timeout:
+                recorder.writer.log_event(f"no message for {timeout:g} s after START", "warning")
+                recorder.request_stop("idle")
+        if recorder.stop_at is not None and now >= recorder.stop_at:
+            return
+        if now >= next_status:
+            period = STATUS_PERIOD_S if recorder.state == wire.NodeState.RUNNING else HANDSHAKE_STATUS_PERIOD_S
+            next_status = now + period
+            _publish_status(recorder, status_pub)
+        if now >= next_flush:
+            next_flush = now + flush_interval
+            recorder.writer.flush()
+
+
+def _publish_status(recorder: _Recorder, status_pub) -> None:
+    values = recorder.status_values()
+    wire.STATUS.pack_into(recorder.status_buffer, int(values[1]), 0, time.time_ns(), values)
+    status_pub.put(bytes(recorder.status_buffer))
+
+
+def _install_signal_handlers(recorder: _Recorder) -> dict:
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def handler(signum, _frame):
+        recorder.request_stop(f"signal {signal.Signals(signum).name}")
+
+    return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore_signal_handlers(previous: dict) -> None:
+    for sig, old in previous.items():
+        signal.signal(sig, old)
+
+
+def run_node(options) -> int:
+    """Entry of ``rtdsst node recorder`` (:class:`rtdsst.nodes.base.NodeOptions`); exit code.
+
+    Records to ``options.out_dir`` (default ``runs/<run_id>``), prints the messages
+    per topic on stderr, returns 0 when stopped cleanly, 1 otherwise.
+    """
+    out_dir = options.out_dir if options.out_dir is not None else Path("runs") / options.config.zenoh.run_id
+    report = run_recorder(
+        options.config,
+        out_dir,
+        profile=options.profile,
+        connect=list(options.connect) if options.connect else None,
+        timeout=options.timeout,
+        off_critical=True,
+    )
+    print(report.summary_text(), file=sys.stderr, flush=True)
+    return 0 if report.state in ("done", "stopped") else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m rtdsst.nodes.recorder RUN_DIR [CONFIG.toml] [--connect EP]``: a minimal launcher.
+
+    ``rtdsst node recorder`` (the CLI) is the usual way; this one is for tests and
+    for running a recorder by hand.
+    """
+    import argparse
+
+    from rtdsst.config import load_config
+
+    parser = argparse.ArgumentParser(prog="python -m rtdsst.nodes.recorder")
+    parser.add_argument("run_dir")
+    parser.add_argument("config", nargs="?", default=None)
+    parser.add_argument("--connect", action="append", default=None)
+    parser.add_argument("--listen", action="append", default=None)
+    parser.add_argument("--profile", default=None)
+    parser.add_argument("--run-id", default=None)
+    parser.add_argument("--timeout", type=float, default=20.0)
+    parser.add_argument("--flush-interval", type=float, default=1.0)
+    args = parser.parse_args(argv)
+    config = load_config(args.config)
+    if args.run_id:
+        from rtdsst.config import replace_in
+
+        config = replace_in(config, "zenoh.run_id", args.run_id)
+    report = run_recorder(
+        config, args.run_dir, profile=args.profile, connect=args.connect, listen=args.listen,
+        timeout=args.timeout, flush_interval=args.flush_interval, argv=sys.argv if argv is None else argv,
+    )
+    print(report.summary_text(), file=sys.stderr, flush=True)
+    return 0 if report.state in ("done", "stopped") else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
