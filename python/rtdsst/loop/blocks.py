@@ -1,0 +1,213 @@
+"""The discrete loop, defined once as three blocks with step functions.
+
+Timing of the loop (k = 0, 1, ..., dt = 1 / loop.rate; "measurement k" is the table
+and specimen response over the sample [k dt, (k+1) dt)):
+
+=============  ==================================================  =====================
+block          uses at step k                                      produces
+=============  ==================================================  =====================
+soil           ug(k); (V, M) from measurement k-1 (0 at k = 0)     reference k: u_eq(k)
+compensator    reference k; a_table of measurement k-1 (0 at 0)    command k: drive(k)
+emulator       command k, applied (held) over the sample           measurement k
+=============  ==================================================  =====================
+
+So the loop has one sample of delay in the force path (the soil sees the specimen's
+load one step late, paper §2) and one in the compensator's feedback path; the
+reference reaches the table in the same step. The split processes and the
+in-process reference loop (:mod:`rtdsst.loop.reference`) call these same step
+functions with the same inputs, which is why they agree bit for bit.
+
+Every step function writes into a preallocated float64 row laid out as the wire
+message of its output (:mod:`rtdsst.bridge.wire`), so a process packs it as is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rtdsst.bridge import wire
+from rtdsst.config.schema import LimitsSpec
+from rtdsst.errors import ConfigError
+
+N_REFERENCE = len(wire.REFERENCE.fields)
+N_COMMAND = len(wire.COMMAND.fields)
+N_MEASUREMENT = len(wire.MEASUREMENT.fields)
+N_FLOORS = wire.N_FLOORS
+_A = slice(1, 1 + N_FLOORS)  # a1..a5 in a measurement row
+_D = slice(1 + N_FLOORS, 1 + 2 * N_FLOORS)  # d1..d5
+I_X_TABLE, I_V_TABLE, I_BASE_SHEAR, I_CMD_APPLIED, I_CMD_STEP = range(1 + 2 * N_FLOORS, N_MEASUREMENT)
+
+
+class LimitExceeded(RuntimeError):
+    """A table limit was reached with ``limits.on_limit = "abort"``: the test stops."""
+
+
+def _check_floors(masses, heights) -> tuple[np.ndarray, np.ndarray]:
+    m = np.asarray(masses, dtype=np.float64)
+    h = np.asarray(heights, dtype=np.float64)
+    if m.shape != (N_FLOORS,) or h.shape != (N_FLOORS,):
+        raise ConfigError(
+            f"structure: the loop's wire layout carries {N_FLOORS} DOFs (4 storeys + equipment); "
+            f"got {m.size} masses and {h.size} heights"
+        )
+    return m, h
+
+
+class SoilBlock:
+    """The numerical substructure: reduced soil state space driven by ug and (V, M).
+
+    Parameters
+    ----------
+    kernel : object
+        Discrete state space with ``step_into(u, y_out)`` (u = [ug, V, M] in
+        m/s^2, N, N m; y = [uh_ddot, uphi_ddot] in m/s^2, rad/s^2) and ``reset()``.
+    ground_acceleration : array_like
+        ug at the loop's samples, ug[k] = ug(k dt) [m/s^2].
+    masses, heights : array_like
+        ES masses [kg] and heights above the rocking pivot [m], bottom DOF first.
+    hbar : float, optional
+        Height of the equivalent translation [m]; default sum(m h) / sum(m) [9].
+    """
+
+    def __init__(self, kernel, ground_acceleration, masses, heights, hbar: float | None = None):
+        self.kernel = kernel
+        ug = np.array(ground_acceleration, dtype=np.float64)
+        ug.setflags(write=False)
+        self.ground_acceleration = ug
+        self.masses, self.heights = _check_floors(masses, heights)
+        self._mh = self.masses * self.heights
+        self.hbar = float(self._mh.sum() / self.masses.sum()) if hbar is None else float(hbar)
+        self._u = np.zeros(3)
+        self._y = np.zeros(2)
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.ground_acceleration.size)
+
+    def reset(self) -> None:
+        self.kernel.reset()
+
+    def interface_load(self, measurement) -> tuple[float, float]:
+        """(V [N], M [N m]) from a measurement row: relative accelerations a_i - a_table (notes §2)."""
+        rel = np.asarray(measurement[_A]) - measurement[0]
+        return float(self.masses @ rel), float(self._mh @ rel)
+
+    def step(self, k: int, V: float, M: float, out) -> None:
+        """Advance one sample; write the reference row (u_eq, ug, uh_ddot, uphi_ddot, V, M)."""
+        ug = self.ground_acceleration[k]
+        u = self._u
+        u[0], u[1], u[2] = ug, V, M
+        self.kernel.step_into(u, self._y)
+        uh, uphi = self._y[0], self._y[1]
+        out[0] = ug + uh + self.hbar * uphi
+        out[1], out[2], out[3], out[4], out[5] = ug, uh, uphi, V, M
+
+
+class CompensatorBlock:
+    """Table compensation plus the acceleration limit on the command path.
+
+    Parameters
+    ----------
+    compensator : object
+        ``step(reference, measured) -> drive`` [m/s^2] and ``reset()``.
+    limits : LimitsSpec
+        ``acceleration`` bounds |drive|; ``on_limit`` saturates or raises LimitExceeded.
+    """
+
+    def __init__(self, compensator, limits: LimitsSpec | None = None):
+        self.compensator = compensator
+        self.limits = limits if limits is not None else LimitsSpec()
+
+    def reset(self) -> None:
+        self.compensator.reset()
+
+    def step(self, k: int, reference: float, measured: float, out) -> None:
+        """Write the command row (drive, reference, measured, limited)."""
+        drive = float(self.compensator.step(reference, measured))
+        a_max = self.limits.acceleration
+        limited = 0.0
+        if not -a_max <= drive <= a_max:
+            if self.limits.on_limit == "abort":
+                raise LimitExceeded(f"step {k}: drive {drive:.4g} m/s^2 beyond the table limit of {a_max:g} m/s^2")
+            drive = a_max if drive > 0 else -a_max
+            limited = 1.0
+        out[0], out[1], out[2], out[3] = drive, reference, measured, limited
+
+
+class EmulatorBlock:
+    """The 'true' table and specimen: command in, measurement row out.
+
+    Parameters
+    ----------
+    table : object
+        ``step(command) -> (measured_acc, true_acc, velocity, displacement)`` of the
+        platen over one sample [m/s^2, m/s^2, m/s, m], and ``reset()``.
+    specimen : object
+        ``step(table_acc) -> (absolute_acc[5], relative_disp[5])`` of the ES driven by
+        the true platen acceleration over the sample, and ``reset()``.
+    masses : array_like
+        ES masses [kg] (for the base shear).
+    limits : LimitsSpec
+        ``stroke`` and ``velocity`` of the true platen: saturate is not possible on the
+        platen, so a breach raises LimitExceeded with ``on_limit = "abort"`` and is
+        only flagged otherwise.
+    sensor : callable, optional
+        ``sensor(values) -> values`` noise/quantisation on the floor accelerations.
+    """
+
+    def __init__(self, table, specimen, masses, limits: LimitsSpec | None = None, sensor=None):
+        self.table = table
+        self.specimen = specimen
+        self.masses = np.asarray(masses, dtype=np.float64)
+        if self.masses.shape != (N_FLOORS,):
+            raise ConfigError(f"structure: {N_FLOORS} masses expected by the wire layout, got {self.masses.size}")
+        self.limits = limits if limits is not None else LimitsSpec()
+        self.sensor = sensor
+        self.breaches = 0
+
+    def reset(self) -> None:
+        self.table.reset()
+        self.specimen.reset()
+        self.breaches = 0
+
+    def step(self, k: int, command: float, out, command_step: int | None = None) -> None:
+        """Apply ``command`` over sample k; write the measurement row."""
+        measured, true_acc, vel, disp = self.table.step(command)
+        acc, rel = self.specimen.step(true_acc)
+        if abs(disp) > self.limits.stroke or abs(vel) > self.limits.velocity:
+            self.breaches += 1
+            if self.limits.on_limit == "abort":
+                raise LimitExceeded(
+                    f"step {k}: table at {disp:.4g} m, {vel:.4g} m/s beyond stroke {self.limits.stroke:g} m "
+                    f"or velocity {self.limits.velocity:g} m/s"
+                )
+        acc = np.asarray(acc, dtype=np.float64)
+        out[0] = measured
+        out[_A] = acc if self.sensor is None else self.sensor(acc)
+        out[_D] = rel
+        out[I_X_TABLE] = disp
+        out[I_V_TABLE] = vel
+        out[I_BASE_SHEAR] = float(self.masses @ acc)
+        out[I_CMD_APPLIED] = command
+        out[I_CMD_STEP] = float(k if command_step is None else command_step)
+
+
+@dataclass
+class LoopBlocks:
+    """The three blocks of one test and its sampling."""
+
+    soil: SoilBlock
+    compensator: CompensatorBlock
+    emulator: EmulatorBlock
+    dt: float
+
+    @property
+    def n_steps(self) -> int:
+        return self.soil.n_steps
+
+    def reset(self) -> None:
+        self.soil.reset()
+        self.compensator.reset()
+        self.emulator.reset()

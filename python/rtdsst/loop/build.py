@@ -1,0 +1,140 @@
+"""Build the three loop blocks of a test description from the models of rtdsst.
+
+Each node builds only its own block (``build_soil_block`` etc.): the compensator
+and the emulator never assemble the soil. ``rtdsst node --blocks MODULE`` can swap
+this module for another one with the same five functions (e.g. a lab's own
+specimen model, or the small models of the tests).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rtdsst.loop.blocks import CompensatorBlock, EmulatorBlock, LoopBlocks, SoilBlock
+
+
+def loop_dt(config) -> float:
+    """Sample time of the loop [s]."""
+    return 1.0 / config.loop.rate
+
+
+def resolve_ground_motion(config):
+    """(acceleration [m/s^2], dt [s]) of the test's bedrock motion (scaled, truncated)."""
+    from rtdsst.motion import resolve_motion
+
+    motion = resolve_motion(config.motion)
+    return np.asarray(motion.acceleration, dtype=float), float(motion.dt)
+
+
+def loop_ground_motion(config, motion=None) -> np.ndarray:
+    """ug at the loop's samples k dt, linearly interpolated (as the integrated solution does)."""
+    from rtdsst.sim.integrated import resample
+
+    acc, acc_dt = resolve_ground_motion(config) if motion is None else motion
+    duration = config.motion.duration or None
+    _t, ug = resample(acc, acc_dt, loop_dt(config), duration)
+    return ug
+
+
+def loop_steps(config) -> int:
+    """Number of steps of the test."""
+    return int(loop_ground_motion(config).size)
+
+
+def soil_state_space(config):
+    """The reduced soil state space of the test (:class:`rtdsst.models.coupling.SoilStateSpace`)."""
+    from rtdsst.models.pipeline import build_reduced_model
+
+    return build_reduced_model(config).state_space
+
+
+def make_kernel(state_space, dt: float):
+    """The C++ state-space kernel, exact ZOH discretisation of the continuous soil."""
+    from rtdsst.kernel import StateSpaceKernel
+
+    return StateSpaceKernel(state_space.A, state_space.B, state_space.C, state_space.D, dt, method="zoh")
+
+
+def build_soil_block(config, state_space=None, ground=None) -> SoilBlock:
+    """The soil block: reduced soil + ground motion at the loop rate."""
+    ss = soil_state_space(config) if state_space is None else state_space
+    dt = loop_dt(config)
+    ug = loop_ground_motion(config) if ground is None else np.asarray(ground, dtype=float)
+    return SoilBlock(make_kernel(ss, dt), ug, ss.masses, ss.heights, hbar=ss.h_bar)
+
+
+def build_compensator_block(config) -> CompensatorBlock:
+    from rtdsst.compensation.base import make_compensator
+
+    comp = make_compensator(config.compensator, config.table, loop_dt(config))
+    return CompensatorBlock(comp, config.limits)
+
+
+class TableAdapter:
+    """:class:`rtdsst.table.EmulatedTable` in the EmulatorBlock's table protocol."""
+
+    def __init__(self, table):
+        self.table = table
+
+    def reset(self) -> None:
+        self.table.reset()
+
+    def step(self, command: float):
+        measured = self.table.step(command)
+        t = self.table
+        return measured, t.true_acceleration, t.velocity, t.displacement
+
+
+class SpecimenAdapter:
+    """:class:`rtdsst.models.es.ESStepper` driven by the platen acceleration, linear over the sample."""
+
+    def __init__(self, stepper):
+        self.stepper = stepper
+        self._previous = 0.0
+
+    def reset(self) -> None:
+        self.stepper.reset()
+        self._previous = 0.0
+
+    def step(self, table_acc: float):
+        s = self.stepper
+        s.step(self._previous, table_acc)
+        self._previous = table_acc
+        return s.absolute_acceleration, s.displacement
+
+
+class FloorSensors:
+    """Noise (``emulator.noise_rms``) and quantisation (``emulator.quantization``) on a1..a5."""
+
+    def __init__(self, noise_rms: float, quantization: float, seed: int):
+        self.noise_rms = float(noise_rms)
+        self.quantization = float(quantization)
+        self._rng = np.random.default_rng(seed + 1)  # not the table's stream
+        self._out = np.zeros(0)
+
+    def __call__(self, acc):
+        out = np.array(acc, dtype=float)
+        if self.noise_rms > 0:
+            out += self.noise_rms * self._rng.standard_normal(out.size)
+        if self.quantization > 0:
+            out = self.quantization * np.floor(out / self.quantization + 0.5)
+        return out
+
+
+def build_emulator_block(config) -> EmulatorBlock:
+    from rtdsst.models.es import ESModel, ESStepper
+    from rtdsst.table import EmulatedTable
+
+    dt = loop_dt(config)
+    emu = config.emulator
+    table = EmulatedTable(config.table, emu, config.limits, dt)
+    es = ESModel.from_spec(config.structure)
+    stepper = ESStepper(es, dt, emu.substeps, nonlinear=emu.specimen == "nonlinear")
+    sensor = FloorSensors(emu.noise_rms, emu.quantization, emu.seed) if (emu.noise_rms or emu.quantization) else None
+    return EmulatorBlock(TableAdapter(table), SpecimenAdapter(stepper), es.masses, config.limits, sensor)
+
+
+def build_blocks(config) -> LoopBlocks:
+    """All three blocks of ``config`` (the in-process reference loop)."""
+    return LoopBlocks(build_soil_block(config), build_compensator_block(config), build_emulator_block(config),
+                      loop_dt(config))

@@ -1,0 +1,39 @@
+"""The in-process reference loop: the three blocks called in order, no transport.
+
+This is the definition the split processes must reproduce (to 1e-9 in lockstep,
+bit for bit in practice, since they call the same step functions on the same floats).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rtdsst.loop.blocks import N_COMMAND, N_MEASUREMENT, N_REFERENCE, LoopBlocks
+from rtdsst.loop.trace import LoopTrace
+
+
+def run_blocks(blocks: LoopBlocks, n_steps: int | None = None) -> LoopTrace:
+    """Run ``n_steps`` (default: the whole motion) of the loop from rest."""
+    n = blocks.n_steps if n_steps is None else min(int(n_steps), blocks.n_steps)
+    ref = np.zeros((n, N_REFERENCE))
+    cmd = np.zeros((n, N_COMMAND))
+    meas = np.zeros((n, N_MEASUREMENT))
+    blocks.reset()
+    V = M = 0.0  # interface load from measurement k-1: none before step 0
+    a_table = 0.0
+    for k in range(n):
+        blocks.soil.step(k, V, M, ref[k])
+        blocks.compensator.step(k, ref[k, 0], a_table, cmd[k])
+        blocks.emulator.step(k, cmd[k, 0], meas[k])
+        V, M = blocks.soil.interface_load(meas[k])
+        a_table = meas[k, 0]
+    return LoopTrace(blocks.dt, ref, cmd, meas)
+
+
+def run_reference_loop(config, n_steps: int | None = None, blocks: LoopBlocks | None = None) -> LoopTrace:
+    """Build the blocks of ``config`` (a TestConfig) and run the loop in process."""
+    if blocks is None:
+        from rtdsst.loop.build import build_blocks
+
+        blocks = build_blocks(config)
+    return run_blocks(blocks, n_steps)

@@ -1,0 +1,55 @@
+"""The time histories of one loop run, in wire field order, saved as .npz."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rtdsst.bridge import wire
+from rtdsst.errors import OutputError
+
+
+@dataclass(frozen=True)
+class LoopTrace:
+    """Rows k = 0..n-1 of each channel; columns are the wire layout's fields.
+
+    Attributes
+    ----------
+    dt : float
+        Sample time [s].
+    reference, command, measurement : ndarray
+        Shapes (n, 6), (n, 4), (n, 16): see :mod:`rtdsst.bridge.wire` for fields and units.
+    """
+
+    dt: float
+    reference: np.ndarray
+    command: np.ndarray
+    measurement: np.ndarray
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.reference.shape[0])
+
+    @property
+    def time(self) -> np.ndarray:
+        """Sample times k dt [s]."""
+        return np.arange(self.n_steps) * self.dt
+
+    def column(self, channel: str, field: str) -> np.ndarray:
+        """One field over time, e.g. ``column("measurement", "a5")``."""
+        return getattr(self, channel)[:, wire.CHANNELS[channel].layout.index(field)]
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        try:
+            np.savez(path, dt=self.dt, reference=self.reference, command=self.command, measurement=self.measurement)
+        except OSError as exc:
+            raise OutputError(f"{path}: cannot write the loop trace ({exc})") from None
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "LoopTrace":
+        with np.load(Path(path)) as data:
+            return cls(float(data["dt"]), data["reference"], data["command"], data["measurement"])

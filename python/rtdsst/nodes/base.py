@@ -1,0 +1,325 @@
+"""What every node process shares: the Zenoh session, inboxes, handshake, status, stop.
+
+A node is a read -> update -> write loop around one block of :mod:`rtdsst.loop`.
+:class:`NodeRuntime` gives it:
+
+* publishers (express, ``CongestionControl.BLOCK``) and subscribers on the keys of
+  :mod:`rtdsst.bridge.wire`; each subscriber pushes the raw payload into an
+  :class:`Inbox` (a FIFO queue; Zenoh's own ``recv()`` has no timeout);
+* the start handshake (probes until every input is heard, READY, wait for START);
+* :meth:`receive` of step k of a channel, counting lost messages (gaps in steps);
+* the status heartbeat (~10 Hz, published from the loop: no extra thread);
+* a stop request from ``control`` STOP, SIGINT or SIGTERM.
+"""
+
+from __future__ import annotations
+
+import queue
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rtdsst.bridge import wire
+from rtdsst.bridge.zenoh_config import load_zenoh_config
+
+PROBE_PERIOD_S = 0.02
+STATUS_PERIOD_NS = 100_000_000
+
+
+class NodeStopped(Exception):
+    """The node was asked to stop (control STOP, SIGINT/SIGTERM) before the end."""
+
+
+class NodeFailure(RuntimeError):
+    """The node cannot go on (an input timed out, a limit, a broken contract)."""
+
+
+@dataclass(frozen=True)
+class NodeOptions:
+    """How a node process was started (from ``rtdsst node NAME ...``).
+
+    Attributes
+    ----------
+    name : str
+        soil, compensator, emulator or recorder.
+    config : TestConfig
+        The effective test description (overrides applied).
+    profile : str
+        Zenoh profile (``ZenohSpec.profile`` unless overridden).
+    connect : tuple of str
+        Endpoints replacing the profile's ``connect`` (rtdsst-up's rendezvous).
+    out_dir : Path or None
+        Where the node writes its trace/stats at the end (``RUN_DIR``).
+    timeout : float
+        Longest wait for one input or for the handshake [s].
+    blocks : str
+        module building the loop blocks (see :func:`rtdsst.nodes.common.blocks_module`).
+    """
+
+    name: str
+    config: object
+    profile: str = "local"
+    connect: tuple[str, ...] | None = None
+    out_dir: Path | None = None
+    timeout: float = 20.0
+    blocks: str = "rtdsst.loop.build"
+    extra: dict = field(default_factory=dict)
+
+
+class Inbox:
+    """FIFO of raw payloads fed by a Zenoh subscriber callback, with timed waits."""
+
+    def __init__(self, wait: str = "block"):
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self.wait = wait
+
+    def callback(self, sample) -> None:
+        self._q.put(sample.payload.to_bytes())
+
+    def get(self, timeout: float):
+        """Next payload, or ``None`` after ``timeout`` seconds."""
+        if self.wait == "block":
+            try:
+                return self._q.get(timeout=timeout)
+            except queue.Empty:
+                return None
+        end = time.monotonic() + timeout
+        while True:
+            try:
+                return self._q.get_nowait()
+            except queue.Empty:
+                if time.monotonic() >= end:
+                    return None
+                if self.wait == "sleep":
+                    time.sleep(50e-6)
+
+    def get_nowait(self):
+        try:
+            return self._q.get_nowait()
+        except queue.Empty:
+            return None
+
+
+class NodeRuntime:
+    """Session, keys, inboxes and counters of one node; use as a context manager."""
+
+    def __init__(self, options: NodeOptions, inputs=None, outputs=None, extra_inputs=()):
+        import zenoh
+
+        self.options = options
+        self.name = options.name
+        self.config = options.config
+        self.keys = wire.Keys(self.config.zenoh.run_id)
+        self.inputs = tuple(wire.NODE_INPUTS[self.name] if inputs is None else inputs)
+        self.outputs = tuple(wire.NODE_OUTPUTS[self.name] if outputs is None else outputs)
+        self.state = wire.NodeState.STARTING
+        self.counts = dict(steps=0, late=0, lost=0, held=0, overruns=0)
+        self.cycle_last = 0.0
+        self.cycle_max = 0.0
+        self.stop_requested = False
+        self.reason = ""
+        self._expected = {ch: 0 for ch in self.inputs}
+        self._next_status_ns = 0
+        self._status_buf = bytearray(wire.STATUS.size)
+        self._buffers = {ch: bytearray(wire.CHANNELS[ch].layout.size) for ch in self.outputs}
+        self._install_signals()
+
+        conf = load_zenoh_config(options.profile, connect=options.connect)
+        self.session = zenoh.open(conf)
+        wait = self.config.realtime.wait
+        self.inboxes = {}
+        self._subscribers = []
+        for ch in self.inputs + tuple(extra_inputs):
+            inbox = Inbox(wait)
+            self.inboxes[ch] = inbox
+            self._subscribers.append(self.session.declare_subscriber(self.keys.data(ch), inbox.callback))
+        self.control = Inbox("block")
+        self._subscribers.append(self.session.declare_subscriber(self.keys.control, self.control.callback))
+        pub = dict(express=True, congestion_control=zenoh.CongestionControl.BLOCK)
+        self.publishers = {ch: self.session.declare_publisher(self.keys.data(ch), **pub) for ch in self.outputs}
+        self.status_publisher = self.session.declare_publisher(self.keys.status(self.name), **pub)
+        self.state = wire.NodeState.WAITING
+
+    # --- lifecycle --------------------------------------------------------------------
+    def _install_signals(self) -> None:
+        def handler(signum, frame):
+            self.stop_requested = True
+            self.reason = f"signal {signal.Signals(signum).name}"
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                signal.signal(sig, handler)
+            except ValueError:  # not the main thread (tests): no handler
+                pass
+
+    def __enter__(self) -> "NodeRuntime":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        try:
+            self.publish_status(force=True)
+            for sub in self._subscribers:
+                sub.undeclare()
+            self.session.close()
+        except Exception:  # closing must not mask the node's own error
+            pass
+
+    # --- handshake --------------------------------------------------------------------
+    def handshake(self, timeout: float | None = None) -> tuple[int, int]:
+        """Probe outputs until every input is heard, report READY, wait for START.
+
+        Returns
+        -------
+        (t0_ns, n_steps) : tuple of int
+            Start time (``time.time_ns()`` epoch: deadline of step 0) and step count.
+        """
+        timeout = self.options.timeout if timeout is None else timeout
+        heard = {ch: False for ch in self.inputs}
+        probe = wire.PROBE.pack(0, 0, 0, ())
+        end = time.monotonic() + timeout
+        while True:
+            for pub in self.publishers.values():
+                pub.put(probe)
+            for ch, inbox in self.inboxes.items():
+                while (data := inbox.get_nowait()) is not None:
+                    if wire.unpack_header(data).type_id == wire.MessageType.PROBE:
+                        heard[ch] = True
+            if all(heard.values()):
+                self.state = wire.NodeState.READY
+            self.publish_status(force=True)
+            data = self.control.get(PROBE_PERIOD_S)
+            if data is not None:
+                msg = wire.CONTROL.unpack(data)
+                if msg.values[0] == wire.ControlCode.START and self.state == wire.NodeState.READY:
+                    self.state = wire.NodeState.RUNNING
+                    self._drain_probes()
+                    return msg.sample_time_ns, int(msg.values[1])
+                if msg.values[0] == wire.ControlCode.STOP:
+                    raise NodeStopped("control STOP during the handshake")
+            if self.stop_requested:
+                raise NodeStopped(self.reason)
+            if time.monotonic() > end:
+                missing = [ch for ch, ok in heard.items() if not ok]
+                raise NodeFailure(
+                    f"handshake not done after {timeout:g} s: no probe heard on {', '.join(missing) or '-'}"
+                    if missing else f"handshake not done after {timeout:g} s: no START from rtdsst-up"
+                )
+
+    def _drain_probes(self) -> None:
+        # Late probes may still sit in the inboxes; data after them is what counts.
+        for inbox in self.inboxes.values():
+            pending = []
+            while (data := inbox.get_nowait()) is not None:
+                if wire.unpack_header(data).type_id != wire.MessageType.PROBE:
+                    pending.append(data)
+            for data in pending:
+                inbox._q.put(data)
+
+    # --- data -------------------------------------------------------------------------
+    def publish(self, channel: str, step: int, sample_time_ns: int, values) -> int:
+        """Pack and put one message; returns its send time [ns]."""
+        buf = self._buffers[channel]
+        now = time.time_ns()
+        wire.CHANNELS[channel].layout.pack_into(buf, step, sample_time_ns, now, values)
+        self.publishers[channel].put(bytes(buf))
+        return now
+
+    def receive(self, channel: str, step: int, timeout: float | None = None) -> wire.Message:
+        """The message of ``step`` on ``channel``, waiting at most ``timeout`` [s].
+
+        Older messages are dropped (never used as stale data); a newer one means the
+        expected message was lost: counted, and the node fails (the loop cannot be
+        completed correctly without it).
+        """
+        timeout = self.options.timeout if timeout is None else timeout
+        layout = wire.CHANNELS[channel].layout
+        inbox = self.inboxes[channel]
+        end = time.monotonic() + timeout
+        while True:
+            data = inbox.get(min(0.1, max(0.0, end - time.monotonic())))
+            if data is not None:
+                head = wire.unpack_header(data)
+                if head.type_id == wire.MessageType.PROBE or head.step < step:
+                    continue
+                if head.step > step:
+                    self.counts["lost"] += head.step - step
+                    raise NodeFailure(f"{channel} message {step} lost (got {head.step} next)")
+                return layout.unpack(data)
+            self.poll_control()
+            if self.stop_requested:
+                raise NodeStopped(self.reason)
+            if time.monotonic() >= end:
+                raise NodeFailure(f"no {channel} message {step} within {timeout:g} s")
+
+    def latest(self, channel: str, max_step: int):
+        """Newest message with step <= ``max_step`` already received, or ``None`` (no wait).
+
+        Messages older than the newest one are dropped and counted as ``late`` by the
+        caller's policy; newer ones stay queued for later.
+        """
+        inbox = self.inboxes[channel]
+        layout = wire.CHANNELS[channel].layout
+        best = None
+        keep = []
+        while (data := inbox.get_nowait()) is not None:
+            head = wire.unpack_header(data)
+            if head.type_id == wire.MessageType.PROBE:
+                continue
+            if head.step <= max_step:
+                best = layout.unpack(data)
+            else:
+                keep.append(data)
+        for data in keep:
+            inbox._q.put(data)
+        return best
+
+    # --- control and status -----------------------------------------------------------
+    def poll_control(self) -> None:
+        """Note a control STOP (no wait)."""
+        while (data := self.control.get_nowait()) is not None:
+            msg = wire.CONTROL.unpack(data)
+            if msg.values[0] == wire.ControlCode.STOP:
+                self.stop_requested = True
+                self.reason = "control STOP"
+
+    def tick(self, steps: int) -> None:
+        """Per-step bookkeeping: steps done, STOP requests, heartbeat when due."""
+        self.counts["steps"] = steps
+        now = time.time_ns()
+        if now >= self._next_status_ns:
+            self.poll_control()
+            self.publish_status(now=now)
+        if self.stop_requested:
+            raise NodeStopped(self.reason)
+
+    def publish_status(self, force: bool = False, now: int | None = None) -> None:
+        now = time.time_ns() if now is None else now
+        if not force and now < self._next_status_ns:
+            return
+        self._next_status_ns = now + STATUS_PERIOD_NS
+        c = self.counts
+        wire.STATUS.pack_into(
+            self._status_buf, c["steps"], 0, now,
+            (float(self.state), c["steps"], c["late"], c["lost"], c["held"], c["overruns"],
+             self.cycle_last, self.cycle_max),
+        )
+        self.status_publisher.put(bytes(self._status_buf))
+
+    def stats(self) -> dict:
+        """Counters for the run summary."""
+        return dict(self.counts, state=wire.NodeState(self.state).name.lower(), reason=self.reason,
+                    cycle_max_s=self.cycle_max)
+
+
+def fail(runtime: NodeRuntime | None, name: str, exc: BaseException) -> int:
+    """Report a node's failure on stderr and in its last status; exit code 1."""
+    print(f"rtdsst node {name}: error: {exc}", file=sys.stderr, flush=True)
+    if runtime is not None:
+        runtime.state = wire.NodeState.FAILED
+        runtime.reason = str(exc)
+    return 1

@@ -1,0 +1,84 @@
+"""Small stand-in models for the loop tests (importable by node subprocesses via --blocks).
+
+The soil is the hand-made toy column of :mod:`rtdsst.sim.toy_soil` (not the FE
+pipeline, which is slow to build), the ground motion a smooth windowed sine; the
+compensator, table and specimen are the real ones when their modules import,
+otherwise trivial stand-ins. Also usable as ``--blocks test_loop_standin``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rtdsst.loop import build as real
+from rtdsst.loop.blocks import CompensatorBlock, LoopBlocks
+
+DEFAULT_DURATION = 2.0
+
+
+def loop_dt(config) -> float:
+    return real.loop_dt(config)
+
+
+def ground(config) -> np.ndarray:
+    """0.7 m/s^2 sine at 2.3 Hz under a sin^2 window, sampled at k dt for the duration."""
+    T = config.motion.duration or DEFAULT_DURATION
+    dt = loop_dt(config)
+    t = np.arange(int(np.floor(T / dt + 1e-9)) + 1) * dt
+    return 0.7 * np.sin(2 * np.pi * 2.3 * t) * np.sin(np.pi * t / T) ** 2
+
+
+def loop_steps(config) -> int:
+    return int(ground(config).size)
+
+
+def state_space(config):
+    from rtdsst.models.coupling import SoilBlock, SoilStateSpace
+    from rtdsst.models.es import ESModel
+    from rtdsst.sim.toy_soil import toy_soil_model
+
+    toy = toy_soil_model(rocking_inertia=2.0e5, rocking_stiffness=4.0e8)
+    soil = SoilBlock.reduced(toy, np.eye(toy.K.shape[0]))
+    return SoilStateSpace.build(soil, ESModel.from_spec(config.structure), loop_dt(config))
+
+
+def build_soil_block(config):
+    return real.build_soil_block(config, state_space=state_space(config), ground=ground(config))
+
+
+class _Follow:
+    """Stand-in compensator: drive = reference + gain * (reference - measured)."""
+
+    def __init__(self, gain):
+        self.gain = gain
+
+    def reset(self):
+        pass
+
+    def step(self, reference, measured):
+        return reference + self.gain * (reference - measured)
+
+
+def build_compensator_block(config):
+    try:
+        return real.build_compensator_block(config)
+    except ImportError:
+        return CompensatorBlock(_Follow(config.compensator.feedback_gain), config.limits)
+
+
+def build_emulator_block(config):
+    return real.build_emulator_block(config)
+
+
+def build_blocks(config):
+    return LoopBlocks(build_soil_block(config), build_compensator_block(config), build_emulator_block(config),
+                      loop_dt(config))
+
+
+def test_ground_motion_is_the_windowed_sine_on_the_loop_grid():
+    from rtdsst.config import TestConfig
+
+    config = TestConfig()
+    ug = ground(config)
+    assert ug.size == 2001 and ug[0] == 0.0 and abs(ug[-1]) < 1e-12
+    assert 0.5 < np.max(np.abs(ug)) <= 0.7
