@@ -49,7 +49,8 @@ def _coefficients(dt: float, gamma: float, beta: float) -> tuple[float, ...]:
     return c0, c1, c2, c3, c4, c5
 
 
-def _check_system(M, C, K, L, w) -> tuple[int, np.ndarray]:
+def _check_system(M, C, K, L, w) -> tuple[int, np.ndarray, np.ndarray]:
+    M, C, K = (X if sp.issparse(X) else np.asarray(X, dtype=float) for X in (M, C, K))
     n = M.shape[0]
     for name, X in (("M", M), ("C", C), ("K", K)):
         if X.shape != (n, n):
@@ -100,6 +101,7 @@ def newmark_linear(
     """
     if not dt > 0:
         raise ModelError(f"Newmark: time step must be > 0 s, got {dt}")
+    M, C, K = (X if sp.issparse(X) else np.asarray(X, dtype=float) for X in (M, C, K))
     n, L, w = _check_system(M, C, K, load_vectors, load_history)
     rec = np.arange(n) if record is None else np.asarray(record, dtype=int)
     u = np.zeros(n) if u0 is None else np.array(u0, dtype=float)
