@@ -1,0 +1,1 @@
+"""Ground motions: records, processing, response spectra, GB 50011 artificial waves."""

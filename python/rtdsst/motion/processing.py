@@ -1,0 +1,152 @@
+"""Processing of ground motions: baseline correction, band-pass, PGA scaling, resampling.
+
+Each function returns a new :class:`GroundMotion` whose metadata ``history`` gains
+one entry naming the step and its parameters, so a test record states how its input
+was made.
+"""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction
+
+import numpy as np
+from scipy import interpolate, signal
+
+from rtdsst.errors import ConfigError
+from rtdsst.motion.record import GroundMotion
+
+RESAMPLE_METHODS = ("linear", "cubic", "bandlimited")
+
+
+def integrate(acceleration: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity and displacement [m/s, m] from rest, exact for piecewise-linear a."""
+    a = np.asarray(acceleration, dtype=float)
+    vel = np.concatenate(([0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) * dt)))
+    # d[i+1] = d[i] + v[i] dt + (2 a[i] + a[i+1]) dt^2 / 6
+    inc = vel[:-1] * dt + (2.0 * a[:-1] + a[1:]) * dt * dt / 6.0
+    disp = np.concatenate(([0.0], np.cumsum(inc)))
+    return vel, disp
+
+
+def baseline_correct(motion: GroundMotion, order: int = 1, displacement_order: int | None = None) -> GroundMotion:
+    """Remove a polynomial baseline.
+
+    Parameters
+    ----------
+    motion : GroundMotion
+    order : int
+        Degree of the least-squares polynomial subtracted from the acceleration
+        (0 = mean, 1 = linear trend, ...). Negative skips this part.
+    displacement_order : int, optional
+        If given (>= 2), the displacement integrated from the corrected acceleration is
+        fitted with a polynomial of this degree and the polynomial's second derivative
+        is subtracted from the acceleration, which removes the drift of the
+        displacement (its constant and linear terms need no acceleration).
+    """
+    if displacement_order is not None and displacement_order < 2:
+        raise ConfigError(f"baseline displacement_order {displacement_order}: expected >= 2 (or none)")
+    t = motion.time
+    # Scaled abscissa keeps the polynomial fits well conditioned.
+    x = t / max(t[-1], motion.dt)
+    acc = np.array(motion.acceleration)
+    if order >= 0:
+        acc = acc - np.polynomial.polynomial.polyval(x, np.polynomial.polynomial.polyfit(x, acc, order))
+    if displacement_order is not None:
+        _, disp = integrate(acc, motion.dt)
+        coef = np.polynomial.polynomial.polyfit(x, disp, displacement_order)
+        second = np.polynomial.polynomial.polyder(coef, 2) / max(t[-1], motion.dt) ** 2
+        acc = acc - np.polynomial.polynomial.polyval(x, second)
+    step = {"step": "baseline", "acceleration_order": order, "displacement_order": displacement_order}
+    return motion.with_step(acc, step)
+
+
+def bandpass(motion: GroundMotion, low: float | None = 0.1, high: float | None = 25.0, order: int = 4) -> GroundMotion:
+    """Zero-phase Butterworth filter (forward-backward, ``scipy.signal.sosfiltfilt``).
+
+    Parameters
+    ----------
+    low, high : float or None
+        Corner frequencies [Hz]; None drops that side (high-pass or low-pass only).
+        ``high`` must be below the Nyquist frequency 1 / (2 dt).
+    order : int
+        Butterworth order of one pass (the forward-backward pass doubles the roll-off
+        and squares the gain: -6 dB at the corners).
+    """
+    nyquist = 0.5 / motion.dt
+    if low is None and high is None:
+        raise ConfigError("band-pass: give at least one corner frequency (low or high)")
+    if low is not None and not 0.0 < low < nyquist:
+        raise ConfigError(f"band-pass low corner {low} Hz: expected 0 < low < Nyquist {nyquist:g} Hz")
+    if high is not None and not 0.0 < high < nyquist:
+        raise ConfigError(f"band-pass high corner {high} Hz: expected 0 < high < Nyquist {nyquist:g} Hz")
+    if low is not None and high is not None and not low < high:
+        raise ConfigError(f"band-pass corners {low} Hz, {high} Hz: expected low < high")
+    if not (isinstance(order, int) and 1 <= order <= 10):
+        raise ConfigError(f"band-pass order {order!r}: expected a whole number 1-10")
+    if low is not None and high is not None:
+        sos = signal.butter(order, [low, high], btype="bandpass", fs=1.0 / motion.dt, output="sos")
+    elif low is not None:
+        sos = signal.butter(order, low, btype="highpass", fs=1.0 / motion.dt, output="sos")
+    else:
+        sos = signal.butter(order, high, btype="lowpass", fs=1.0 / motion.dt, output="sos")
+    try:
+        acc = signal.sosfiltfilt(sos, motion.acceleration)
+    except ValueError as exc:  # record shorter than the filter's padding
+        raise ConfigError(f"band-pass of {motion.name!r} ({motion.npts} samples): {exc}") from None
+    step = {"step": "bandpass", "low_hz": low, "high_hz": high, "order": order, "zero_phase": True}
+    return motion.with_step(acc, step)
+
+
+def scale_to_pga(motion: GroundMotion, pga: float, *, reason: str = "") -> GroundMotion:
+    """Scale the record so its peak |a| equals ``pga`` [m/s^2]."""
+    if not (math.isfinite(pga) and pga > 0):
+        raise ConfigError(f"target PGA {pga!r}: expected a finite acceleration > 0 m/s^2")
+    if motion.pga == 0.0:
+        raise ConfigError(f"motion {motion.name!r} is all zeros and cannot be scaled to a PGA")
+    factor = pga / motion.pga
+    step = {"step": "scale", "target_pga": pga, "factor": factor}
+    if reason:
+        step["preset"] = reason
+    return motion.with_step(motion.acceleration * factor, step)
+
+
+def resample(motion: GroundMotion, dt: float, method: str = "linear") -> GroundMotion:
+    """Resample to the time step ``dt`` [s] over the same duration.
+
+    Parameters
+    ----------
+    dt : float
+        New time step [s]; the new samples are at 0, dt, 2 dt, ... up to the duration.
+    method : {"linear", "cubic", "bandlimited"}
+        ``linear`` joins the samples by straight lines, the input a held-input (first-order
+        hold) integrator of a piecewise-linear record expects; ``cubic`` is a not-a-knot
+        cubic spline; ``bandlimited`` is polyphase FIR resampling
+        (``scipy.signal.resample_poly``, Kaiser window) and needs a rational ratio of
+        the steps (denominator <= 1000).
+    """
+    if not (math.isfinite(dt) and dt > 0):
+        raise ConfigError(f"resample time step {dt!r}: expected a number > 0 s")
+    if method not in RESAMPLE_METHODS:
+        raise ConfigError(f"resample method {method!r} unknown; expected one of {', '.join(RESAMPLE_METHODS)}")
+    if math.isclose(dt, motion.dt, rel_tol=1e-12):
+        return motion
+    npts = int(math.floor(motion.duration / dt + 1e-9)) + 1
+    if npts < 2:
+        raise ConfigError(f"resample to dt = {dt} s leaves fewer than 2 samples of {motion.name!r}")
+    t_new = np.arange(npts) * dt
+    if method == "linear":
+        acc = np.interp(t_new, motion.time, motion.acceleration)
+    elif method == "cubic":
+        acc = interpolate.CubicSpline(motion.time, motion.acceleration)(t_new)
+    else:
+        ratio = Fraction(motion.dt / dt).limit_denominator(1000)
+        if not math.isclose(float(ratio), motion.dt / dt, rel_tol=1e-9):
+            raise ConfigError(
+                f"band-limited resampling from {motion.dt} s to {dt} s needs a rational step ratio; "
+                "use method 'linear' or 'cubic'"
+            )
+        acc = signal.resample_poly(motion.acceleration, ratio.numerator, ratio.denominator)
+        acc = np.concatenate((acc, np.zeros(max(0, npts - acc.size))))[:npts]
+    step = {"step": "resample", "from_dt": motion.dt, "to_dt": dt, "method": method}
+    return motion.with_step(acc, step, dt=dt)

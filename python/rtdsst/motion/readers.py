@@ -1,0 +1,417 @@
+"""Readers of ground-motion files: PEER NGA ``.AT2``, two-column, single-column, CSV.
+
+Every problem with a file is reported as one :class:`~rtdsst.errors.MotionFileError`
+that names the file, the line where it can, what was found and what was expected.
+
+Formats (picked from the content unless ``fmt`` is given):
+
+``at2``
+    PEER NGA: header lines ending with the one that holds ``NPTS= n, DT= dt`` (or the
+    older ``n dt NPTS, DT``), then the values, any number per line. Units are read from
+    the header (``UNITS OF G``, ``units are (g)``); PEER records without such a line
+    are in g.
+``two-column``
+    Lines of ``time acceleration`` (blanks, tabs or commas between). The time step is
+    the uniform spacing of the time column.
+``single-column``
+    One acceleration value per line; the time step must be given (``dt=`` option or a
+    ``# dt = 0.01`` comment line).
+``csv``
+    A header line naming the columns (e.g. ``time,acc (g)``), then rows. The
+    acceleration column is the one whose name contains ``acc`` (or the only non-time
+    column); the unit may be in brackets in its name. Without a time column the time
+    step must be given.
+
+In every text format lines starting with ``#`` are comments; ``# dt = 0.01``,
+``# units = g`` and ``# npts = 1000`` comment lines declare those values.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rtdsst.errors import ConfigError, MotionFileError
+from rtdsst.motion.record import GroundMotion
+from rtdsst.motion.units import KNOWN_UNITS, normalise_unit, unit_factor
+
+FORMATS = ("auto", "at2", "two-column", "single-column", "csv")
+
+#: Largest relative deviation of a time step from the mean step still taken as uniform.
+#: Covers times printed with few digits; a dropped or doubled sample (100 %) fails.
+TIME_STEP_TOLERANCE = 0.01
+
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eEdD][-+]?\d+)?"
+_NUMBER_RE = re.compile(_NUMBER)
+_NUMBERS_RUN_RE = re.compile(rf"(?:{_NUMBER})+")
+_AT2_NEW_RE = re.compile(rf"NPTS\s*=\s*(\d+)\s*,?\s*DT\s*=\s*({_NUMBER})", re.IGNORECASE)
+_AT2_OLD_RE = re.compile(rf"^\s*(\d+)\s+({_NUMBER})\s+NPTS", re.IGNORECASE)
+_UNITS_OF_RE = re.compile(r"UNITS\s+OF\s+([A-Za-z/^*0-9]+)", re.IGNORECASE)
+_UNITS_ARE_RE = re.compile(r"units?\s*(?:are|is|:|=)\s*\(?\s*([A-Za-z/^*0-9]+)\s*\)?", re.IGNORECASE)
+_COMMENT_KV_RE = re.compile(r"^[#%]\s*([A-Za-z_]+)\s*[:=]\s*(.+?)\s*$")
+_BRACKET_RE = re.compile(r"[\(\[]\s*([^\)\]]+?)\s*[\)\]]")
+
+
+@dataclass(frozen=True)
+class _Declared:
+    """Values a file declares for itself (None if it does not)."""
+
+    units: str | None = None
+    dt: float | None = None
+    npts: int | None = None
+    units_line: int | None = None
+
+
+def read_motion(
+    path: str | Path,
+    *,
+    units: str | None = None,
+    dt: float | None = None,
+    fmt: str = "auto",
+    name: str | None = None,
+) -> GroundMotion:
+    """Read a ground-motion file into a :class:`GroundMotion` (acceleration in m/s^2).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    units : str, optional
+        Acceleration unit of the values (``g``, ``m/s^2``, ``cm/s^2``/``gal``,
+        ``mm/s^2``) when the file does not declare it. If the file declares a
+        different one, the file is refused (which one is right cannot be guessed).
+    dt : float, optional
+        Time step [s] for files without a time column or header; must agree with
+        the file's own value if it has one.
+    fmt : str
+        One of :data:`FORMATS`; ``"auto"`` looks at the content.
+    name : str, optional
+        Label of the motion; default the file name without extension.
+
+    Raises
+    ------
+    MotionFileError
+        On any problem with the file or its values.
+    """
+    path = Path(path)
+    if fmt not in FORMATS:
+        raise ConfigError(f"motion format {fmt!r} unknown; expected one of {', '.join(FORMATS)}")
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise MotionFileError(f"{path}: no such ground-motion file") from None
+    except IsADirectoryError:
+        raise MotionFileError(f"{path}: is a directory, expected a ground-motion file") from None
+    except OSError as exc:
+        raise MotionFileError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    if b"\x00" in raw:
+        raise MotionFileError(f"{path}: binary content; expected a text ground-motion file")
+    lines = raw.decode("utf-8", errors="replace").splitlines()
+    if not any(line.strip() for line in lines):
+        raise MotionFileError(f"{path}: the file is empty; expected a ground-motion record")
+    if dt is not None and not (math.isfinite(float(dt)) and float(dt) > 0):
+        raise ConfigError(f"motion time step dt must be a finite number > 0 s, got {dt!r}")
+
+    reader = _Reader(path, lines, units=units, dt=None if dt is None else float(dt))
+    chosen = reader.detect() if fmt == "auto" else fmt
+    acc_raw, step, meta = {
+        "at2": reader.read_at2,
+        "two-column": reader.read_two_column,
+        "single-column": reader.read_single_column,
+        "csv": reader.read_csv,
+    }[chosen]()
+    unit, unit_source = meta.pop("_unit")
+    try:
+        factor = unit_factor(unit)
+    except ConfigError:
+        raise MotionFileError(f"{path}: unknown acceleration unit {unit!r}; expected one of {', '.join(KNOWN_UNITS)}") from None
+    meta.update(format=chosen, file=str(path), units=normalise_unit(unit), unit_source=unit_source)
+    return GroundMotion(
+        dt=step,
+        acceleration=acc_raw * factor,
+        name=name or path.stem,
+        source=str(path),
+        metadata=meta,
+    )
+
+
+class _Reader:
+    """Parses the lines of one file; each method returns (values, dt, metadata)."""
+
+    def __init__(self, path: Path, lines: list[str], *, units: str | None, dt: float | None) -> None:
+        self.path = path
+        self.lines = lines
+        self.units_option = units
+        self.dt_option = dt
+        if units is not None and normalise_unit(units) is None:
+            raise ConfigError(f"unknown acceleration unit {units!r} (units option); expected one of {', '.join(KNOWN_UNITS)}")
+
+    # --- helpers ------------------------------------------------------------------
+    def fail(self, message: str, line: int | None = None) -> MotionFileError:
+        where = f"{self.path}, line {line}" if line is not None else f"{self.path}"
+        return MotionFileError(f"{where}: {message}")
+
+    def content(self, start: int = 0) -> list[tuple[int, str]]:
+        """(1-based line number, stripped text) of non-blank, non-comment lines."""
+        out = []
+        for i in range(start, len(self.lines)):
+            text = self.lines[i].strip()
+            if text and not text.startswith(("#", "%")):
+                out.append((i + 1, text))
+        return out
+
+    def declared(self) -> _Declared:
+        """Values declared in ``# key = value`` comment lines."""
+        units = dt = npts = units_line = None
+        for i, line in enumerate(self.lines):
+            match = _COMMENT_KV_RE.match(line.strip())
+            if not match:
+                continue
+            key, value = match.group(1).lower(), match.group(2)
+            if key in ("units", "unit"):
+                units, units_line = value, i + 1
+            elif key == "dt":
+                dt = self.number(value.split()[0], i + 1, "a time step dt [s]")
+                if not dt > 0:
+                    raise self.fail(f"declared time step dt = {value!r}; expected a number > 0 s", i + 1)
+            elif key == "npts":
+                try:
+                    npts = int(value)
+                except ValueError:
+                    raise self.fail(f"declared npts = {value!r}; expected a whole number", i + 1) from None
+        return _Declared(units=units, dt=dt, npts=npts, units_line=units_line)
+
+    def number(self, token: str, line: int, expected: str = "a number") -> float:
+        try:
+            value = float(token.replace("D", "E").replace("d", "e"))
+        except ValueError:
+            raise self.fail(f"cannot read {token!r}; expected {expected}", line) from None
+        if not math.isfinite(value):
+            raise self.fail(f"value {token!r} is not finite; expected {expected}", line)
+        return value
+
+    def numbers(self, text: str, line: int, sep: str | None = None) -> list[float]:
+        """All numbers on a line; run-together fixed-width fields are split."""
+        out: list[float] = []
+        for token in (text.replace(",", " ").split() if sep is None else [t.strip() for t in text.split(sep)]):
+            if token == "" and sep is not None:
+                raise self.fail(f"empty field in {text!r}; expected a number", line)
+            try:
+                out.append(self.number(token, line))
+            except MotionFileError:
+                # 8F10.5 fields of large negative values touch: "-0.12345-0.23456".
+                if sep is None and _NUMBERS_RUN_RE.fullmatch(token) and token.lower() not in ("nan", "inf"):
+                    out.extend(self.number(t, line) for t in _NUMBER_RE.findall(token))
+                else:
+                    raise
+        return out
+
+    def resolve_units(self, declared: str | None, where: str, line: int | None) -> tuple[str, str]:
+        """Pick the unit from the file and the option; refuse conflicts and unknowns."""
+        if declared is not None and normalise_unit(declared) is None:
+            raise self.fail(f"unknown acceleration unit {declared!r} ({where}); expected one of {', '.join(KNOWN_UNITS)}", line)
+        option = self.units_option
+        if declared is not None and option is not None and normalise_unit(declared) != normalise_unit(option):
+            raise self.fail(
+                f"the file declares units {declared!r} ({where}) but the units option says {option!r}; "
+                "remove the option or fix the file",
+                line,
+            )
+        if declared is not None:
+            return declared, "file"
+        if option is not None:
+            return option, "option"
+        raise self.fail(f"acceleration units not declared; give the units option (one of {', '.join(KNOWN_UNITS)}) or a '# units = g' line")
+
+    def resolve_dt(self, from_file: float | None, where: str) -> float:
+        option = self.dt_option
+        if from_file is not None and option is not None and not math.isclose(from_file, option, rel_tol=1e-6):
+            raise self.fail(f"the file gives dt = {from_file:g} s ({where}) but the dt option says {option:g} s")
+        if from_file is not None:
+            return from_file
+        if option is not None:
+            return option
+        raise self.fail("no time step: the file has no time column and declares no dt; give the dt option or a '# dt = 0.01' line")
+
+    def check_npts(self, expected: int | None, values: np.ndarray, where: str, line: int | None) -> None:
+        if expected is not None and expected != values.size:
+            raise self.fail(f"{where} says NPTS = {expected} but the file holds {values.size} values", line)
+
+    # --- format detection -----------------------------------------------------------
+    def detect(self) -> str:
+        for line in self.lines[:12]:
+            if _AT2_NEW_RE.search(line) or _AT2_OLD_RE.search(line):
+                return "at2"
+        content = self.content()
+        if not content:
+            raise self.fail("holds only comments; expected acceleration values")
+        first_line, first = content[0]
+        if re.search(r"[A-Za-z_]", first) and not _looks_numeric(first):
+            return "csv"
+        columns = len(first.replace(",", " ").split())
+        if columns == 1:
+            return "single-column"
+        if columns == 2:
+            return "two-column"
+        raise self.fail(
+            f"found {columns} columns and no header; expected 1 (acceleration) or 2 (time, acceleration) "
+            "columns, a CSV header line, or a PEER .AT2 header with NPTS and DT",
+            first_line,
+        )
+
+    # --- formats --------------------------------------------------------------------
+    def read_at2(self):
+        header_end = None
+        for i, line in enumerate(self.lines[:40]):
+            match = _AT2_NEW_RE.search(line) or _AT2_OLD_RE.search(line)
+            if match:
+                header_end = i
+                break
+        if header_end is None:
+            raise self.fail("no 'NPTS= n, DT= dt' header line in the first 40 lines; expected a PEER .AT2 file")
+        npts = int(match.group(1))
+        dt_file = self.number(match.group(2), header_end + 1, "a time step DT [s]")
+        if not dt_file > 0:
+            raise self.fail(f"DT = {match.group(2)}; expected a time step > 0 s", header_end + 1)
+        declared_unit, unit_line = None, None
+        for i in range(header_end + 1):
+            found = _UNITS_OF_RE.search(self.lines[i]) or _UNITS_ARE_RE.search(self.lines[i])
+            if found:
+                declared_unit, unit_line = found.group(1), i + 1
+                break
+        if declared_unit is None and self.units_option is None:
+            unit, source = "g", "AT2 convention (PEER records are in g)"
+        else:
+            unit, source = self.resolve_units(declared_unit, "AT2 header", unit_line)
+        values: list[float] = []
+        for line_no, text in self.content(header_end + 1):
+            values.extend(self.numbers(text, line_no))
+        acc = np.asarray(values, dtype=float)
+        if acc.size == 0:
+            raise self.fail(f"the header announces NPTS = {npts} but no values follow")
+        self.check_npts(npts, acc, "the AT2 header", header_end + 1)
+        step = self.resolve_dt(dt_file, "AT2 header")
+        header = [line.strip() for line in self.lines[:header_end + 1]]
+        return acc, step, {"_unit": (unit, source), "header": header}
+
+    def read_two_column(self):
+        declared = self.declared()
+        time, acc, lines = [], [], []
+        for line_no, text in self.content():
+            row = self.numbers(text, line_no)
+            if len(row) != 2:
+                raise self.fail(f"found {len(row)} values; expected 2 (time [s], acceleration)", line_no)
+            time.append(row[0])
+            acc.append(row[1])
+            lines.append(line_no)
+        t, a = np.asarray(time), np.asarray(acc)
+        step, t0 = self.check_time(t, lines)
+        self.check_npts(declared.npts, a, "the npts comment", None)
+        step = self.resolve_dt(step, "time column")
+        unit = self.resolve_units(declared.units, "units comment", declared.units_line)
+        return a, step, {"_unit": unit, "start_time": t0}
+
+    def read_single_column(self):
+        declared = self.declared()
+        values = []
+        for line_no, text in self.content():
+            row = self.numbers(text, line_no)
+            if len(row) != 1:
+                raise self.fail(f"found {len(row)} values; expected 1 acceleration value per line", line_no)
+            values.append(row[0])
+        a = np.asarray(values)
+        self.check_npts(declared.npts, a, "the npts comment", None)
+        step = self.resolve_dt(declared.dt, "dt comment")
+        unit = self.resolve_units(declared.units, "units comment", declared.units_line)
+        return a, step, {"_unit": unit}
+
+    def read_csv(self):
+        declared = self.declared()
+        content = self.content()
+        header_line, header = content[0]
+        sep = "," if "," in header else (";" if ";" in header else None)
+        names = [n.strip().strip('"').strip("'") for n in (header.split(sep) if sep else header.split())]
+        lowered = [n.lower() for n in names]
+        time_col = next((i for i, n in enumerate(lowered) if re.match(r"^t(ime)?\b", n) or n.startswith("time")), None)
+        acc_cols = [i for i, n in enumerate(lowered) if "acc" in n]
+        others = [i for i in range(len(names)) if i != time_col]
+        if len(acc_cols) == 1:
+            acc_col = acc_cols[0]
+        elif len(others) == 1:
+            acc_col = others[0]
+        else:
+            raise self.fail(
+                f"cannot tell the acceleration column among {names}; expected one column whose name contains 'acc'",
+                header_line,
+            )
+        unit_match = _BRACKET_RE.search(names[acc_col])
+        declared_unit = unit_match.group(1) if unit_match else declared.units
+        unit_where = "CSV header" if unit_match else "units comment"
+        unit_line = header_line if unit_match else declared.units_line
+        if time_col is not None:
+            t_unit = _BRACKET_RE.search(names[time_col])
+            if t_unit and t_unit.group(1).lower() not in ("s", "sec", "second", "seconds"):
+                raise self.fail(f"time column unit {t_unit.group(1)!r}; expected seconds (s)", header_line)
+        rows = []
+        lines = []
+        for line_no, text in content[1:]:
+            row = self.numbers(text, line_no, sep)
+            if len(row) != len(names):
+                raise self.fail(f"found {len(row)} fields; expected {len(names)} as in the header {names}", line_no)
+            rows.append(row)
+            lines.append(line_no)
+        if not rows:
+            raise self.fail("has a header but no data rows; expected acceleration values", header_line)
+        data = np.asarray(rows, dtype=float)
+        a = data[:, acc_col]
+        meta = {}
+        if time_col is not None:
+            step, t0 = self.check_time(data[:, time_col], lines)
+            step = self.resolve_dt(step, "time column")
+            meta["start_time"] = t0
+        else:
+            step = self.resolve_dt(declared.dt, "dt comment")
+        self.check_npts(declared.npts, a, "the npts comment", None)
+        unit = self.resolve_units(declared_unit, unit_where, unit_line)
+        meta.update(_unit=unit, columns=names)
+        return a, step, meta
+
+    def check_time(self, t: np.ndarray, lines: list[int]) -> tuple[float, float]:
+        """Check a time column is increasing and uniform; return (dt, start time)."""
+        if t.size < 2:
+            raise self.fail(f"holds {t.size} sample(s); expected at least 2", lines[0] if lines else None)
+        steps = np.diff(t)
+        bad = np.flatnonzero(steps <= 0)
+        if bad.size:
+            i = int(bad[0]) + 1
+            raise self.fail(
+                f"time {t[i]:g} s does not increase from the previous {t[i - 1]:g} s; expected strictly increasing times",
+                lines[i],
+            )
+        step = float((t[-1] - t[0]) / (t.size - 1))
+        # Each step and the drift from the uniform grid must stay within the tolerance.
+        step_dev = np.abs(steps - step)
+        grid_dev = np.abs(t - (t[0] + step * np.arange(t.size)))
+        limit = TIME_STEP_TOLERANCE * step
+        if step_dev.max() > limit or grid_dev.max() > limit:
+            i = int(np.argmax(step_dev)) + 1 if step_dev.max() > limit else int(np.argmax(grid_dev))
+            raise self.fail(
+                f"time step {t[i] - t[i - 1] if i > 0 else steps[0]:g} s at t = {t[i]:g} s differs from the mean "
+                f"step {step:g} s by more than {TIME_STEP_TOLERANCE:.0%}; expected uniformly spaced times",
+                lines[i],
+            )
+        return step, float(t[0])
+
+
+def _looks_numeric(text: str) -> bool:
+    """True if every field of ``text`` reads as a number (also nan/inf, caught later)."""
+    for token in text.replace(",", " ").replace(";", " ").split():
+        try:
+            float(token.replace("D", "E").replace("d", "e"))
+        except ValueError:
+            return False
+    return True

@@ -1,0 +1,372 @@
+"""Artificial ground motions compatible with the GB 50011 design spectrum.
+
+Method
+------
+1. A stationary Gaussian process whose power spectral density follows from the target
+   pseudo-acceleration spectrum by the Vanmarcke / Kaul relation
+   ``G(w) = 2 z / (pi w) * Sa(w)^2 / r(w)^2`` (r: peak factor of an oscillator response
+   over the strong-motion duration), made by shaping seeded white noise (numpy
+   Generator) in the frequency domain.
+2. Times an envelope: quadratic rise to ``rise * duration``, constant to
+   ``strong_end * duration``, exponential decay to 5 % at the end.
+3. Iterative frequency-domain matching: the Fourier amplitudes of the record are
+   multiplied by the ratio target / computed 5 %-damped spectrum (interpolated in log
+   period) over the whole code spectrum range (0.04-6 s), the displacement drift is
+   removed (cubic polynomial), and the PGA is held at the preset: peaks above it are
+   clipped, a record below it is scaled up. The iterate closest to the target over the
+   check range (default 0.1-3 s) is kept; the loop stops once it is within half the
+   tolerance.
+
+PGA and spectrum are consistent by construction of the code: the code spectrum starts
+at 0.45 alpha_max g at T = 0, which is the Table 5.1.2-2 PGA to 1 % (8-frequent:
+0.45 x 0.16 g = 0.706 m/s^2 against 0.70), so the matched record is at alpha_max g on
+the plateau and has exactly the preset PGA.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from rtdsst.errors import ConfigError
+from rtdsst.motion.gb50011 import SPECTRUM_MAX_PERIOD, DesignSpectrum
+from rtdsst.motion.processing import baseline_correct
+from rtdsst.motion.record import GroundMotion
+from rtdsst.motion.spectrum import peak_responses
+
+#: Shortest period whose spectral value is corrected [s]; below it the record is free.
+CORRECTION_MIN_PERIOD = 0.04
+#: Zero padding of the FFT as a multiple of the record length: the correction filter's
+#: long impulse response (fine gain changes near 3 s) must not wrap round.
+PAD_FACTOR = 1.25
+#: Exponent of the correction ratio (1 = full correction each iteration).
+RELAXATION = 1.0
+#: Periods of the correction grid (log-spaced over 0.04-6 s).
+N_PERIODS = 150
+
+
+@dataclass(frozen=True)
+class SynthSpec:
+    """Everything that defines one artificial motion (same spec + seed = same record).
+
+    Attributes
+    ----------
+    site, group, intensity, level, damping
+        The target :class:`~rtdsst.motion.gb50011.DesignSpectrum`.
+    seed : int
+        Seed of the numpy Generator.
+    duration : float
+        Record length [s].
+    dt : float
+        Time step [s].
+    tolerance : float
+        Allowed relative deviation of the spectrum from the target over
+        ``period_range`` (0.10 = +-10 %).
+    period_range : (float, float)
+        Periods [s] over which the match is checked.
+    max_iterations : int
+        Upper bound of matching iterations.
+    rise, strong_end : float
+        Envelope corners as fractions of the duration.
+    pga : float or None
+        PGA to hold [m/s^2]; None means the Table 5.1.2-2 preset of intensity and level.
+    """
+
+    site: str = "III"
+    group: int = 1
+    intensity: str = "8"
+    level: str = "frequent"
+    damping: float = 0.05
+    seed: int = 0
+    duration: float = 20.0
+    dt: float = 0.01
+    tolerance: float = 0.10
+    period_range: tuple[float, float] = (0.1, 3.0)
+    max_iterations: int = 40
+    rise: float = 0.1
+    strong_end: float = 0.5
+    pga: float | None = None
+
+    def __post_init__(self) -> None:
+        spectrum = DesignSpectrum(self.site, self.group, self.intensity, self.level, self.damping)
+        object.__setattr__(self, "site", spectrum.site)
+        object.__setattr__(self, "group", spectrum.group)
+        object.__setattr__(self, "intensity", spectrum.intensity)
+        object.__setattr__(self, "level", spectrum.level)
+        object.__setattr__(self, "damping", spectrum.damping)
+        lo, hi = (float(v) for v in self.period_range)
+        object.__setattr__(self, "period_range", (lo, hi))
+        checks = [
+            (isinstance(self.seed, int) and self.seed >= 0, f"seed {self.seed!r}: expected a whole number >= 0"),
+            (math.isfinite(self.duration) and 2.0 <= self.duration <= 600.0, f"duration {self.duration!r}: expected 2-600 s"),
+            (math.isfinite(self.dt) and 0.0005 <= self.dt <= 0.02, f"dt {self.dt!r}: expected 0.0005-0.02 s"),
+            (0.0 < self.tolerance < 1.0, f"tolerance {self.tolerance!r}: expected a fraction in (0, 1), e.g. 0.1"),
+            (
+                CORRECTION_MIN_PERIOD <= lo < hi <= SPECTRUM_MAX_PERIOD,
+                f"period range {self.period_range!r}: expected {CORRECTION_MIN_PERIOD} <= low < high <= {SPECTRUM_MAX_PERIOD} s",
+            ),
+            (isinstance(self.max_iterations, int) and 1 <= self.max_iterations <= 500, "max_iterations: expected 1-500"),
+            (0.0 < self.rise < self.strong_end < 1.0, f"envelope rise {self.rise}, strong_end {self.strong_end}: expected 0 < rise < strong_end < 1"),
+            (self.pga is None or (math.isfinite(self.pga) and self.pga > 0), f"pga {self.pga!r}: expected > 0 m/s^2"),
+            (2.0 * self.dt < CORRECTION_MIN_PERIOD, "dt too large for the code spectrum range"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ConfigError(f"synth: {message}")
+
+    @property
+    def spectrum(self) -> DesignSpectrum:
+        return DesignSpectrum(self.site, self.group, self.intensity, self.level, self.damping)
+
+    @property
+    def target_pga(self) -> float:
+        return self.spectrum.pga if self.pga is None else float(self.pga)
+
+    def text(self) -> str:
+        """The ``synth:`` specification that reproduces this motion."""
+        parts = [
+            f"site={self.site}", f"group={self.group}", f"intensity={self.intensity}", f"level={self.level}",
+            f"seed={self.seed}", f"duration={self.duration:g}", f"dt={self.dt:g}",
+        ]
+        if self.damping != 0.05:
+            parts.append(f"damping={self.damping:g}")
+        if self.pga is not None:
+            parts.append(f"pga={self.pga:g}")
+        return "synth:" + ",".join(parts)
+
+
+@dataclass(frozen=True)
+class MatchReport:
+    """How well a synthetic record matches its target spectrum over the check range.
+
+    ``ratio`` is computed / target pseudo-acceleration at ``periods``.
+    """
+
+    periods: np.ndarray
+    ratio: np.ndarray
+    tolerance: float
+    iterations: int
+    pga: float
+    target_pga: float
+    history: tuple[tuple[float, float], ...] = field(default=())
+
+    @property
+    def min_ratio(self) -> float:
+        return float(self.ratio.min())
+
+    @property
+    def max_ratio(self) -> float:
+        return float(self.ratio.max())
+
+    @property
+    def mean_ratio(self) -> float:
+        return float(self.ratio.mean())
+
+    @property
+    def worst_ratio(self) -> float:
+        """The ratio farthest from 1."""
+        return float(self.ratio[np.argmax(np.abs(self.ratio - 1.0))])
+
+    @property
+    def within_tolerance(self) -> bool:
+        return bool(np.all(np.abs(self.ratio - 1.0) <= self.tolerance))
+
+    def summary(self) -> str:
+        verdict = "within" if self.within_tolerance else "NOT within"
+        return (
+            f"spectrum match over {self.periods[0]:g}-{self.periods[-1]:g} s after {self.iterations} iteration(s): "
+            f"mean ratio {self.mean_ratio:.3f}, worst {self.worst_ratio:.3f} (min {self.min_ratio:.3f}, "
+            f"max {self.max_ratio:.3f}), {verdict} +-{self.tolerance:.0%}; PGA {self.pga:.4g} m/s^2 "
+            f"(target {self.target_pga:.4g})"
+        )
+
+    def as_dict(self) -> dict:
+        return {
+            "period_range_s": [float(self.periods[0]), float(self.periods[-1])],
+            "mean_ratio": self.mean_ratio,
+            "worst_ratio": self.worst_ratio,
+            "min_ratio": self.min_ratio,
+            "max_ratio": self.max_ratio,
+            "tolerance": self.tolerance,
+            "within_tolerance": self.within_tolerance,
+            "iterations": self.iterations,
+            "pga": self.pga,
+            "target_pga": self.target_pga,
+        }
+
+
+def envelope(time: np.ndarray, duration: float, rise: float = 0.1, strong_end: float = 0.5) -> np.ndarray:
+    """Amplitude envelope: (t/t1)^2, 1, then exp decay reaching 0.05 at ``duration``."""
+    t1, t2 = rise * duration, strong_end * duration
+    decay = math.log(20.0) / (duration - t2)
+    return np.where(time < t1, (time / t1) ** 2, np.where(time <= t2, 1.0, np.exp(-decay * (time - t2))))
+
+
+def target_psd(freq: np.ndarray, spectrum: DesignSpectrum, strong_duration: float) -> np.ndarray:
+    """One-sided PSD [(m/s^2)^2 s] from the target spectrum (Vanmarcke/Kaul relation)."""
+    psd = np.zeros_like(freq)
+    ok = freq > 0
+    w = 2 * np.pi * freq[ok]
+    sa = spectrum.pseudo_acceleration(np.clip(1.0 / freq[ok], CORRECTION_MIN_PERIOD, SPECTRUM_MAX_PERIOD))
+    cycles = np.maximum(w * strong_duration / (2 * np.pi), 1.5)
+    r2 = 2.0 * np.log(2.0 * cycles)  # squared peak factor
+    psd[ok] = 2.0 * spectrum.damping / (np.pi * w) * sa**2 / r2
+    return psd
+
+
+def parse_synth_spec(text: str) -> SynthSpec:
+    """Read ``synth:site=III,group=1,intensity=8,level=frequent,seed=1,duration=20``.
+
+    Keys: the fields of :class:`SynthSpec` (``period_range`` as ``0.1-3``); ``pga``
+    accepts unit suffixes (``0.3g``).
+    """
+    from rtdsst.motion.units import parse_acceleration  # local: avoid a cycle in docs
+
+    body = text.split(":", 1)[1] if ":" in text else ""
+    known = {f.name: f for f in fields(SynthSpec)}
+    values: dict = {}
+    for item in filter(None, (p.strip() for p in body.split(","))):
+        if "=" not in item:
+            raise ConfigError(f"motion spec {text!r}: item {item!r} is not key=value; keys: {', '.join(known)}")
+        key, value = (s.strip() for s in item.split("=", 1))
+        key = key.replace("-", "_")
+        if key not in known:
+            raise ConfigError(f"motion spec {text!r}: unknown key {key!r}; expected one of {', '.join(known)}")
+        try:
+            if key in ("seed", "max_iterations", "group"):
+                values[key] = int(value)
+            elif key in ("duration", "dt", "tolerance", "damping", "rise", "strong_end"):
+                values[key] = float(value)
+            elif key == "period_range":
+                lo, hi = value.split("-")
+                values[key] = (float(lo), float(hi))
+            elif key == "pga":
+                values[key] = parse_acceleration(value, what=f"motion spec {text!r}: pga")
+            else:
+                values[key] = value
+        except ValueError as exc:
+            if isinstance(exc, ConfigError):
+                raise
+            raise ConfigError(f"motion spec {text!r}: {key}={value!r} is not a valid value") from None
+    try:
+        return SynthSpec(**values)
+    except ConfigError as exc:
+        raise ConfigError(f"motion spec {text!r}: {exc}") from None
+
+
+ProgressCallback = Callable[[int, float, float], None]
+
+
+def synthesize(spec: SynthSpec, progress: ProgressCallback | None = None) -> tuple[GroundMotion, MatchReport]:
+    """Generate the spectrum-compatible record of ``spec``.
+
+    Parameters
+    ----------
+    spec : SynthSpec
+    progress : callable, optional
+        Called after each iteration with (iteration, worst |ratio - 1|, mean ratio).
+
+    Returns
+    -------
+    (GroundMotion, MatchReport)
+        The record (acceleration [m/s^2]) and its match over ``spec.period_range``.
+    """
+    target = spec.spectrum
+    pga = spec.target_pga
+    n = int(round(spec.duration / spec.dt)) + 1
+    npad = _fft_length(int(PAD_FACTOR * n))  # padding keeps the corrections from wrapping round
+    time = np.arange(n) * spec.dt
+    env = envelope(time, spec.duration, spec.rise, spec.strong_end)
+    freq = np.fft.rfftfreq(npad, spec.dt)
+
+    rng = np.random.default_rng(spec.seed)
+    df = freq[1]
+    noise = np.fft.rfft(rng.standard_normal(npad)) / math.sqrt(npad)
+    strong = (spec.strong_end - spec.rise) * spec.duration
+    stationary = np.fft.irfft(noise * np.sqrt(target_psd(freq, target, strong) * df * npad), npad)[:n]
+    acc = env * stationary
+
+    # Correction grid over the code's range; check grid = its part inside period_range.
+    periods = np.geomspace(CORRECTION_MIN_PERIOD, SPECTRUM_MAX_PERIOD, N_PERIODS)
+    lo, hi = spec.period_range
+    check = (periods >= lo * (1 - 1e-9)) & (periods <= hi * (1 + 1e-9))
+    if check.sum() < 10:
+        periods = np.unique(np.concatenate((periods, np.geomspace(lo, hi, 20))))
+        check = (periods >= lo * (1 - 1e-9)) & (periods <= hi * (1 + 1e-9))
+    sa_target = target.pseudo_acceleration(periods)
+    omega2 = (2 * np.pi / periods) ** 2
+    with np.errstate(divide="ignore"):
+        log_period = np.log(np.clip(1.0 / np.where(freq > 0, freq, 1e-12), periods[0], periods[-1]))
+    corrected = freq >= 1.0 / periods[-1]
+
+    acc = _hold_pga(_detrend(acc, spec.dt), pga)
+    best = None
+    history = []
+    relaxation = RELAXATION
+    for iteration in range(1, spec.max_iterations + 1):
+        sd, _ = peak_responses(acc, spec.dt, periods, spec.damping)
+        ratio = omega2 * sd / sa_target
+        worst = float(np.max(np.abs(ratio[check] - 1.0)))
+        history.append((worst, float(ratio[check].mean())))
+        if best is None or worst < best[0]:
+            best = (worst, iteration, acc, ratio[check])
+        if progress is not None:
+            progress(iteration, worst, float(ratio[check].mean()))
+        if worst <= 0.5 * spec.tolerance or iteration == spec.max_iterations:
+            break
+        gain = np.interp(log_period, np.log(periods), ratio ** -relaxation)
+        gain[~corrected] = 1.0
+        acc = np.fft.irfft(np.fft.rfft(acc, npad) * gain, npad)[:n]
+        acc = _hold_pga(_detrend(acc, spec.dt), pga)
+
+    worst, iteration, acc, ratio = best
+    motion = GroundMotion(
+        dt=spec.dt,
+        acceleration=acc,
+        name=f"synth-{target.site}-{target.group}-{target.intensity}-{target.level}-s{spec.seed}",
+        source=spec.text(),
+        metadata={
+            "generator": "rtdsst.motion.synth",
+            "target": target.label(),
+            "spec": spec.text(),
+            "method": "Gaussian process (Vanmarcke PSD) x envelope, iterative Fourier-amplitude "
+            "matching over 0.04-6 s, cubic displacement detrend, PGA held at the target",
+            "match": MatchReport(periods[check], ratio, spec.tolerance, iteration, float(np.max(np.abs(acc))), pga).as_dict(),
+            "history": ({"step": "synth", "spec": spec.text()},),
+        },
+    )
+    report = MatchReport(periods[check], ratio, spec.tolerance, iteration, motion.pga, pga, tuple(history))
+    return motion, report
+
+
+def _detrend(acc: np.ndarray, dt: float) -> np.ndarray:
+    """Remove the displacement drift (cubic fit of the displacement)."""
+    motion = GroundMotion(dt=dt, acceleration=acc)
+    return np.array(baseline_correct(motion, order=-1, displacement_order=3).acceleration)
+
+
+def _hold_pga(acc: np.ndarray, pga: float) -> np.ndarray:
+    """Make max |a| = pga: scale up a weaker record, clip the peaks of a stronger one."""
+    peak = float(np.max(np.abs(acc)))
+    if peak < pga:
+        acc = acc * (pga / peak)
+    return np.clip(acc, -pga, pga)
+
+
+def _fft_length(n: int) -> int:
+    """Smallest 2^a 3^b 5^c >= n (fast FFT sizes)."""
+    best = 1 << (n - 1).bit_length()
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            p = p35
+            while p < n:
+                p *= 2
+            best = min(best, p)
+            p35 *= 3
+        p5 *= 5
+    return best

@@ -1,0 +1,60 @@
+"""Write a :class:`GroundMotion` as a text file that :func:`read_motion` reads back."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from rtdsst.errors import ConfigError, OutputError
+from rtdsst.motion.record import GroundMotion
+
+WRITE_FORMATS = ("csv", "two-column", "single-column")
+
+
+def format_for_path(path: str | Path) -> str:
+    """Default output format from the extension: ``.csv`` -> csv, else two-column."""
+    return "csv" if Path(path).suffix.lower() == ".csv" else "two-column"
+
+
+def write_motion(motion: GroundMotion, path: str | Path, fmt: str | None = None) -> Path:
+    """Write ``motion`` (acceleration in m/s^2, 12 significant digits).
+
+    Parameters
+    ----------
+    motion : GroundMotion
+    path : str or Path
+        Output file; its folder must exist.
+    fmt : {"csv", "two-column", "single-column"}, optional
+        Default from the extension (see :func:`format_for_path`). Every format
+        declares its units (and dt where there is no time column), so the file
+        reads back without options.
+
+    Raises
+    ------
+    OutputError
+        If the file cannot be written.
+    """
+    path = Path(path)
+    fmt = fmt or format_for_path(path)
+    if fmt not in WRITE_FORMATS:
+        raise ConfigError(f"output format {fmt!r} unknown; expected one of {', '.join(WRITE_FORMATS)}")
+    comments = [
+        f"# name = {motion.name}",
+        f"# source = {motion.source}",
+        "# units = m/s^2",
+        f"# dt = {motion.dt!r}",
+        f"# npts = {motion.npts}",
+    ]
+    t, a = motion.time, motion.acceleration
+    if fmt == "csv":
+        body = ["time (s),acc (m/s^2)"] + [f"{ti:.12g},{ai:.12g}" for ti, ai in zip(t, a)]
+    elif fmt == "two-column":
+        body = [f"{ti:.12g} {ai:.12g}" for ti, ai in zip(t, a)]
+    else:
+        body = [f"{ai:.12g}" for ai in np.asarray(a)]
+    try:
+        path.write_text("\n".join(comments + body) + "\n", encoding="utf-8")
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write the motion file ({exc.strerror or exc})") from None
+    return path
