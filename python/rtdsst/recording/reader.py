@@ -11,6 +11,7 @@ record up to the last complete chunk, and :attr:`Recording.truncated` is True.
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -176,8 +177,8 @@ def read_run(path: str | Path) -> Recording:
                     metadata[record.name] = dict(record.metadata)
                 elif isinstance(record, Footer):
                     truncated = False
-        except EndOfFile:
-            pass  # killed recorder: keep every complete record before the cut
+        except (EndOfFile, struct.error):
+            pass  # killed recorder: the last record is cut; keep every complete one before it
         except McapError as exc:
             raise RecordingError(f"{path}: not a readable MCAP run file ({exc})") from None
     topics: dict[str, RecordedTopic] = {}

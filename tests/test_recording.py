@@ -1,0 +1,319 @@
+"""MCAP run files: bit-exact round trip, schemas, metadata, events, truncation, compression."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import socket
+import time
+import warnings
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from rtdsst.bridge import wire
+from rtdsst.config import config_to_dict, load_config
+from rtdsst.recording import RecordingError, RunWriter, parse_ros2msg, read_run
+from rtdsst.recording import mcap_writer
+
+KEYS = wire.Keys("unit")
+CHANNEL_KEYS = {
+    "reference": KEYS.reference,
+    "command": KEYS.command,
+    "measurement": KEYS.measurement,
+    "status": KEYS.status("soil"),
+    "control": KEYS.control,
+}
+
+
+def _raw_message(layout, step: int, sample_ns: int, send_ns: int, values: np.ndarray) -> bytes:
+    """A wire message built from the header struct and the float64 bytes themselves.
+
+    The values go in as their exact bytes (``tobytes``), so any bit pattern,
+    NaN payloads included, is what the recorder must give back.
+    """
+    head = wire.HEADER.pack(wire.LAYOUT_VERSION, int(layout.type_id), len(layout.fields), 0, step, sample_ns, send_ns)
+    return head + np.asarray(values, dtype="<f8").tobytes()
+
+
+def _random_bits(rng, shape) -> np.ndarray:
+    """float64 arrays with every kind of bit pattern (normal, subnormal, inf, NaN payloads, -0)."""
+    bits = rng.integers(0, np.iinfo(np.uint64).max, size=shape, dtype=np.uint64, endpoint=True)
+    out = bits.view(np.float64)
+    out[0, :] = [0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, 1.7976931348623157e308, -1.0][: shape[1]] + [1.5] * max(0, shape[1] - 8)
+    return out
+
+
+def _write_run(path, n=200, seed=0, **kwargs):
+    """Write n messages per channel; return what was sent, per channel name."""
+    rng = np.random.default_rng(seed)
+    sent = {}
+    with RunWriter(path, events_topic="rtdsst/unit/events", **kwargs) as writer:
+        for name, key in CHANNEL_KEYS.items():
+            layout = wire.CHANNELS[name].layout
+            values = _random_bits(rng, (n, len(layout.fields)))
+            steps = np.arange(n, dtype=np.uint64) * 3 + 7
+            sample = rng.integers(-(2**62), 2**62, size=n, dtype=np.int64)
+            send = rng.integers(0, 2**62, size=n, dtype=np.int64)
+            recv = rng.integers(0, 2**62, size=n, dtype=np.int64)
+            raws = []
+            for i in range(n):
+                raw = _raw_message(layout, int(steps[i]), int(sample[i]), int(send[i]), values[i])
+                assert writer.write_wire(key, raw, int(recv[i]))
+                raws.append(raw)
+            sent[name] = dict(key=key, values=values, steps=steps, sample=sample, send=send, recv=recv, raws=raws)
+    return sent
+
+
+def test_round_trip_is_bit_exact(tmp_path):
+    path = tmp_path / "run.mcap"
+    sent = _write_run(path)
+    run = read_run(path)
+    assert not run.truncated
+    assert set(run) == {s["key"] for s in sent.values()}
+    for name, s in sent.items():
+        topic = run[s["key"]]
+        layout = wire.CHANNELS[name].layout
+        assert topic.layout == name
+        assert list(topic.fields) == [f.name for f in layout.fields]  # wire names, V and M included
+        for i, f in enumerate(layout.fields):
+            got = topic.fields[f.name]
+            assert got.dtype == np.float64 and not got.flags.writeable
+            np.testing.assert_array_equal(got.view(np.uint64), s["values"][:, i].view(np.uint64))
+            assert topic.units[f.name] == f.unit
+        np.testing.assert_array_equal(topic.steps, s["steps"])
+        np.testing.assert_array_equal(topic.sample_time_ns, s["sample"])
+        np.testing.assert_array_equal(topic.send_time_ns, s["send"])
+        np.testing.assert_array_equal(topic.receive_time_ns, s["recv"])
+        np.testing.assert_allclose(topic.time, s["sample"] * 1e-9)
+
+
+def test_every_channel_has_a_schema_and_carries_the_wire_bytes(tmp_path):
+    """Read with mcap's own reader: CDR header + the sent bytes, a ros2msg schema per channel."""
+    path = tmp_path / "run.mcap"
+    sent = _write_run(path, n=50)
+    by_key = {s["key"]: s for s in sent.values()}
+    seen = {key: 0 for key in by_key}
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            assert schema is not None, f"channel {channel.topic} has no schema"
+            if channel.topic == "rtdsst/unit/events":
+                continue
+            assert channel.message_encoding == "cdr"
+            assert schema.encoding == "ros2msg"
+            assert schema.name.startswith("rtdsst_msgs/msg/")
+            s = by_key[channel.topic]
+            assert message.data == b"\x00\x01\x00\x00" + s["raws"][seen[channel.topic]]
+            assert message.log_time == s["recv"][seen[channel.topic]]
+            assert message.publish_time == s["send"][seen[channel.topic]]
+            seen[channel.topic] += 1
+    assert seen == {key: 50 for key in by_key}
+    assert summary.statistics.message_count == 50 * len(by_key)
+    assert {ch.topic for ch in summary.channels.values()} == set(by_key) | {"rtdsst/unit/events"}
+
+
+def test_schema_offsets_are_the_wire_offsets():
+    """The measurement schema decodes at the offsets of the wire table (written out by hand)."""
+    from rtdsst.recording.schemas import ros2msg_text
+
+    dtype, units = parse_ros2msg(ros2msg_text(wire.MEASUREMENT))
+    header = [0, 2, 4, 6, 8, 16, 24]  # u16 x4, u64, i64, i64
+    floats = [32 + 8 * i for i in range(len(wire.MEASUREMENT.fields))]
+    assert [dtype.fields[n][1] for n in dtype.names] == header + floats
+    assert dtype.itemsize == wire.MEASUREMENT.size == 32 + 8 * 16
+    assert units["a_table"] == "m/s^2" and units["d1"] == "m" and units["base_shear"] == "N"
+
+
+def test_parse_ros2msg_aligns_each_primitive_to_its_size():
+    text = "# comment line\nuint8 a  # [kg] mass\nfloat64 b\nuint16 c  # no unit\nuint32 d\nint8 e\nint64 f\n"
+    dtype, units = parse_ros2msg(text)
+    # XCDR1 by hand: a@0, pad to 8, b@8, c@16, pad to 20, d@20, e@24, pad to 32, f@32
+    assert [dtype.fields[n][1] for n in dtype.names] == [0, 8, 16, 20, 24, 32]
+    assert dtype.itemsize == 40
+    assert units == {"a": "kg", "b": "", "c": "", "d": "", "e": "", "f": ""}
+    with pytest.raises(ValueError, match="string name"):
+        parse_ros2msg("string name\n")
+
+
+def test_reference_names_are_valid_ros2_names_in_the_schema():
+    """Strict ROS 2 parsers reject 'V' and 'M'; the schema renames them, the reader restores them."""
+    import re
+
+    from rtdsst.recording.schemas import ros2msg_text
+
+    names = [line.split()[1] for line in ros2msg_text(wire.REFERENCE).splitlines() if not line.startswith("#")]
+    assert all(re.fullmatch(r"(?!.*__)(?!.*_$)[a-z][a-z0-9_]*", n) for n in names), names
+    assert len(set(names)) == len(names)
+
+
+def test_independent_cdr_decoder_agrees(tmp_path):
+    """mcap_ros2 (a CDR decoder of its own) reads the same values, if it is installed."""
+    mcap_ros2 = pytest.importorskip("mcap_ros2.decoder")
+    path = tmp_path / "run.mcap"
+    sent = _write_run(path, n=20)
+    by_key = {s["key"]: (name, s) for name, s in sent.items()}
+    count = 0
+    with open(path, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[mcap_ros2.DecoderFactory()])
+        index = {key: 0 for key in by_key}
+        for _schema, channel, _message, decoded in reader.iter_decoded_messages(log_time_order=False):
+            if channel.message_encoding != "cdr":
+                continue
+            name, s = by_key[channel.topic]
+            i = index[channel.topic]
+            assert decoded.step == s["steps"][i]
+            ros_names = list(decoded.__slots__)[len(wire.HEADER_FIELDS) :]
+            got = np.array([getattr(decoded, n) for n in ros_names], dtype=np.float64)
+            np.testing.assert_array_equal(got.view(np.uint64), s["values"][i].view(np.uint64))
+            index[channel.topic] += 1
+            count += 1
+    assert count == 20 * len(sent)
+
+
+def test_metadata_records_the_run(tmp_path):
+    config = load_config()
+    path = tmp_path / "run.mcap"
+    start = time.time_ns()
+    with RunWriter(path) as writer:
+        writer.write_run_metadata(config, "unit", start, argv=["rtdsst", "node", "recorder", "--out", "x y"])
+    run = read_run(path)
+    assert run.config == json.loads(json.dumps(config_to_dict(config)))
+    info = run.metadata["rtdsst.run"]
+    assert info["host"] == socket.gethostname()
+    assert int(info["start_time_ns"]) == start
+    assert json.loads(info["command_line"]) == ["rtdsst", "node", "recorder", "--out", "x y"]
+    assert info["run_id"] == "unit" and info["compression"] == "zstd"
+    versions = run.metadata["rtdsst.versions"]
+    import mcap
+    import scipy
+
+    assert versions["numpy"] == np.__version__ and versions["scipy"] == scipy.__version__
+    assert versions["mcap"] == mcap.__version__
+    assert {"rtdsst", "eclipse-zenoh", "python"} <= set(versions)
+    layouts = json.loads(run.metadata["rtdsst.layouts"]["json"])
+    assert layouts["measurement"]["size"] == wire.MEASUREMENT.size
+    assert json.loads(run.metadata["rtdsst.summary"]["messages"]) == {}
+
+
+def test_events_round_trip(tmp_path):
+    path = tmp_path / "run.mcap"
+    with RunWriter(path, events_topic="rtdsst/unit/events") as writer:
+        writer.log_event("ramp-down started: stroke 0.26 m > 0.25 m", "warning", source="compensator", step=1234, time_ns=5)
+        writer.log_event("abort — table limit", "error", source="soil", step=1300, time_ns=2_000_000_007)
+        with pytest.raises(ValueError, match="level"):
+            writer.log_event("x", "loud")
+    run = read_run(path)
+    assert [(e.time_ns, e.level, e.message, e.source, e.step) for e in run.events] == [
+        (5, "warning", "ramp-down started: stroke 0.26 m > 0.25 m", "compensator", 1234),
+        (2_000_000_007, "error", "abort — table limit", "soil", 1300),
+    ]
+    assert len(run) == 0  # events are not a data topic
+
+
+def test_malformed_payloads_are_kept_raw(tmp_path):
+    path = tmp_path / "run.mcap"
+    good = _raw_message(wire.COMMAND, 0, 0, 0, np.zeros(len(wire.COMMAND.fields)))
+    with RunWriter(path) as writer:
+        assert writer.write_wire(KEYS.command, good, 1)
+        assert not writer.write_wire(KEYS.command, good[:-8], 2)  # short
+        assert not writer.write_wire(KEYS.command, _raw_message(wire.REFERENCE, 0, 0, 0, np.zeros(6)), 3)  # other layout
+        assert not writer.write_wire("rtdsst/unit/other", b"hello", 4)  # not a wire message
+    run = read_run(path)
+    assert len(run[KEYS.command]) == 1
+    assert run.malformed[KEYS.command] == (good[:-8], _raw_message(wire.REFERENCE, 0, 0, 0, np.zeros(6)))
+    assert run.malformed["rtdsst/unit/other"] == (b"hello",)
+    assert json.loads(run.metadata["rtdsst.summary"]["malformed"]) == {KEYS.command: 2, "rtdsst/unit/other": 1}
+
+
+def test_a_file_cut_anywhere_reads_up_to_its_last_complete_chunk(tmp_path):
+    """What a killed recorder leaves: no footer; every flushed chunk is recovered."""
+    path = tmp_path / "run.mcap"
+    writer = RunWriter(path, chunk_size=2048)
+    values = np.arange(300 * 16, dtype=np.float64).reshape(300, 16) / 7.0
+    for i in range(200):
+        writer.write_wire(KEYS.measurement, _raw_message(wire.MEASUREMENT, i, i, i, values[i]), i)
+    writer.flush()  # 200 messages on disk for sure
+    flushed_size = path.stat().st_size
+    for i in range(200, 300):  # some of these reach full chunks, the rest stays in memory
+        writer.write_wire(KEYS.measurement, _raw_message(wire.MEASUREMENT, i, i, i, values[i]), i)
+    whole = path.read_bytes()  # the process "dies" here: no close()
+    assert len(whole) >= flushed_size
+    counts = []
+    for cut in sorted({flushed_size, len(whole), len(whole) - 1, (flushed_size + len(whole)) // 2, flushed_size - 50}):
+        cut_path = tmp_path / f"cut{cut}.mcap"
+        cut_path.write_bytes(whole[:cut])
+        run = read_run(cut_path)
+        assert run.truncated
+        topic = run[KEYS.measurement]
+        n = len(topic)
+        counts.append((cut, n))
+        np.testing.assert_array_equal(topic.steps, np.arange(n))  # a prefix, in order
+        np.testing.assert_array_equal(topic.fields["a_table"], values[:n, 0])
+        if cut >= flushed_size:
+            assert n >= 200
+        else:
+            assert n <= 200
+    assert [n for _c, n in counts] == sorted(n for _c, n in counts)  # more bytes, never fewer messages
+    writer.close()
+    assert not read_run(path).truncated and len(read_run(path)[KEYS.measurement]) == 300
+    with open(path, "rb") as stream:  # and mcap's seeking reader reads the finished file
+        assert sum(1 for _ in make_reader(stream).iter_messages()) == 300
+
+
+@pytest.mark.parametrize("compression, stored", [("zstd", "zstd"), ("lz4", "lz4"), ("none", "")])
+def test_compression_is_applied(tmp_path, compression, stored):
+    path = tmp_path / "run.mcap"
+    sent = _write_run(path, n=30, compression=compression, chunk_size=4096)
+    with open(path, "rb") as stream:
+        chunks = make_reader(stream).get_summary().chunk_indexes
+    assert chunks and {c.compression for c in chunks} == {stored}
+    if compression != "none":
+        assert sum(c.compressed_size for c in chunks) < sum(c.uncompressed_size for c in chunks)
+    topic = read_run(path)[sent["measurement"]["key"]]
+    np.testing.assert_array_equal(topic.fields["a1"].view(np.uint64), sent["measurement"]["values"][:, 1].view(np.uint64))
+
+
+def test_missing_compressor_falls_back_with_one_warning(tmp_path, monkeypatch):
+    monkeypatch.setattr(mcap_writer, "_importable", lambda module: module != "zstandard")
+    with pytest.warns(RuntimeWarning, match="zstandard") as caught:
+        writer = RunWriter(tmp_path / "run.mcap", compression="zstd")
+    assert len(caught) == 1 and writer.compression == "lz4"
+    writer.close()
+    monkeypatch.setattr(mcap_writer, "_importable", lambda module: False)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert mcap_writer.resolve_compression("lz4")[1] == "none"
+    assert len(caught) == 1
+
+
+def test_unreadable_files_raise_recording_error(tmp_path):
+    with pytest.raises(RecordingError, match="no such run file"):
+        read_run(tmp_path / "missing.mcap")
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"this is not an mcap file at all")
+    with pytest.raises(RecordingError, match="not a readable MCAP"):
+        read_run(junk)
+
+
+def test_run_file_location_errors_are_output_errors(tmp_path):
+    from rtdsst.errors import OutputError
+
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    with pytest.raises(OutputError, match="cannot create the run file"):
+        RunWriter(blocker / "run.mcap")
+
+
+def test_by_layout_finds_the_one_topic(tmp_path):
+    path = tmp_path / "run.mcap"
+    _write_run(path, n=3)
+    run = read_run(path)
+    assert run.by_layout("measurement").topic == KEYS.measurement
+    with pytest.raises(KeyError, match="layout 'probe'"):
+        run.by_layout("probe")
+    with pytest.raises(KeyError, match="no topic"):
+        run["nope"]
+    shutil.rmtree(tmp_path)
