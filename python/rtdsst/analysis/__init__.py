@@ -1,0 +1,1 @@
+"""Post-test analysis (tracking and global-response error metrics)."""

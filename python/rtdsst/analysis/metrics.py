@@ -1,0 +1,104 @@
+"""Tracking and response error criteria of the RTHS benchmark (Silva, Dyke et al. 2020).
+
+* J1: time delay of the achieved signal behind the desired one, from the peak of their
+  cross-correlation, refined between samples by a parabola through the peak [ms].
+* J2: normalised RMS tracking error, 100 * sqrt(sum e^2 / sum x_d^2) [%].
+* J3: peak tracking error, 100 * max|e| / max|x_d| [%].
+
+and, for global responses (e.g. a floor acceleration against the reference simulation's),
+the NRMS error and the peak error of a response, plus the signed difference of peaks that
+the paper quotes ("peak acceleration lower by 6 %").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.signal
+
+from rtdsst.errors import RtdsstError
+
+
+class MetricError(RtdsstError, ValueError):
+    """Signals that cannot be compared (length, finiteness, all zeros)."""
+
+
+def _pair(a, b, what: str) -> tuple[np.ndarray, np.ndarray]:
+    x = np.asarray(a, dtype=float).ravel()
+    y = np.asarray(b, dtype=float).ravel()
+    if x.size != y.size:
+        raise MetricError(f"{what}: signals of equal length expected, got {x.size} and {y.size} samples")
+    if x.size < 3:
+        raise MetricError(f"{what}: at least 3 samples expected, got {x.size}")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise MetricError(f"{what}: non-finite samples (NaN or inf) in the signals")
+    return x, y
+
+
+def _nonzero(value: float, what: str) -> float:
+    if value == 0.0:
+        raise MetricError(f"{what}: the reference signal is identically zero")
+    return value
+
+
+def delay_ms(desired, achieved, dt: float, max_lag: float = 0.5) -> float:
+    """J1: delay of ``achieved`` behind ``desired`` [ms] (negative: achieved leads).
+
+    Parameters
+    ----------
+    desired, achieved
+        Equal-length signals sampled every ``dt`` [s].
+    max_lag
+        Largest |lag| searched [s].
+    """
+    x, y = _pair(desired, achieved, "J1 (delay)")
+    corr = scipy.signal.correlate(y, x, mode="full", method="fft")
+    lags = scipy.signal.correlation_lags(y.size, x.size, mode="full")
+    window = np.abs(lags) <= max(1, int(round(max_lag / dt)))
+    corr = np.where(window, corr, -np.inf)
+    i = int(np.argmax(corr))
+    shift = 0.0
+    if 0 < i < corr.size - 1 and np.isfinite(corr[i - 1]) and np.isfinite(corr[i + 1]):
+        left, mid, right = corr[i - 1], corr[i], corr[i + 1]
+        curvature = left - 2.0 * mid + right
+        if curvature < 0.0:
+            shift = 0.5 * (left - right) / curvature
+    return 1000.0 * (lags[i] + shift) * dt
+
+
+def nrms_error(response, reference) -> float:
+    """100 * sqrt(sum (response - reference)^2 / sum reference^2) [%] (J2 for tracking)."""
+    r, x = _pair(reference, response, "NRMS error")
+    return 100.0 * float(np.sqrt(np.sum((x - r) ** 2) / _nonzero(float(np.sum(r**2)), "NRMS error")))
+
+
+def peak_error(response, reference) -> float:
+    """100 * max|response - reference| / max|reference| [%] (J3 for tracking)."""
+    r, x = _pair(reference, response, "peak error")
+    return 100.0 * float(np.max(np.abs(x - r)) / _nonzero(float(np.max(np.abs(r))), "peak error"))
+
+
+def peak_difference(response, reference) -> float:
+    """100 * (max|response| - max|reference|) / max|reference| [%] (signed)."""
+    r, x = _pair(reference, response, "peak difference")
+    peak = _nonzero(float(np.max(np.abs(r))), "peak difference")
+    return 100.0 * (float(np.max(np.abs(x))) - peak) / peak
+
+
+@dataclass(frozen=True)
+class TrackingMetrics:
+    """J1 [ms], J2 [%], J3 [%] of one tracking record."""
+
+    j1_ms: float
+    j2_percent: float
+    j3_percent: float
+
+
+def tracking_metrics(desired, achieved, dt: float, max_lag: float = 0.5) -> TrackingMetrics:
+    """J1-J3 of an achieved table acceleration against the desired one."""
+    return TrackingMetrics(
+        delay_ms(desired, achieved, dt, max_lag),
+        nrms_error(achieved, desired),
+        peak_error(achieved, desired),
+    )

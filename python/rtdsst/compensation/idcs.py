@@ -1,0 +1,104 @@
+"""Inverse dynamics compensation via simulation (IDCS; Tagawa's virtual-object scheme).
+
+Inside the controller a simulated nominal table (exact ZOH of G) is driven by the
+feedforward command. A *virtual* controller makes that simulated table track the
+reference: full-state feedback on the simulated state (known exactly, noise-free),
+u_ff = N r - K x_m, with K placing the closed-loop poles on a Butterworth pattern of
+``bandwidth_hz`` and N giving unit DC gain. The feedforward is therefore the inverse
+dynamics G^-1 T realised by simulation (T: the virtual loop), and the real table,
+driven by it, produces about T r. The physical closed loop (base class) corrects the
+real table's deviation from the simulated one.
+
+Why not the exact discrete inverse: the ZOH model of this 4th-order all-pole G has
+sampling zeros outside the unit circle (about -3.7 at 1 kHz), so its exact inverse is
+unstable; state feedback leaves those zeros in T, where they are harmless.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.signal
+
+from rtdsst.compensation.base import parse_params
+from rtdsst.compensation.feedback import FEEDBACK_ERRORS, ModelFeedbackCompensator
+from rtdsst.errors import ConfigError
+from rtdsst.table.model import TableModel
+
+
+@dataclass(frozen=True)
+class IdcsParams:
+    """``compensator.params`` of ``idcs``.
+
+    Attributes
+    ----------
+    bandwidth_hz
+        Bandwidth of the virtual loop around the simulated table [Hz] (Butterworth pole
+        pattern). Its low-frequency delay is about 2.6 / (2 pi bandwidth) for a 4th-order
+        table: 100 Hz -> 4.2 ms. Must be below a quarter of the loop rate (the default
+        suits every rate from 500 Hz up).
+    integral_gain
+        Integral gain of the physical loop [1/s]. Default 0: with the table's lag an
+        integral term degraded tracking on the perturbed tables of the study.
+    integral_limit
+        Anti-windup clamp of the integral term [m/s^2].
+    feedback_error
+        ``"model"`` (simulated minus measured, default) or ``"reference"``.
+    """
+
+    bandwidth_hz: float = 100.0
+    integral_gain: float = 0.0
+    integral_limit: float = 5.0
+    feedback_error: str = "model"
+
+    def check(self):
+        problems = []
+        if not self.bandwidth_hz > 0.0:
+            problems.append(("bandwidth_hz", "a positive frequency in Hz"))
+        if self.integral_gain < 0.0:
+            problems.append(("integral_gain", "a gain >= 0 (1/s)"))
+        if not self.integral_limit > 0.0:
+            problems.append(("integral_limit", "a positive acceleration in m/s^2"))
+        if self.feedback_error not in FEEDBACK_ERRORS:
+            problems.append(("feedback_error", f"one of {FEEDBACK_ERRORS}"))
+        return problems
+
+
+class IdcsCompensator(ModelFeedbackCompensator):
+    """IDCS + physical closed loop (see the module docstring)."""
+
+    name = "idcs"
+
+    def __init__(self, table_model: TableModel, dt: float, feedback_gain: float, params: IdcsParams) -> None:
+        if params.bandwidth_hz >= 0.25 / dt:
+            raise ConfigError(
+                f"compensator.params.bandwidth_hz: found {params.bandwidth_hz} Hz, expected below a quarter "
+                f"of the loop rate ({0.25 / dt:g} Hz)"
+            )
+        super().__init__(
+            table_model, dt, feedback_gain, params.integral_gain, params.integral_limit, params.feedback_error
+        )
+        self.params = params
+        block = self.model.block
+        phi, gamma, c = block.phi, block.gamma, block.c
+        n = phi.shape[0]
+        _z, proto, _k = scipy.signal.buttap(n)
+        target = np.exp(proto * 2.0 * np.pi * params.bandwidth_hz * dt)
+        placed = scipy.signal.place_poles(phi, gamma[:, None], target)
+        k = placed.gain_matrix[0]
+        closed = phi - np.outer(gamma, k)
+        dc = float(c @ np.linalg.solve(np.eye(n) - closed, gamma))
+        self._gain = np.ascontiguousarray(k)
+        self._gain.setflags(write=False)
+        self._prefilter = 1.0 / dc
+        self._state = block.state
+        self.closed_loop_poles = np.linalg.eigvals(closed)
+
+    def _feedforward(self, reference: float) -> float:
+        return self._prefilter * reference - float(np.dot(self._gain, self._state))
+
+
+def make_idcs(spec, table, dt):
+    params = parse_params("idcs", IdcsParams, spec.params)
+    return IdcsCompensator(TableModel.from_spec(table), dt, float(spec.feedback_gain), params)

@@ -1,0 +1,189 @@
+"""The recorder process on a real Zenoh bus (loopback, peer mode, no multicast scouting)."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import threading
+import time
+
+import numpy as np
+import pytest
+
+zenoh = pytest.importorskip("zenoh")
+
+from rtdsst.bridge import wire  # noqa: E402
+from rtdsst.bridge.zenoh_config import free_loopback_endpoint, load_zenoh_config  # noqa: E402
+from rtdsst.config import load_config, replace_in  # noqa: E402
+from rtdsst.nodes import recorder as recorder_node  # noqa: E402
+from rtdsst.recording import read_run  # noqa: E402
+
+DATA = ("reference", "command", "measurement")
+WAIT_S = 20.0  # bound of every wait below
+
+
+class FakeNodes:
+    """Stands in for soil, compensator and emulator: probes, data, START/STOP; listens to the recorder."""
+
+    def __init__(self, run: str, endpoint: str):
+        self.keys = wire.Keys(run)
+        # This session is the rendezvous (as rtdsst-up is): it listens, the recorder connects.
+        self.session = zenoh.open(load_zenoh_config("local", listen=[endpoint], connect=[]))
+        block = dict(congestion_control=zenoh.CongestionControl.BLOCK)
+        self.pubs = {ch: self.session.declare_publisher(self.keys.data(ch), **block) for ch in DATA}
+        self.control = self.session.declare_publisher(self.keys.control, **block)
+        self.states: list[int] = []
+        self._sub = self.session.declare_subscriber(self.keys.status("recorder"), self._on_status)
+
+    def _on_status(self, sample) -> None:
+        self.states.append(int(wire.STATUS.unpack(sample.payload.to_bytes()).values[0]))
+
+    def wait_state(self, state: int, probe: bool = False) -> None:
+        end = time.monotonic() + WAIT_S
+        probe_bytes = wire.PROBE.pack(0, 0, 0, ())
+        while state not in self.states:
+            if time.monotonic() > end:
+                pytest.fail(f"recorder never reported state {wire.NodeState(state).name}; seen {set(self.states)}")
+            if probe:
+                for pub in self.pubs.values():
+                    pub.put(probe_bytes)
+            time.sleep(0.02)
+
+    def start(self, n_steps: int) -> None:
+        self.control.put(wire.CONTROL.pack(0, time.time_ns(), time.time_ns(), (wire.ControlCode.START, n_steps)))
+
+    def stop(self) -> None:
+        self.control.put(wire.CONTROL.pack(0, 0, time.time_ns(), (wire.ControlCode.STOP, 0)))
+
+    def publish(self, values: dict, skip: dict | None = None) -> None:
+        skip = skip or {}
+        n = len(next(iter(values.values())))
+        for k in range(n):
+            for ch in DATA:
+                if k in skip.get(ch, ()):
+                    continue
+                self.pubs[ch].put(wire.CHANNELS[ch].layout.pack(k, k * 1_000_000, time.time_ns(), values[ch][k]))
+            if k % 50 == 49:
+                time.sleep(0.005)  # a paced sender, as the loop is
+
+    def close(self) -> None:
+        self.session.close()
+
+
+def _values(n: int, seed: int = 0) -> dict:
+    rng = np.random.default_rng(seed)
+    return {ch: rng.standard_normal((n, len(wire.CHANNELS[ch].layout.fields))) * 10.0 ** rng.integers(-8, 8) for ch in DATA}
+
+
+def _config(run: str):
+    return replace_in(load_config(), "zenoh.run_id", run)
+
+
+def _assert_recorded(topic, values: np.ndarray, layout, steps: np.ndarray) -> None:
+    np.testing.assert_array_equal(topic.steps, steps)
+    for i, f in enumerate(layout.fields):
+        np.testing.assert_array_equal(topic.fields[f.name].view(np.uint64), values[steps, i].view(np.uint64))
+
+
+def test_live_recorder_holds_exactly_what_was_published(tmp_path):
+    n = 400
+    endpoint = free_loopback_endpoint()
+    nodes = FakeNodes("live", endpoint)
+    result: dict = {}
+
+    def record():
+        result["report"] = recorder_node.run_recorder(
+            _config("live"), tmp_path, connect=[endpoint], timeout=WAIT_S, flush_interval=0.2
+        )
+
+    thread = threading.Thread(target=record, daemon=True)
+    thread.start()
+    try:
+        nodes.wait_state(wire.NodeState.READY, probe=True)
+        nodes.start(n)
+        nodes.wait_state(wire.NodeState.RUNNING)
+        values = _values(n)
+        nodes.publish(values, skip={"command": (17,)})
+        nodes.stop()
+        nodes.wait_state(wire.NodeState.DONE)
+        # The last status comes after the file is closed: it is complete now.
+        run = read_run(tmp_path / "run.mcap")
+        assert not run.truncated
+    finally:
+        thread.join(WAIT_S)
+        nodes.close()
+    assert not thread.is_alive()
+    report = result["report"]
+    keys = nodes.keys
+    steps = np.arange(n)
+    for ch in ("reference", "measurement"):
+        _assert_recorded(run[keys.data(ch)], values[ch], wire.CHANNELS[ch].layout, steps)
+    _assert_recorded(run[keys.command], values["command"], wire.COMMAND, steps[steps != 17])
+    assert report.state == "done" and report.reason == "control STOP"
+    assert report.messages[keys.reference] == n and report.messages[keys.command] == n - 1
+    assert report.lost == {keys.command: 1}
+    assert all(report.probes[keys.data(ch)] > 0 for ch in DATA)  # heard, counted, not recorded
+    assert run.malformed == {}
+    control = run[keys.control]
+    np.testing.assert_array_equal(control.fields["code"], [wire.ControlCode.START, wire.ControlCode.STOP])
+    assert control.fields["n_steps"][0] == n
+    messages = [e.message for e in run.events]
+    assert any(m.startswith("control START") for m in messages) and "control STOP" in messages
+    saved = json.loads((tmp_path / "recorder.json").read_text())
+    assert saved["messages"] == report.messages and saved["state"] == "done"
+    assert json.loads(run.metadata["rtdsst.summary"]["messages"]) == report.messages
+
+
+def test_killed_recorder_leaves_a_readable_file(tmp_path):
+    """SIGKILL: no footer, but every message flushed before the kill reads back exactly."""
+    n = 300
+    endpoint = free_loopback_endpoint()
+    nodes = FakeNodes("killed", endpoint)
+    argv = [str(tmp_path), "--connect", endpoint, "--run-id", "killed", "--timeout", str(WAIT_S), "--flush-interval", "0.1"]
+    process = multiprocessing.get_context("spawn").Process(target=recorder_node.main, args=(argv,), daemon=True)
+    process.start()
+    try:
+        nodes.wait_state(wire.NodeState.READY, probe=True)
+        nodes.start(n)
+        nodes.wait_state(wire.NodeState.RUNNING)
+        values = _values(n, seed=1)
+        nodes.publish(values)
+        end = time.monotonic() + WAIT_S
+        while True:  # until the recorder has flushed everything to disk
+            run = read_run(tmp_path / "run.mcap")
+            if all(k in run and len(run[k]) == n for k in map(nodes.keys.data, DATA)):
+                break
+            assert time.monotonic() < end, "the recorder did not flush the messages in time"
+            time.sleep(0.1)
+        process.kill()
+        process.join(WAIT_S)
+    finally:
+        if process.is_alive():
+            process.kill()
+        nodes.close()
+    assert process.exitcode == -9
+    run = read_run(tmp_path / "run.mcap")
+    assert run.truncated
+    for ch in DATA:
+        _assert_recorded(run[nodes.keys.data(ch)], values[ch], wire.CHANNELS[ch].layout, np.arange(n))
+    assert run.config["zenoh"]["run_id"] == "killed"  # metadata written at start survives
+    assert "rtdsst.summary" not in run.metadata  # only a clean stop writes it
+    assert not (tmp_path / "recorder.json").exists()
+
+
+def test_no_start_stops_after_the_timeout_with_a_complete_file(tmp_path):
+    report = recorder_node.run_recorder(_config("lonely"), tmp_path, connect=[], timeout=0.5)
+    assert report.state == "stopped" and report.reason == "handshake timeout"
+    run = read_run(tmp_path / "run.mcap")
+    assert not run.truncated
+    assert any("no START within 0.5 s; no probe on" in e.message and e.level == "error" for e in run.events)
+
+
+def test_stop_event_closes_cleanly(tmp_path):
+    stop = threading.Event()
+    timer = threading.Timer(0.3, stop.set)
+    timer.start()
+    report = recorder_node.run_recorder(_config("stopped"), tmp_path, connect=[], timeout=WAIT_S, stop_event=stop)
+    timer.join()
+    assert report.state == "stopped" and report.reason == "stop requested"
+    assert not read_run(tmp_path / "run.mcap").truncated
