@@ -1,0 +1,754 @@
+"""Latency baselines of this machine: rings of three processes and an idle periodic loop.
+
+Issue 6: lateness of the project's loop must be judged against what the machine
+itself does, measured in the same run. This bench measures, under the same
+process placement:
+
+(a) ``zenoh``: a bare three-process Zenoh ring (one variant per transport setting),
+(b) ``udp`` / ``unix``: a raw socket ring (UDP on loopback, unix datagram sockets),
+(c) ``shm``: a shared-memory ring (``multiprocessing.shared_memory``, spin+yield handoff),
+(d) ``idle``: an idle periodic loop (the machine's own lateness) per wait strategy.
+
+A ring: hop 0 (the driver) is paced at the rate by :class:`rtdsst.rt.Pacer`; each
+step it stamps and sends a 64-byte message; hops 1 and 2 each unpack it, modify
+it and repack it before forwarding; the cycle is the driver's receive time minus
+its send time (``time.monotonic_ns``). Percentiles p50/p90/p99/p99.9/max are in us.
+
+Idle loop: the Pacer alone. A step is *late* (a miss) when it wakes more than
+10 % of the period after its deadline; an *overrun* when it wakes a full period
+or more after it (the next deadline had already passed). Both are reported.
+
+Placements: ``unpinned`` (defaults), ``core`` (all processes on the critical core,
+the last CPU), ``core-fifo`` (the same with SCHED_FIFO, priority 10; only when
+permitted). The orchestrating process keeps off the critical core. The shared
+memory ring is not run under SCHED_FIFO (spinning RT processes hit the kernel's RT
+throttle and starve the core).
+
+Bounded: each case stops after ``--seconds`` of measurement; a case whose
+processes do not report within ``seconds + 20 s`` is killed and marked failed.
+``--quick`` runs every kind and variant once at 1000 Hz, unpinned, 0.3 s each
+(about 15-25 s, most of it process and Zenoh start-up).
+
+Usage::
+
+    python bench/latency_baselines.py [--quick] [--seconds 2] [--out bench/results/latency_baselines.json]
+
+The functions :func:`ring` and :func:`idle_case` (in a child with a placement) and
+:func:`idle_loop` (in the calling process) are importable for ``bench/latency.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import platform
+import queue
+import socket
+import struct
+import sys
+import tempfile
+import time
+import uuid
+from dataclasses import dataclass, replace
+from datetime import datetime, timezone
+from pathlib import Path
+
+try:
+    import rtdsst  # noqa: F401
+except ImportError:  # running from a checkout without an install
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
+
+from rtdsst.config.schema import RealtimeSpec
+from rtdsst.rt import LatencyHistogram, Pacer, apply_off_critical, apply_realtime, restore_normal, rt_throttle
+
+RATES = (500.0, 1000.0, 2000.0, 4096.0)
+PLACEMENTS = ("unpinned", "core", "core-fifo")
+FIFO_PRIORITY = 10
+RING_HOPS = 3
+MESSAGE = struct.Struct("<qq6d")  # seq, send time [ns], six float64 values: 64 bytes
+assert MESSAGE.size == 64
+STOP, PING = -1, -2
+STARTUP_BOUND_S = 20.0
+SOCKET_TIMEOUT_S = 0.5
+
+
+
+@dataclass(frozen=True)
+class ZenohVariant:
+    """One Zenoh setting under test.
+
+    endpoint: ``tcp`` (loopback) or ``unix`` (unixsock-stream); lowlatency:
+    ``transport.unicast.lowlatency`` with QoS off (it requires it); express:
+    publishers with ``express=True`` and ``CongestionControl.BLOCK``; wait: how the
+    forwarding hops wait for a sample: ``block`` (``recv()``), ``spin``
+    (``try_recv()`` + ``sched_yield``) or ``sleep`` (``try_recv()`` + 50 us sleeps).
+    """
+
+    endpoint: str
+    lowlatency: bool
+    express: bool
+    wait: str = "block"
+
+
+ZENOH_VARIANTS = {
+    "default-tcp": ZenohVariant("tcp", False, False),
+    "express-tcp": ZenohVariant("tcp", False, True),
+    "tuned-tcp": ZenohVariant("tcp", True, True),
+    "tuned-unix": ZenohVariant("unix", True, True),
+    "tuned-unix-spin": ZenohVariant("unix", True, True, "spin"),
+    "tuned-unix-sleep": ZenohVariant("unix", True, True, "sleep"),
+}
+ZENOH_RATE_SWEEP = "tuned-unix"  # the variant run at every rate; the others at 1 kHz
+RING_KINDS = ("zenoh", "udp", "unix", "shm")
+# Idle-loop variants: name -> (Pacer wait strategy, timer slack [ns], 0: kernel default)
+IDLE_VARIANTS = {
+    "sleep": ("sleep", 0),
+    "sleep-slack1us": ("sleep", 1000),
+    "pysleep": ("pysleep", 0),
+    "hybrid": ("hybrid", 0),
+}
+
+
+_ALL_CPUS = tuple(sorted(os.sched_getaffinity(0)))  # at import, before any pinning
+
+
+def critical_cpu() -> int:
+    """The core reserved for the critical processes: the last CPU this process started with."""
+    return _ALL_CPUS[-1]
+
+
+def placement_spec(placement: str, cpu: int | None = None) -> RealtimeSpec:
+    """The :class:`RealtimeSpec` of a named placement (see the module docstring)."""
+    cpu = critical_cpu() if cpu is None else cpu
+    if placement == "unpinned":
+        return RealtimeSpec()
+    if placement == "core":
+        return RealtimeSpec(cpu=cpu)
+    if placement == "core-fifo":
+        return RealtimeSpec(cpu=cpu, policy="fifo", priority=FIFO_PRIORITY, lock_memory=True)
+    raise ValueError(f"placement: found {placement!r}; expected one of {', '.join(PLACEMENTS)}")
+
+
+def fifo_permitted() -> bool:
+    """True when this user may use SCHED_FIFO (root, or a non-zero RLIMIT_RTPRIO)."""
+    import resource
+
+    if os.geteuid() == 0:
+        return True
+    return resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= FIFO_PRIORITY
+
+
+# ---------------------------------------------------------------------------
+# Hop transports: each gives send(bytes-like) and recv() -> bytes | None
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RingPlan:
+    """Everything a hop needs to join one ring (picklable for the spawned processes)."""
+
+    kind: str
+    variant: str
+    rate_hz: float
+    seconds: float
+    placement: str
+    tag: str  # unique per case: key expressions, socket paths, shared memory name
+    cpus: tuple[int, ...]  # every CPU the bench may use; the last is the critical core
+    ports: tuple[int, ...] = ()
+    endpoints: tuple[str, ...] = ()
+    sockdir: str = ""
+    shm_name: str = ""
+
+
+def _zenoh_config(plan: RingPlan, index: int):
+    import zenoh
+
+    variant = ZENOH_VARIANTS[plan.variant]
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("scouting/multicast/enabled", "false")  # never meet other engineers' peers
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps([plan.endpoints[index]]))
+    # Full mesh: hop i connects to the hops started before it (j > i), retrying fast.
+    conf.insert_json5("connect/endpoints", json.dumps(list(plan.endpoints[index + 1:])))
+    conf.insert_json5("connect/retry", '{"period_init_ms": 20, "period_max_ms": 100, "period_increase_factor": 1.5}')
+    if variant.lowlatency:
+        conf.insert_json5("transport/unicast/lowlatency", "true")
+        conf.insert_json5("transport/unicast/qos/enabled", "false")  # lowlatency needs QoS off
+    return conf
+
+
+class _ZenohHop:
+    def __init__(self, plan: RingPlan, index: int):
+        import zenoh
+
+        self.session = zenoh.open(_zenoh_config(plan, index))
+        variant = ZENOH_VARIANTS[plan.variant]
+        self.wait = variant.wait if index else "block"  # the driver always blocks
+        base = f"rtdsst/bench/{plan.tag}/hop"
+        self.sub = self.session.declare_subscriber(f"{base}{index}")
+        kw = {}
+        if variant.express:
+            kw = {"express": True, "congestion_control": zenoh.CongestionControl.BLOCK}
+        self.pub = self.session.declare_publisher(f"{base}{(index + 1) % RING_HOPS}", **kw)
+        deadline = time.monotonic() + STARTUP_BOUND_S / 2
+        while not self.pub.matching_status.matching:  # an object: test .matching
+            if time.monotonic() > deadline:
+                raise TimeoutError("zenoh: no subscriber matched the ring publisher")
+            time.sleep(0.01)
+
+    def send(self, buf) -> None:
+        self.pub.put(bytes(buf))
+
+    def recv(self):
+        if self.wait == "block":
+            return self.sub.recv().payload.to_bytes()  # blocks; Zenoh's recv() has no timeout
+        give_up = time.monotonic_ns() + int(SOCKET_TIMEOUT_S * 1e9)
+        while time.monotonic_ns() < give_up:
+            sample = self.sub.try_recv()
+            if sample is not None:
+                return sample.payload.to_bytes()
+            if self.wait == "spin":
+                os.sched_yield()
+            else:
+                time.sleep(50e-6)
+        return None
+
+    def try_recv(self):
+        sample = self.sub.try_recv()
+        return None if sample is None else sample.payload.to_bytes()
+
+    def close(self) -> None:
+        try:
+            self.session.close()
+        except Exception:
+            pass
+
+
+class _SocketHop:
+    def __init__(self, plan: RingPlan, index: int):
+        nxt = (index + 1) % RING_HOPS
+        if plan.kind == "udp":
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock.bind(("127.0.0.1", plan.ports[index]))
+            self.dest = ("127.0.0.1", plan.ports[nxt])
+        else:
+            self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+            self.sock.bind(os.path.join(plan.sockdir, f"hop{index}"))
+            self.dest = os.path.join(plan.sockdir, f"hop{nxt}")
+        self.sock.settimeout(SOCKET_TIMEOUT_S)
+
+    def send(self, buf) -> None:
+        try:
+            self.sock.sendto(buf, self.dest)
+        except (FileNotFoundError, ConnectionRefusedError):
+            pass  # the next hop is not bound yet (start-up): the handshake retries
+
+    def recv(self):
+        try:
+            return self.sock.recv(256)
+        except TimeoutError:
+            return None
+
+    def try_recv(self):
+        self.sock.settimeout(0.0)
+        try:
+            return self.sock.recv(256)
+        except (BlockingIOError, InterruptedError):
+            return None
+        finally:
+            self.sock.settimeout(SOCKET_TIMEOUT_S)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class _ShmHop:
+    """Slot i = [u64 sequence][64-byte message]; hop i waits for slot i's sequence to change.
+
+    Payload first, sequence last: on x86 (total store order) a reader that sees
+    the new sequence sees the new payload.
+    """
+
+    SLOT = 8 + MESSAGE.size
+
+    def __init__(self, plan: RingPlan, index: int):
+        from multiprocessing import shared_memory
+
+        self.shm = shared_memory.SharedMemory(name=plan.shm_name)
+        self.buf = self.shm.buf
+        self.mine = index * self.SLOT
+        self.theirs = ((index + 1) % RING_HOPS) * self.SLOT
+        self.seen = struct.unpack_from("<Q", self.buf, self.mine)[0]
+        self.sent = struct.unpack_from("<Q", self.buf, self.theirs)[0]
+        self.timeout_ns = int(SOCKET_TIMEOUT_S * 1e9)
+
+    def send(self, buf) -> None:
+        self.buf[self.theirs + 8:self.theirs + 8 + MESSAGE.size] = buf
+        self.sent = struct.unpack_from("<Q", self.buf, self.theirs)[0] + 1
+        struct.pack_into("<Q", self.buf, self.theirs, self.sent)
+
+    def _poll(self):
+        seq = struct.unpack_from("<Q", self.buf, self.mine)[0]
+        if seq == self.seen:
+            return None
+        self.seen = seq
+        return bytes(self.buf[self.mine + 8:self.mine + 8 + MESSAGE.size])
+
+    def recv(self):
+        give_up = time.monotonic_ns() + self.timeout_ns
+        while True:
+            msg = self._poll()
+            if msg is not None:
+                return msg
+            if time.monotonic_ns() > give_up:
+                return None
+            os.sched_yield()  # spin + yield: lets the other hops run when they share the core
+
+    def try_recv(self):
+        return self._poll()
+
+    def close(self) -> None:
+        del self.buf
+        self.shm.close()
+
+
+def _open_hop(plan: RingPlan, index: int):
+    if plan.kind == "zenoh":
+        return _ZenohHop(plan, index)
+    if plan.kind in ("udp", "unix"):
+        return _SocketHop(plan, index)
+    if plan.kind == "shm":
+        return _ShmHop(plan, index)
+    raise ValueError(f"ring kind: found {plan.kind!r}; expected one of {', '.join(RING_KINDS)}")
+
+
+# ---------------------------------------------------------------------------
+# Hop processes
+# ---------------------------------------------------------------------------
+
+
+def _forward(hop) -> int:
+    """Hops 1..n-1: unpack, modify, repack, forward, until STOP. Returns messages forwarded."""
+    out = bytearray(MESSAGE.size)
+    n = 0
+    idle_since = time.monotonic()
+    while True:
+        msg = hop.recv()
+        if msg is None:
+            if time.monotonic() - idle_since > STARTUP_BOUND_S:
+                return n  # the driver is gone: never hang
+            continue
+        idle_since = time.monotonic()
+        seq, t_send, a, b, c, d, e, f = MESSAGE.unpack(msg)
+        MESSAGE.pack_into(out, 0, seq, t_send, a + 1.0, b + 1.0, c + 1.0, d + 1.0, e + 1.0, f + 1.0)
+        hop.send(out)
+        n += 1
+        if seq == STOP:
+            return n
+
+
+def _handshake(hop) -> None:
+    """Driver: send PINGs until one comes back around the ring (the first puts may be lost)."""
+    buf = bytearray(MESSAGE.size)
+    MESSAGE.pack_into(buf, 0, PING, 0, 0, 0, 0, 0, 0, 0)
+    give_up = time.monotonic() + STARTUP_BOUND_S / 2
+    while time.monotonic() < give_up:
+        hop.send(buf)
+        t_next = time.monotonic() + 0.02
+        while time.monotonic() < t_next:
+            msg = hop.try_recv()
+            if msg is not None and MESSAGE.unpack(msg)[0] == PING:
+                return
+            time.sleep(0.001)
+    raise TimeoutError("ring handshake: no PING came back")
+
+
+def _drive(hop, plan: RingPlan) -> dict:
+    """Hop 0: paced sends, blocking receive of the returning message, cycle histogram."""
+    _handshake(hop)
+    time.sleep(0.05)
+    while hop.try_recv() is not None:  # drain late PINGs
+        pass
+    period_ns = round(1e9 / plan.rate_hz)
+    cycles = LatencyHistogram()
+    pacer = Pacer(period_ns, wait="sleep")
+    buf = bytearray(MESSAGE.size)
+    vals = [0.0] * 6
+    end = time.monotonic_ns() + int(plan.seconds * 1e9)
+    seq, lost, over_period = 0, 0, 0
+    while True:
+        pacer.wait_next()
+        t_send = time.monotonic_ns()
+        if t_send >= end:
+            break
+        seq += 1
+        MESSAGE.pack_into(buf, 0, seq, t_send, *vals)
+        hop.send(buf)
+        while True:
+            msg = hop.recv()
+            if msg is None:
+                lost += 1
+                break
+            fields = MESSAGE.unpack(msg)
+            if fields[0] == seq:
+                cycle = time.monotonic_ns() - t_send
+                cycles.record(cycle)
+                over_period += cycle > period_ns
+                vals = [v + 1.0 for v in fields[2:]]  # the driver's own modify (repacked next step)
+                break
+    MESSAGE.pack_into(buf, 0, STOP, 0, *vals)
+    hop.send(buf)
+    return {
+        "cycle_us": cycles.summary_us(),
+        "sent": seq,
+        "lost": lost,
+        "cycles_over_period": over_period,
+        "driver_pacer": pacer.stats(),
+        "check_value": vals[0],  # each full cycle adds 3.0: every hop modified the message
+    }
+
+
+def _unpin(cpus) -> None:
+    """Start from a fresh process's placement: the orchestrator's own pinning is not inherited."""
+    try:
+        os.sched_setaffinity(0, set(cpus))
+    except OSError:
+        pass
+
+
+def _hop_process(plan: RingPlan, index: int, results) -> None:
+    _unpin(plan.cpus)
+    spec = placement_spec(plan.placement, plan.cpus[-1])
+    try:
+        applied = apply_realtime(spec, f"ring-hop{index}")  # before zenoh.open: its threads inherit
+        hop = _open_hop(plan, index)
+        try:
+            out = _drive(hop, plan) if index == 0 else {"forwarded": _forward(hop)}
+        finally:
+            hop.close()
+        out.update(index=index, applied=applied.as_dict(), status="ok")
+    except Exception as exc:  # report, never hang the orchestrator
+        out = {"index": index, "status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
+    finally:
+        restore_normal()
+    results.put(out)
+
+
+# ---------------------------------------------------------------------------
+# Idle loop
+# ---------------------------------------------------------------------------
+
+
+def idle_loop(rate_hz: float, seconds: float, wait: str = "sleep") -> dict:
+    """Run an idle periodic loop in the calling process and return the Pacer's statistics.
+
+    Parameters
+    ----------
+    rate_hz : float
+        Loop rate [Hz].
+    seconds : float
+        Measurement length [s].
+    wait : str
+        Pacer wait strategy (``sleep``, ``pysleep``, ``hybrid``, ``spin``).
+
+    Returns
+    -------
+    dict
+        ``late_fraction`` (lateness > 10 % of the period), ``overrun_fraction``
+        (lateness >= one period), counts and ``lateness_us`` percentiles.
+    """
+    period_ns = round(1e9 / rate_hz)
+    pacer = Pacer(period_ns, wait=wait, late_fraction=0.1)
+    end = time.monotonic_ns() + int(seconds * 1e9)
+    while time.monotonic_ns() < end:
+        pacer.wait_next()
+    out = pacer.stats()
+    out["overrun_fraction"] = out["overruns"] / out["steps"] if out["steps"] else 0.0
+    out["expected_steps"] = int(seconds * rate_hz)
+    return out
+
+
+def _idle_process(rate_hz: float, seconds: float, variant: str, placement: str, cpus, results) -> None:
+    _unpin(cpus)
+    wait, slack = IDLE_VARIANTS[variant]
+    try:
+        spec = replace(placement_spec(placement, cpus[-1]), timer_slack_ns=slack)
+        applied = apply_realtime(spec, "idle-loop")
+        out = idle_loop(rate_hz, seconds, wait)
+        out.update(applied=applied.as_dict(), status="ok")
+    except Exception as exc:
+        out = {"status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
+    finally:
+        restore_normal()
+    results.put(out)
+
+
+# ---------------------------------------------------------------------------
+# Cases (each in fresh spawned processes, bounded)
+# ---------------------------------------------------------------------------
+
+
+def _ctx():
+    return mp.get_context("spawn")  # never fork a process that may hold Zenoh threads
+
+
+def _collect(procs, results, n: int, bound_s: float) -> list[dict]:
+    got, give_up = [], time.monotonic() + bound_s
+    while len(got) < n:
+        try:
+            got.append(results.get(timeout=max(0.05, give_up - time.monotonic())))
+        except queue.Empty:
+            break
+    for p in procs:
+        p.join(timeout=max(0.1, give_up - time.monotonic()))
+        if p.is_alive():
+            p.kill()  # our own child, by its handle
+            p.join(timeout=5)
+    return got
+
+
+def _free_udp_ports(n: int) -> tuple[int, ...]:
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    ports = tuple(s.getsockname()[1] for s in socks)
+    for s in socks:
+        s.close()
+    return ports
+
+
+def _free_tcp_ports(n: int) -> tuple[int, ...]:
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_STREAM) for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    ports = tuple(s.getsockname()[1] for s in socks)
+    for s in socks:
+        s.close()
+    return ports
+
+
+def ring(kind: str, rate_hz: float, seconds: float, placement: str = "unpinned",
+         variant: str = "") -> dict:
+    """Measure one three-process ring case; returns its record (``status`` ok/failed/skipped).
+
+    Parameters
+    ----------
+    kind : str
+        ``zenoh``, ``udp``, ``unix`` or ``shm``.
+    rate_hz : float
+        Rate at which the driver starts a cycle [Hz].
+    seconds : float
+        Measurement length [s] (start-up not included).
+    placement : str
+        ``unpinned``, ``core`` or ``core-fifo``.
+    variant : str
+        For ``zenoh``: one of :data:`ZENOH_VARIANTS` (default ``tuned-unix``).
+    """
+    if kind == "zenoh":
+        variant = variant or ZENOH_RATE_SWEEP
+        if variant not in ZENOH_VARIANTS:
+            raise ValueError(f"zenoh variant: found {variant!r}; expected one of {', '.join(ZENOH_VARIANTS)}")
+    record = {"kind": kind, "variant": variant, "placement": placement, "rate_hz": rate_hz,
+              "seconds": seconds}
+    if placement == "core-fifo" and not fifo_permitted():
+        return record | {"status": "skipped", "reason": "SCHED_FIFO not permitted for this user"}
+    spins = kind == "shm" or (kind == "zenoh" and ZENOH_VARIANTS[variant].wait == "spin")
+    if placement == "core-fifo" and spins:
+        return record | {"status": "skipped",
+                         "reason": "spin/yield under SCHED_FIFO starves the core (RT throttle)"}
+    tag = uuid.uuid4().hex[:12]
+    ctx = _ctx()
+    results = ctx.Queue()
+    shm = None
+    with tempfile.TemporaryDirectory(prefix="rtdsst-ring-") as sockdir:
+        plan_kw = {}
+        if kind == "udp":
+            plan_kw["ports"] = _free_udp_ports(RING_HOPS)
+        elif kind == "unix":
+            plan_kw["sockdir"] = sockdir
+        elif kind == "zenoh":
+            if ZENOH_VARIANTS[variant].endpoint == "unix":
+                plan_kw["endpoints"] = tuple(f"unixsock-stream/{sockdir}/z{i}.sock" for i in range(RING_HOPS))
+            else:
+                plan_kw["endpoints"] = tuple(f"tcp/127.0.0.1:{p}" for p in _free_tcp_ports(RING_HOPS))
+        elif kind == "shm":
+            from multiprocessing import shared_memory
+
+            shm = shared_memory.SharedMemory(create=True, size=RING_HOPS * _ShmHop.SLOT)
+            shm.buf[:] = bytes(len(shm.buf))
+            plan_kw["shm_name"] = shm.name
+        plan = RingPlan(kind, variant, rate_hz, seconds, placement, tag, _ALL_CPUS, **plan_kw)
+        procs = [ctx.Process(target=_hop_process, args=(plan, i, results), daemon=True)
+                 for i in range(RING_HOPS)]
+        try:
+            for p in reversed(procs):  # the forwarders first, the driver last
+                p.start()
+            got = _collect(procs, results, RING_HOPS, seconds + STARTUP_BOUND_S)
+        finally:
+            if shm is not None:
+                shm.close()
+                shm.unlink()
+    driver = next((g for g in got if g.get("index") == 0), None)
+    failed = [g for g in got if g.get("status") != "ok"]
+    if driver is None or driver.get("status") != "ok" or len(got) < RING_HOPS:
+        reasons = "; ".join(g.get("reason", "") for g in failed) or "a hop did not report in time (killed)"
+        return record | {"status": "failed", "reason": reasons}
+    out = record | {"status": "ok"}
+    out.update({k: driver[k] for k in ("cycle_us", "sent", "lost", "cycles_over_period", "driver_pacer")})
+    out["applied"] = [g["applied"] for g in sorted(got, key=lambda g: g["index"])]
+    out["modified_by_every_hop"] = driver["check_value"] == 3.0 * (driver["sent"] - driver["lost"])
+    return out
+
+
+def idle_case(rate_hz: float, seconds: float, variant: str = "sleep", placement: str = "unpinned") -> dict:
+    """The idle periodic loop in a child process with ``placement``; returns its record.
+
+    ``variant`` is a key of :data:`IDLE_VARIANTS` (wait strategy and timer slack).
+    """
+    if variant not in IDLE_VARIANTS:
+        raise ValueError(f"idle variant: found {variant!r}; expected one of {', '.join(IDLE_VARIANTS)}")
+    wait = IDLE_VARIANTS[variant][0]
+    record = {"kind": "idle", "variant": variant, "placement": placement, "rate_hz": rate_hz,
+              "seconds": seconds}
+    if placement == "core-fifo" and not fifo_permitted():
+        return record | {"status": "skipped", "reason": "SCHED_FIFO not permitted for this user"}
+    if placement == "core-fifo" and wait == "spin":
+        return record | {"status": "skipped", "reason": "spin under SCHED_FIFO is refused"}
+    ctx = _ctx()
+    results = ctx.Queue()
+    proc = ctx.Process(target=_idle_process, args=(rate_hz, seconds, variant, placement, _ALL_CPUS, results), daemon=True)
+    proc.start()
+    got = _collect([proc], results, 1, seconds + STARTUP_BOUND_S)
+    if not got:
+        return record | {"status": "failed", "reason": "did not report in time (killed)"}
+    return record | got[0]
+
+
+# ---------------------------------------------------------------------------
+# The run
+# ---------------------------------------------------------------------------
+
+
+def plan_cases(quick: bool, rates=RATES, placements=None) -> list[tuple]:
+    """The list of cases of one run: ``("ring", kind, variant, rate, placement)`` or ``("idle", ...)``.
+
+    ``quick``: 1 kHz only and, unless ``placements`` is given, unpinned only.
+    """
+    if quick:
+        rates, placements = (1000.0,), placements or ("unpinned",)
+    placements = placements or PLACEMENTS
+    cases = []
+    for placement in placements:
+        # Zenoh transport variants at 1 kHz; the chosen one across all rates.
+        for variant in ZENOH_VARIANTS:
+            if variant != ZENOH_RATE_SWEEP:
+                cases.append(("ring", "zenoh", variant, 1000.0, placement))
+        for rate in rates:
+            cases.append(("ring", "zenoh", ZENOH_RATE_SWEEP, rate, placement))
+            for kind in ("udp", "unix", "shm"):
+                cases.append(("ring", kind, "", rate, placement))
+            for variant in IDLE_VARIANTS:
+                cases.append(("idle", "idle", variant, rate, placement))
+    return cases
+
+
+def run_cases(cases, seconds: float, progress=print) -> list[dict]:
+    """Run ``cases`` (from :func:`plan_cases`) one after the other; return their records."""
+    out = []
+    for what, kind, variant, rate, placement in cases:
+        t = time.monotonic()
+        if what == "ring":
+            rec = ring(kind, rate, seconds, placement, variant)
+        else:
+            rec = idle_case(rate, seconds, variant, placement)
+        rec["wall_s"] = round(time.monotonic() - t, 2)
+        progress(_row(rec))
+        out.append(rec)
+    return out
+
+
+def _row(rec: dict) -> str:
+    name = f"{rec['kind']}:{rec['variant']}" if rec["variant"] else rec["kind"]
+    head = f"{name:<22} {rec['placement']:<10} {rec['rate_hz']:>6.0f}"
+    if rec["status"] != "ok":
+        return f"{head}  {rec['status']}: {rec.get('reason', '')}"
+    pct = rec.get("cycle_us") or rec.get("lateness_us")
+    cols = " ".join(f"{pct[k]:>8.1f}" for k in ("p50", "p90", "p99", "p99.9", "max"))
+    if rec["kind"] == "idle":
+        extra = f"late {100 * rec['late_fraction']:5.2f} %  overrun {100 * rec['overrun_fraction']:5.2f} %"
+    else:
+        extra = f"lost {rec['lost']}  >period {rec['cycles_over_period']}"
+    return f"{head} {cols}  n={pct['count']:<6d} {extra}"
+
+
+HEADER = (f"{'case':<22} {'placement':<10} {'rate':>6} {'p50':>8} {'p90':>8} {'p99':>8} {'p99.9':>8} "
+          f"{'max':>8}  (us; rings: full cycle, idle: lateness)")
+
+
+def machine_info() -> dict:
+    """What the numbers depend on: CPUs, kernel, Python, Zenoh, RT throttle, load."""
+    try:
+        import zenoh  # noqa: F401
+        from importlib.metadata import version
+
+        zenoh_version = version("eclipse-zenoh")
+    except Exception:
+        zenoh_version = None
+    return {
+        "utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "cpus": os.cpu_count(),
+        "allowed_cpus": sorted(os.sched_getaffinity(0)),
+        "critical_cpu": critical_cpu(),
+        "kernel": platform.release(),
+        "python": platform.python_version(),
+        "zenoh": zenoh_version,
+        "rt_runtime_us": rt_throttle(),
+        "fifo_permitted": fifo_permitted(),
+        "loadavg": list(os.getloadavg()),
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="every kind once, 1 kHz, unpinned, 0.3 s")
+    parser.add_argument("--seconds", type=float, default=None, help="measurement per case [s] (default 2)")
+    parser.add_argument("--rates", type=float, nargs="+", default=list(RATES))
+    parser.add_argument("--placements", nargs="+", default=None, choices=PLACEMENTS,
+                        help="default: all (with --quick: unpinned)")
+    parser.add_argument("--out", type=Path,
+                        default=Path(__file__).resolve().parent / "results" / "latency_baselines.json")
+    args = parser.parse_args(argv)
+    seconds = args.seconds if args.seconds is not None else (0.3 if args.quick else 2.0)
+    if seconds <= 0:
+        parser.error("--seconds: expected a positive number of seconds")
+    # The orchestrator is off the critical path: keep it off the critical core.
+    apply_off_critical(RealtimeSpec(cpu=critical_cpu()), "bench", nice=0)
+    cases = plan_cases(args.quick, tuple(args.rates), tuple(args.placements) if args.placements else None)
+    info = machine_info()
+    print(f"latency baselines: {len(cases)} cases x {seconds:g} s, critical core {info['critical_cpu']}, "
+          f"load {info['loadavg'][0]:.2f}")
+    print(HEADER)
+    t0 = time.monotonic()
+    records = run_cases(cases, seconds)
+    info["loadavg_after"] = list(os.getloadavg())
+    info["wall_s"] = round(time.monotonic() - t0, 1)
+    doc = {
+        "meta": info | {"seconds_per_case": seconds, "quick": args.quick,
+                        "definitions": {
+                            "cycle": "ring driver receive time minus send time, monotonic clock [us]",
+                            "late": "idle step woken more than 10 % of the period after its deadline",
+                            "overrun": "idle step woken one period or more after its deadline",
+                        }},
+        "cases": records,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(doc, indent=1))
+    print(f"wrote {args.out} ({info['wall_s']} s)")
+    return 0 if all(r["status"] in ("ok", "skipped") for r in records) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
