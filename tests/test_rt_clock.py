@@ -153,3 +153,15 @@ def test_stats_are_consistent_with_the_counters():
     assert s["steps"] == 4 and s["late"] == 2 and s["overruns"] == 1 and s["skipped"] == 3
     assert s["late_fraction"] == pytest.approx(0.5)
     assert s["lateness_us"]["max"] == pytest.approx(3000.0)
+
+
+def test_epoch_instant_maps_onto_the_monotonic_clock(monkeypatch):
+    import time
+
+    from rtdsst.rt import clock as clock_module
+
+    # fake clocks: epoch 1.7e18 ns while the monotonic clock reads 1234 s
+    monkeypatch.setattr(time, "time_ns", lambda: 1_700_000_000_000_000_000)
+    monkeypatch.setattr(time, "monotonic_ns", lambda: 1_234_000_000_000)
+    t_start = 1_700_000_000_000_000_000 + 2_000_000_000  # START two seconds from "now"
+    assert clock_module.epoch_to_monotonic_ns(t_start) == 1_234_000_000_000 + 2_000_000_000

@@ -47,13 +47,24 @@ from collections.abc import Callable
 
 from rtdsst.rt.histogram import LatencyHistogram
 
-__all__ = ["WAIT_STRATEGIES", "Pacer", "abs_sleeper"]
+__all__ = ["WAIT_STRATEGIES", "Pacer", "abs_sleeper", "epoch_to_monotonic_ns"]
 
 WAIT_STRATEGIES = ("sleep", "pysleep", "hybrid", "spin", "block")
 
 _CLOCK_MONOTONIC = 1
 _TIMER_ABSTIME = 1
 _EINTR = 4
+
+
+def epoch_to_monotonic_ns(t_epoch_ns: int) -> int:
+    """Convert a ``time.time_ns()`` instant (e.g. a START message's t0) to ``time.monotonic_ns()``.
+
+    The offset between the two clocks is read once, now (a few hundred ns of
+    uncertainty); pace on the monotonic clock afterwards so that a wall-clock
+    step (NTP) does not move the deadlines.
+    """
+    offset = time.time_ns() - time.monotonic_ns()
+    return int(t_epoch_ns) - offset
 
 
 class _Timespec(ctypes.Structure):
