@@ -171,12 +171,34 @@ def test_killed_recorder_leaves_a_readable_file(tmp_path):
     assert not (tmp_path / "recorder.json").exists()
 
 
-def test_no_start_stops_after_the_timeout_with_a_complete_file(tmp_path):
-    report = recorder_node.run_recorder(_config("lonely"), tmp_path, connect=[], timeout=0.5)
-    assert report.state == "stopped" and report.reason == "handshake timeout"
+def test_no_start_stops_after_the_start_timeout_with_a_complete_file(tmp_path):
+    report = recorder_node.run_recorder(_config("lonely"), tmp_path, connect=[], timeout=WAIT_S, start_timeout=0.5)
+    assert report.state == "failed" and report.reason == "handshake timeout"
     run = read_run(tmp_path / "run.mcap")
     assert not run.truncated
     assert any("no START within 0.5 s; no probe on" in e.message and e.level == "error" for e in run.events)
+
+
+def test_no_data_after_start_stops_as_idle(tmp_path):
+    """Its own status heartbeat does not keep an orphaned recorder alive."""
+    endpoint = free_loopback_endpoint()
+    nodes = FakeNodes("idle", endpoint)
+    result: dict = {}
+
+    def record():
+        result["report"] = recorder_node.run_recorder(_config("idle"), tmp_path, connect=[endpoint], timeout=0.5)
+
+    thread = threading.Thread(target=record, daemon=True)
+    thread.start()
+    try:
+        nodes.wait_state(wire.NodeState.READY, probe=True)
+        nodes.start(10)
+        thread.join(WAIT_S)
+    finally:
+        nodes.close()
+    assert not thread.is_alive()
+    assert result["report"].state == "stopped" and result["report"].reason == "idle"
+    assert result["report"].messages[nodes.keys.status("recorder")] > 0
 
 
 def test_stop_event_closes_cleanly(tmp_path):

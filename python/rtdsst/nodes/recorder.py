@@ -11,8 +11,8 @@ Lifecycle (the handshake of :mod:`rtdsst.bridge.wire`):
 2. ``READY`` once a probe was heard on every key of ``wire.NODE_INPUTS["recorder"]``;
 3. ``RUNNING`` at control START (recorded with the rest);
 4. stop at control STOP (after a short linger for messages already on their way),
-   SIGINT/SIGTERM, ``stop_event``, or when nothing arrived for ``timeout`` seconds
-   after START; drain, close the file (index and footer), write ``recorder.json``;
+   SIGINT/SIGTERM, ``stop_event``, when no START came within ``start_timeout``, or
+   when no data message arrived for ``timeout`` seconds after START; drain, close the file (index and footer), write ``recorder.json``;
 5. only then publish the last status (``DONE``, or ``STOPPED`` / ``FAILED``), so
    ``rtdsst-up`` can wait for it to know the file is complete.
 
@@ -117,9 +117,8 @@ class _Recorder:
         self.next_step: dict[str, int] = {key: 0 for key in self.inputs}
         self.n_steps = 0
         self.last_data_step = -1
-        self.started_at = 0.0
         self.stop_at: float | None = None
-        self.last_message_at = time.monotonic()
+        self.last_data_at = time.monotonic()
         self.status_prefix = f"{wire.PREFIX}/{self.keys.run}/node/"
         self.status_buffer = bytearray(wire.STATUS.size)
 
@@ -136,7 +135,6 @@ class _Recorder:
             self._handle(key, data, t_ns)
             n += 1
         if n:
-            self.last_message_at = time.monotonic()
             self.report.max_lag_s = max(self.report.max_lag_s, (time.time_ns() - t_ns) * 1e-9)
         return n
 
@@ -164,6 +162,7 @@ class _Recorder:
             if step > expected:
                 self.report.lost[key] = self.report.lost.get(key, 0) + step - expected
             self.next_step[key] = max(expected, step + 1)
+            self.last_data_at = time.monotonic()
             if key == self.keys.measurement:
                 self.last_data_step = max(self.last_data_step, step)
         elif key == self.keys.control:
@@ -175,7 +174,7 @@ class _Recorder:
         if code == wire.ControlCode.START:
             self.n_steps = int(message.values[1])
             self.state = wire.NodeState.RUNNING
-            self.started_at = time.monotonic()
+            self.last_data_at = time.monotonic()
             self.writer.log_event(f"control START: {self.n_steps} steps, t0 = {message.sample_time_ns} ns", time_ns=t_ns)
         elif code == wire.ControlCode.STOP:
             self.writer.log_event("control STOP", time_ns=t_ns)
@@ -205,6 +204,8 @@ class _Recorder:
         return (float(self.state), self.last_data_step + 1, 0, lost, 0, 0, 0.0, self.report.max_lag_s)
 
     def final_state(self) -> wire.NodeState:
+        if self.report.reason == "handshake timeout":  # the run never started: a failure
+            return wire.NodeState.FAILED
         if self.report.reason == "control STOP" and self.n_steps and self.last_data_step + 1 >= self.n_steps:
             return wire.NodeState.DONE
         return wire.NodeState.STOPPED
@@ -235,6 +236,7 @@ def run_recorder(
     connect: list[str] | tuple[str, ...] | None = None,
     listen: list[str] | tuple[str, ...] | None = None,
     timeout: float | None = 20.0,
+    start_timeout: float | None = 300.0,
     flush_interval: float = 1.0,
     stop_event: threading.Event | None = None,
     argv: list[str] | None = None,
@@ -254,8 +256,11 @@ def run_recorder(
     connect, listen : list of str, optional
         Endpoints replacing the profile's (``rtdsst-up``'s rendezvous).
     timeout : float or None
-        Longest wait [s] for the handshake and START, and for any message after
-        START (then it stops with reason ``idle``); None: wait forever.
+        Longest wait [s] for a data message once START was seen (then it stops
+        with reason ``idle``); None: wait forever.
+    start_timeout : float or None
+        Longest wait [s] for the handshake and START (the other nodes may still
+        be building their models); None: wait forever.
     flush_interval : float
         Write the chunk in progress at least this often [s] (bounds what a kill loses).
     stop_event : threading.Event, optional
@@ -297,7 +302,7 @@ def run_recorder(
             recorder.keys.status("recorder"), express=True, congestion_control=zenoh.CongestionControl.BLOCK
         )
         recorder.writer.log_event(f"recorder subscribed to {recorder.keys.all()}")
-        _loop(recorder, status_pub, stop_event, timeout, flush_interval)
+        _loop(recorder, status_pub, stop_event, timeout, start_timeout, flush_interval)
         state = recorder.final_state()
     except BaseException as exc:
         recorder.report.reason = f"error: {exc!r}"
@@ -319,7 +324,7 @@ def run_recorder(
     return report
 
 
-def _loop(recorder: _Recorder, status_pub, stop_event: threading.Event, timeout, flush_interval: float) -> None:
+def _loop(recorder: _Recorder, status_pub, stop_event: threading.Event, timeout, start_timeout, flush_interval: float) -> None:
     begin = time.monotonic()
     next_status = next_flush = 0.0
     while True:
@@ -328,15 +333,17 @@ def _loop(recorder: _Recorder, status_pub, stop_event: threading.Event, timeout,
             time.sleep(IDLE_SLEEP_S)  # releases the GIL for Zenoh's callback thread
         if stop_event.is_set():
             recorder.request_stop("stop requested")
-        if timeout is not None and recorder.stop_at is None:
-            if recorder.state in (wire.NodeState.WAITING, wire.NodeState.READY) and now - begin > timeout:
+        if recorder.stop_at is None:
+            waiting = recorder.state in (wire.NodeState.WAITING, wire.NodeState.READY)
+            if waiting and start_timeout is not None and now - begin > start_timeout:
                 missing = [k for k, heard in recorder.inputs.items() if not heard]
                 recorder.writer.log_event(
-                    f"no START within {timeout:g} s" + (f"; no probe on {', '.join(missing)}" if missing else ""), "error"
+                    f"no START within {start_timeout:g} s" + (f"; no probe on {', '.join(missing)}" if missing else ""),
+                    "error",
                 )
                 recorder.request_stop("handshake timeout")
-            elif recorder.state == wire.NodeState.RUNNING and now - recorder.last_message_at > timeout:
-                recorder.writer.log_event(f"no message for {timeout:g} s after START", "warning")
+            elif not waiting and timeout is not None and now - recorder.last_data_at > timeout:
+                recorder.writer.log_event(f"no data message for {timeout:g} s after START", "warning")
                 recorder.request_stop("idle")
         if recorder.stop_at is not None and now >= recorder.stop_at:
             return
@@ -383,6 +390,7 @@ def run_node(options) -> int:
         profile=options.profile,
         connect=list(options.connect) if options.connect else None,
         timeout=options.timeout,
+        start_timeout=getattr(options, "start_timeout", 300.0),
         off_critical=True,
     )
     print(report.summary_text(), file=sys.stderr, flush=True)
@@ -407,6 +415,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--profile", default=None)
     parser.add_argument("--run-id", default=None)
     parser.add_argument("--timeout", type=float, default=20.0)
+    parser.add_argument("--start-timeout", type=float, default=300.0)
     parser.add_argument("--flush-interval", type=float, default=1.0)
     args = parser.parse_args(argv)
     config = load_config(args.config)
@@ -416,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
         config = replace_in(config, "zenoh.run_id", args.run_id)
     report = run_recorder(
         config, args.run_dir, profile=args.profile, connect=args.connect, listen=args.listen,
-        timeout=args.timeout, flush_interval=args.flush_interval, argv=sys.argv if argv is None else argv,
+        timeout=args.timeout, start_timeout=args.start_timeout, flush_interval=args.flush_interval, argv=sys.argv if argv is None else argv,
     )
     print(report.summary_text(), file=sys.stderr, flush=True)
     return 0 if report.state in ("done", "stopped") else 1
