@@ -167,6 +167,32 @@ def test_modal_path_matches_dense_path_and_scipy(method, interleaved):
     assert np.count_nonzero(modal.Ad) <= 4 * 30
 
 
+@pytest.mark.parametrize(
+    ("n", "m", "p", "method"),
+    [(5, 2, 2, "zoh"), (5, 2, 2, "foh"), (20, 3, 2, "foh"), (120, 3, 2, "zoh"), (120, 3, 2, "foh"),
+     (240, 1, 4, "zoh")],
+)
+def test_diagonalized_dense_model_matches_scipy(n, m, p, method):
+    A, B, C, D, dt = random_stable_system(n, m, p, seed=n + 100)
+    U = np.random.default_rng(n + 1).standard_normal((1500, m))
+    x0 = np.random.default_rng(n + 2).standard_normal(n)
+    Y_ref, x_ref, (Ad, *_) = scipy_reference(A, B, C, D, dt, method, U, x0=x0)
+    kernel = StateSpaceKernel(A, B, C, D, dt, method, diagonalize=True)
+    assert kernel.modal and kernel.diagonalized
+    assert 1.0 <= kernel.modal_condition < 1e6
+    np.testing.assert_allclose(kernel.Ad, Ad, rtol=0, atol=1e-12 * np.abs(Ad).max())  # original coordinates
+    kernel.reset(x0)
+    np.testing.assert_allclose(kernel.state, x0, rtol=0, atol=1e-13 * np.abs(x0).max())
+    assert rel_err(kernel.run(U), Y_ref) <= RTOL
+    assert rel_err(kernel.state, x_ref) <= RTOL
+
+
+def test_diagonalize_leaves_block_diagonal_models_alone():
+    A, B, C, D = modal_soil_like(5)
+    kernel = StateSpaceKernel(A, B, C, D, 1e-3, diagonalize=True)
+    assert kernel.modal and not kernel.diagonalized and kernel.modal_condition == 1.0
+
+
 def test_dense_model_is_not_modal():
     A, B, C, D, dt = random_stable_system(10, 2, 2, seed=8)
     assert not StateSpaceKernel(A, B, C, D, dt).modal

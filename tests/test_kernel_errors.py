@@ -83,6 +83,14 @@ def test_modal_true_on_a_coupled_model_is_refused():
         StateSpaceKernel(A, B, C, D, DT, modal=True)
 
 
+def test_diagonalize_refuses_dense_path_and_defective_models():
+    with pytest.raises(ModelError, match="modal=False"):
+        StateSpaceKernel(A, B, C, D, DT, modal=False, diagonalize=True)
+    jordan = np.array([[0.5, 1.0, 0.0], [0.0, 0.5, 1.0], [0.0, 0.0, 0.5]])  # no eigenvector basis
+    with pytest.raises(ModelError, match="condition number"):
+        StateSpaceKernel.from_discrete(jordan, np.ones((3, 1)), np.ones((1, 3)), None, DT, diagonalize=True)
+
+
 UNSTABLE_A = np.array([[0.0, 1.0], [-4.0, 0.3]])  # negative damping: eigenvalues 0.15 +- 2j
 
 

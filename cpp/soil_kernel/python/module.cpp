@@ -152,8 +152,10 @@ py::array_t<double> readonly_copy(const Eigen::MatrixXd& matrix) {
   return out;
 }
 
-rtdsst::KernelOptions parse_options(const std::string& on_unstable, py::handle modal) {
+rtdsst::KernelOptions parse_options(const std::string& on_unstable, py::handle modal,
+                                    bool diagonalize) {
   rtdsst::KernelOptions options;
+  options.diagonalize = diagonalize;
   if (on_unstable == "warn") {
     options.allow_unstable = true;
   } else if (on_unstable == "raise") {
@@ -200,8 +202,9 @@ Eigen::MatrixXd feedthrough_or_zero(py::handle D, const std::string& name, const
 
 std::unique_ptr<PyKernel> make_continuous(py::handle A, py::handle B, py::handle C, py::handle D,
                                           py::handle dt, const std::string& method,
-                                          const std::string& on_unstable, py::handle modal) {
-  const rtdsst::KernelOptions options = parse_options(on_unstable, modal);
+                                          const std::string& on_unstable, py::handle modal,
+                                          bool diagonalize) {
+  const rtdsst::KernelOptions options = parse_options(on_unstable, modal, diagonalize);
   const Eigen::MatrixXd a = to_matrix(A, "A", "(n_states, n_states)");
   const Eigen::MatrixXd b = to_matrix(B, "B", "(n_states, n_inputs)");
   const Eigen::MatrixXd c = to_matrix(C, "C", "(n_outputs, n_states)");
@@ -214,8 +217,8 @@ std::unique_ptr<PyKernel> make_continuous(py::handle A, py::handle B, py::handle
 
 std::unique_ptr<PyKernel> make_discrete(py::handle Ad, py::handle Bd, py::handle Cd, py::handle Dd,
                                         py::handle dt, const std::string& on_unstable,
-                                        py::handle modal) {
-  const rtdsst::KernelOptions options = parse_options(on_unstable, modal);
+                                        py::handle modal, bool diagonalize) {
+  const rtdsst::KernelOptions options = parse_options(on_unstable, modal, diagonalize);
   const Eigen::MatrixXd a = to_matrix(Ad, "Ad", "(n_states, n_states)");
   const Eigen::MatrixXd b = to_matrix(Bd, "Bd", "(n_states, n_inputs)");
   const Eigen::MatrixXd c = to_matrix(Cd, "Cd", "(n_outputs, n_states)");
@@ -347,6 +350,12 @@ modal : bool or None
     None: use the O(n) block path if A is block-diagonal with 1x1/2x2
     blocks (modal coordinates, any state order), else the dense path.
     True: require the block path (``ModelError`` otherwise). False: dense.
+diagonalize : bool
+    If True and A is not already block-diagonal, step in real modal
+    coordinates z = T^-1 x (T: real pseudo-eigenvectors of Ad), O(n) per
+    step instead of O(n^2). Outputs equal the dense path up to round-off;
+    ``state``, ``reset`` and ``Ad``... stay in the original coordinates.
+    ``ModelError`` if T is ill-conditioned (condition number > 1e6).
 
 Raises
 ------
@@ -381,10 +390,11 @@ PYBIND11_MODULE(_soil_kernel, module) {
       .def(py::init(&make_continuous), py::arg("A"), py::arg("B"), py::arg("C"), py::arg("D"),
            py::arg("dt"), py::arg("method") = "zoh", py::kw_only(),
            py::arg("on_unstable") = "warn", py::arg("modal") = py::none(),
+           py::arg("diagonalize") = false,
            "Discretise continuous (A, B, C, D) with sample time dt [s]; see the class docstring.")
       .def_static("from_discrete", &make_discrete, py::arg("Ad"), py::arg("Bd"), py::arg("Cd"),
                   py::arg("Dd"), py::arg("dt"), py::kw_only(), py::arg("on_unstable") = "warn",
-                  py::arg("modal") = py::none(),
+                  py::arg("modal") = py::none(), py::arg("diagonalize") = false,
                   R"doc(Kernel from discrete matrices used as given.
 
 Parameters
@@ -393,7 +403,7 @@ Ad, Bd, Cd, Dd : array_like
     Discrete matrices, shapes (n, n), (n, m), (p, n), (p, m); Dd may be None.
 dt : float
     Sample time [s] they belong to, > 0.
-on_unstable, modal
+on_unstable, modal, diagonalize
     As for the constructor (the block pattern is read from Ad's exact zeros).
 
 Returns
@@ -458,7 +468,7 @@ ValueError
           "state",
           [](PyKernel& kernel) {
             require_idle(kernel);
-            const Eigen::VectorXd& x = kernel.core.state();
+            const Eigen::VectorXd x = kernel.core.state();
             py::array_t<double> out(x.size());
             Eigen::Map<Eigen::VectorXd>(out.mutable_data(), x.size()) = x;
             return out;
@@ -479,6 +489,12 @@ ValueError
           "'zoh', 'foh' or 'discrete' (built by from_discrete).")
       .def_property_readonly("modal", [](const PyKernel& k) { return k.core.is_modal(); },
                              "True if the O(n) block-diagonal step path is used.")
+      .def_property_readonly(
+          "diagonalized", [](const PyKernel& k) { return k.core.is_diagonalized(); },
+          "True if the kernel steps in modal coordinates (diagonalize=True took effect).")
+      .def_property_readonly(
+          "modal_condition", [](const PyKernel& k) { return k.core.modal_condition(); },
+          "Condition number of the modal basis T (1.0 if not diagonalized).")
       .def_property_readonly("spectral_radius",
                              [](const PyKernel& k) { return k.core.spectral_radius(); },
                              "max |eigenvalue of Ad|; < 1 for a stable discrete system.")
@@ -497,6 +513,7 @@ ValueError
              << ", n_inputs=" << k.core.n_inputs() << ", n_outputs=" << k.core.n_outputs()
              << ", dt=" << k.core.dt() << ", method='" << rtdsst::hold_method_name(k.core.method())
              << "', modal=" << (k.core.is_modal() ? "True" : "False")
+             << ", diagonalized=" << (k.core.is_diagonalized() ? "True" : "False")
              << ", spectral_radius=" << k.core.spectral_radius() << ")";
         return text.str();
       });

@@ -3,6 +3,7 @@
 // References are analytic (closed-form exponentials and responses), never the
 // kernel's own output, except where two paths of the kernel must agree.
 #include <Eigen/Core>
+#include <Eigen/QR>
 #include <cmath>
 #include <cstdio>
 #include <functional>
@@ -149,6 +150,56 @@ void test_modal_matches_dense() {
   }
 }
 
+// A modal model seen in a random orthogonal basis: dense A, same input-output behaviour.
+void test_diagonalized_matches_dense() {
+  ModalModel m = modal_model(12, 3, 2, 13);
+  std::mt19937 rng(17);
+  std::normal_distribution<double> normal;
+  MatrixXd random(m.A.rows(), m.A.cols());
+  for (int i = 0; i < random.size(); ++i) random.data()[i] = normal(rng);
+  const MatrixXd Q = random.householderQr().householderQ();
+  const MatrixXd A = Q * m.A * Q.transpose(), B = Q * m.B, C = m.C * Q.transpose();
+  for (HoldMethod method : {HoldMethod::zoh, HoldMethod::foh}) {
+    KernelOptions transform;
+    transform.diagonalize = true;
+    auto modal = StateSpaceKernel::from_continuous(A, B, C, m.D, 0.001, method, transform);
+    auto dense = StateSpaceKernel::from_continuous(A, B, C, m.D, 0.001, method);
+    CHECK(!dense.is_modal());
+    CHECK(modal.is_modal() && modal.is_diagonalized());
+    CHECK(modal.modal_condition() >= 1.0 && modal.modal_condition() < 1e3);
+    CHECK(close(modal.spectral_radius(), dense.spectral_radius(), 1e-12));
+    VectorXd x0 = VectorXd::LinSpaced(A.rows(), -1.0, 1.0);
+    modal.set_state(x0);
+    dense.set_state(x0);
+    CHECK((modal.state() - x0).norm() <= 1e-13 * x0.norm());
+    double worst = 0.0, scale = 0.0;
+    for (int i = 0; i < 2000; ++i) {
+      double u[3] = {normal(rng), normal(rng), normal(rng)}, y1[2], y2[2];
+      modal.step(u, y1);
+      dense.step(u, y2);
+      for (int j = 0; j < 2; ++j) {
+        worst = std::max(worst, std::abs(y1[j] - y2[j]));
+        scale = std::max(scale, std::abs(y2[j]));
+      }
+    }
+    CHECK(worst <= 1e-11 * scale);
+    CHECK((modal.state() - dense.state()).norm() <= 1e-11 * dense.state().norm());
+    Eigen::internal::set_is_malloc_allowed(false);
+    double u[3] = {1.0, 0.0, -1.0}, y[2];
+    modal.step(u, y);
+    Eigen::internal::set_is_malloc_allowed(true);
+  }
+  // A defective matrix (Jordan block) has no modal basis: refused.
+  MatrixXd jordan(3, 3);  // (a 2x2 one would simply be a block)
+  jordan << 0.5, 1.0, 0.0, 0.0, 0.5, 1.0, 0.0, 0.0, 0.5;
+  KernelOptions transform;
+  transform.diagonalize = true;
+  CHECK(throws<rtdsst::ModelInvalid>([&] {
+    StateSpaceKernel::from_discrete(jordan, MatrixXd::Ones(3, 1), MatrixXd::Ones(1, 3),
+                                    MatrixXd::Zero(1, 1), 0.01, transform);
+  }));
+}
+
 void test_block_detection() {
   MatrixXd coupled = MatrixXd::Identity(3, 3) * 0.5;
   coupled(0, 1) = 0.1;
@@ -250,6 +301,7 @@ int main() {
       {"scalar_foh_ramp", test_scalar_foh_ramp},
       {"oscillator_exponential", test_oscillator_exponential},
       {"modal_matches_dense", test_modal_matches_dense},
+      {"diagonalized_matches_dense", test_diagonalized_matches_dense},
       {"block_detection", test_block_detection},
       {"no_heap_in_step", test_no_heap_in_step},
       {"aliasing_and_run", test_aliasing_and_run},

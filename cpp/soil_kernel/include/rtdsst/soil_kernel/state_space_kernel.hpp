@@ -27,6 +27,12 @@ struct KernelOptions {
   ModalMode modal = ModalMode::automatic;
   /// If false, a discrete system with spectral radius >= 1 is refused (ModelInvalid).
   bool allow_unstable = true;
+  /// If true and Ad is not already block-diagonal, step in real modal coordinates
+  /// z = T^-1 x (T: real pseudo-eigenvectors of Ad), so a step costs O(n (1 + m + p))
+  /// instead of O(n^2). Outputs are unchanged up to round-off; state() and
+  /// set_state() stay in the original coordinates. Refused (ModelInvalid) if T is
+  /// ill-conditioned (defective or nearly defective Ad).
+  bool diagonalize = false;
 };
 
 class StateSpaceKernel {
@@ -57,7 +63,8 @@ class StateSpaceKernel {
   /// Set the state; throws ArgumentInvalid on wrong size or non-finite values.
   void set_state(const Eigen::Ref<const Eigen::VectorXd>& x);
 
-  const Eigen::VectorXd& state() const noexcept { return x_; }
+  /// The state x_k in the original coordinates (a copy).
+  Eigen::VectorXd state() const;
 
   Eigen::Index n_states() const noexcept { return Ad_.rows(); }
   Eigen::Index n_inputs() const noexcept { return Bd_.cols(); }
@@ -66,6 +73,10 @@ class StateSpaceKernel {
   HoldMethod method() const noexcept { return method_; }
   /// True if the O(n) block path is used.
   bool is_modal() const noexcept { return modal_; }
+  /// True if the kernel steps in modal coordinates z = T^-1 x (KernelOptions::diagonalize).
+  bool is_diagonalized() const noexcept { return diagonalized_; }
+  /// Condition number estimate of T (1 if not diagonalized).
+  double modal_condition() const noexcept { return modal_condition_; }
   /// max |eigenvalue of Ad|; >= 1 means the discrete system does not decay.
   double spectral_radius() const noexcept { return spectral_radius_; }
 
@@ -80,8 +91,19 @@ class StateSpaceKernel {
 
   // Ad x for the block path, written into x_next_.
   void propagate_blocks() noexcept;
+  // Store the 1x1/2x2 blocks of ``matrix`` for propagate_blocks().
+  void store_blocks(const Eigen::MatrixXd& matrix, const std::vector<StateBlock>& blocks);
+  // Switch to real modal coordinates (KernelOptions::diagonalize).
+  void diagonalize();
 
+  // The discrete model as built (reported by Ad() ... Dd()).
   Eigen::MatrixXd Ad_, Bd_, Cd_, Dd_;
+  // Input and output matrices used by step(): Bd_/Cd_, or T^-1 Bd / Cd T.
+  Eigen::MatrixXd step_B_, step_C_;
+  // Modal coordinates: x = to_original_ z, z = to_modal_ x.
+  Eigen::MatrixXd to_original_, to_modal_;
+  bool diagonalized_ = false;
+  double modal_condition_ = 1.0;
   double dt_;
   HoldMethod method_;
   bool modal_ = false;
