@@ -102,6 +102,7 @@ def test_live_recorder_holds_exactly_what_was_published(tmp_path):
         nodes.wait_state(wire.NodeState.READY, probe=True)
         nodes.start(n)
         nodes.wait_state(wire.NodeState.RUNNING)
+        nodes.start(n)  # rtdsst-up repeats START until every node runs
         values = _values(n)
         nodes.publish(values, skip={"command": (17,)})
         nodes.stop()
@@ -125,10 +126,10 @@ def test_live_recorder_holds_exactly_what_was_published(tmp_path):
     assert all(report.probes[keys.data(ch)] > 0 for ch in DATA)  # heard, counted, not recorded
     assert run.malformed == {}
     control = run[keys.control]
-    np.testing.assert_array_equal(control.fields["code"], [wire.ControlCode.START, wire.ControlCode.STOP])
+    np.testing.assert_array_equal(control.fields["code"], [wire.ControlCode.START] * 2 + [wire.ControlCode.STOP])
     assert control.fields["n_steps"][0] == n
     messages = [e.message for e in run.events]
-    assert any(m.startswith("control START") for m in messages) and "control STOP" in messages
+    assert sum(m.startswith("control START") for m in messages) == 1 and "control STOP" in messages
     saved = json.loads((tmp_path / "recorder.json").read_text())
     assert saved["messages"] == report.messages and saved["state"] == "done"
     assert json.loads(run.metadata["rtdsst.summary"]["messages"]) == report.messages

@@ -172,6 +172,8 @@ class _Recorder:
         message = wire.CONTROL.unpack(data)
         code = int(message.values[0])
         if code == wire.ControlCode.START:
+            if self.state == wire.NodeState.RUNNING:
+                return  # rtdsst-up repeats START until every node runs: log it once
             self.n_steps = int(message.values[1])
             self.state = wire.NodeState.RUNNING
             self.last_data_at = time.monotonic()
