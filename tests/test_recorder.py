@@ -172,6 +172,33 @@ def test_killed_recorder_leaves_a_readable_file(tmp_path):
     assert not (tmp_path / "recorder.json").exists()
 
 
+def test_sigterm_closes_the_file_cleanly(tmp_path):
+    """rtdsst-up's shutdown path: SIGTERM stops the recorder with a complete file and exit code 0."""
+    endpoint = free_loopback_endpoint()
+    nodes = FakeNodes("term", endpoint)
+    argv = [str(tmp_path), "--connect", endpoint, "--run-id", "term", "--timeout", str(WAIT_S)]
+    process = multiprocessing.get_context("spawn").Process(target=_exit_with_main, args=(argv,), daemon=True)
+    process.start()
+    try:
+        nodes.wait_state(wire.NodeState.READY, probe=True)
+        process.terminate()  # SIGTERM
+        process.join(WAIT_S)
+    finally:
+        if process.is_alive():
+            process.kill()
+        nodes.close()
+    assert process.exitcode == 0
+    run = read_run(tmp_path / "run.mcap")
+    assert not run.truncated
+    assert run.metadata["rtdsst.summary"]["reason"] == "signal SIGTERM"
+
+
+def _exit_with_main(argv) -> None:
+    import sys
+
+    sys.exit(recorder_node.main(argv))
+
+
 def test_no_start_stops_after_the_start_timeout_with_a_complete_file(tmp_path):
     report = recorder_node.run_recorder(_config("lonely"), tmp_path, connect=[], timeout=WAIT_S, start_timeout=0.5)
     assert report.state == "failed" and report.reason == "handshake timeout"
