@@ -105,6 +105,9 @@ def test_live_recorder_holds_exactly_what_was_published(tmp_path):
         nodes.start(n)  # rtdsst-up repeats START until every node runs
         values = _values(n)
         nodes.publish(values, skip={"command": (17,)})
+        event = {"message": "ramp-down started: stroke limit", "level": "warning", "step": 123}
+        nodes.session.put("rtdsst/live/node/compensator/event", json.dumps(event))
+        nodes.session.put("rtdsst/live/node/soil/event", "abort: soil model diverged")
         nodes.stop()
         nodes.wait_state(wire.NodeState.DONE)
         # The last status comes after the file is closed: it is complete now.
@@ -130,6 +133,11 @@ def test_live_recorder_holds_exactly_what_was_published(tmp_path):
     assert control.fields["n_steps"][0] == n
     messages = [e.message for e in run.events]
     assert sum(m.startswith("control START") for m in messages) == 1 and "control STOP" in messages
+    by_text = {e.message: e for e in run.events}
+    ramp = by_text["ramp-down started: stroke limit"]
+    assert (ramp.level, ramp.source, ramp.step) == ("warning", "compensator", 123)
+    abort = by_text["abort: soil model diverged"]
+    assert (abort.level, abort.source, abort.step) == ("info", "soil", -1)
     saved = json.loads((tmp_path / "recorder.json").read_text())
     assert saved["messages"] == report.messages and saved["state"] == "done"
     assert json.loads(run.metadata["rtdsst.summary"]["messages"]) == report.messages

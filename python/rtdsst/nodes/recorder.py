@@ -126,32 +126,36 @@ class _Recorder:
     def callback(self, sample) -> None:
         self.queue.append((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
 
-    def drain(self) -> int:
-        """Hand every queued message to the writer; returns how many."""
+    def drain(self, max_batch: int = 20_000) -> int:
+        """Hand queued messages (at most ``max_batch``) to the writer; returns how many."""
         n = 0
+        oldest_ns = self.queue[0][2] if self.queue else 0
         pop = self.queue.popleft
-        while self.queue:
+        while self.queue and n < max_batch:
             key, data, t_ns = pop()
             self._handle(key, data, t_ns)
             n += 1
         if n:
-            self.report.max_lag_s = max(self.report.max_lag_s, (time.time_ns() - t_ns) * 1e-9)
+            self.report.max_lag_s = max(self.report.max_lag_s, (time.time_ns() - oldest_ns) * 1e-9)
         return n
+
+    def drain_all(self) -> None:
+        while self.drain():
+            pass
 
     def _handle(self, key: str, data: bytes, t_ns: int) -> None:
         if key.startswith(self.status_prefix) and key.endswith("/event"):
             self._event(key, data, t_ns)
             return
-        if len(data) >= 4:
-            _version, type_id = _PREFIX.unpack_from(data)
-            if type_id == wire.MessageType.PROBE:
-                self.report.probes[key] = self.report.probes.get(key, 0) + 1
-                if key in self.inputs:
-                    self.inputs[key] = True
-                    if self.state == wire.NodeState.WAITING and all(self.inputs.values()):
-                        self.state = wire.NodeState.READY
-                        self.writer.log_event("handshake: a probe heard on every data key", time_ns=t_ns)
-                return
+        type_id = _PREFIX.unpack_from(data)[1] if len(data) >= 4 else -1
+        if type_id == wire.MessageType.PROBE:
+            self.report.probes[key] = self.report.probes.get(key, 0) + 1
+            if key in self.inputs:
+                self.inputs[key] = True
+                if self.state == wire.NodeState.WAITING and all(self.inputs.values()):
+                    self.state = wire.NodeState.READY
+                    self.writer.log_event("handshake: a probe heard on every data key", time_ns=t_ns)
+            return
         if not self.writer.write_wire(key, data, t_ns):
             if self.writer.malformed[key] == 1:
                 self.writer.log_event(f"{key}: a payload that is not a valid wire message (kept raw)", "warning")
@@ -165,7 +169,7 @@ class _Recorder:
             self.last_data_at = time.monotonic()
             if key == self.keys.measurement:
                 self.last_data_step = max(self.last_data_step, step)
-        elif key == self.keys.control:
+        elif key == self.keys.control and type_id == wire.MessageType.CONTROL:
             self._control(data, t_ns)
 
     def _control(self, data: bytes, t_ns: int) -> None:
@@ -193,7 +197,10 @@ class _Recorder:
         if isinstance(record, dict) and "message" in record:
             text = str(record["message"])
             level = record.get("level", "info") if record.get("level") in EVENT_LEVELS else "info"
-            step = int(record.get("step", -1))
+            try:
+                step = int(record.get("step", -1))
+            except (TypeError, ValueError):
+                step = -1
         self.writer.log_event(text, level=level, source=source, step=step, time_ns=t_ns)
 
     def request_stop(self, reason: str, linger: float = 0.0) -> None:
@@ -214,7 +221,7 @@ class _Recorder:
 
     def close(self, state: wire.NodeState) -> RecorderReport:
         """Drain, close the file, write ``recorder.json``; returns the report."""
-        self.drain()
+        self.drain_all()
         self.state = state
         self.report.state = wire.NodeState(state).name.lower()
         level = "error" if state == wire.NodeState.FAILED else "info"
@@ -292,6 +299,7 @@ def run_recorder(
     restore = _install_signal_handlers(recorder)
     session = subscriber = status_pub = None
     state = wire.NodeState.FAILED
+    failed = False
     try:
         zconf = load_zenoh_config(profile or config.zenoh.profile, listen=listen, connect=connect)
         session = zenoh.open(zconf)
@@ -306,13 +314,23 @@ def run_recorder(
         recorder.writer.log_event(f"recorder subscribed to {recorder.keys.all()}")
         _loop(recorder, status_pub, stop_event, timeout, start_timeout, flush_interval)
         state = recorder.final_state()
+    except OSError as exc:
+        recorder.report.reason = f"error: {exc}"
+        failed = True
+        if isinstance(exc, OutputError):
+            raise
+        raise OutputError(f"{recorder.writer.path}: cannot write the run file ({exc.strerror or exc})") from None
     except BaseException as exc:
         recorder.report.reason = f"error: {exc!r}"
+        failed = True
         raise
     finally:
         _restore_signal_handlers(restore)
         try:
             report = recorder.close(state)
+        except Exception:
+            if not failed:  # else the first error is the one to report
+                raise
         finally:
             if session is not None:
                 try:
