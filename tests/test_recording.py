@@ -41,7 +41,8 @@ def _random_bits(rng, shape) -> np.ndarray:
     """float64 arrays with every kind of bit pattern (normal, subnormal, inf, NaN payloads, -0)."""
     bits = rng.integers(0, np.iinfo(np.uint64).max, size=shape, dtype=np.uint64, endpoint=True)
     out = bits.view(np.float64)
-    out[0, :] = [0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, 1.7976931348623157e308, -1.0][: shape[1]] + [1.5] * max(0, shape[1] - 8)
+    specials = [0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, 1.7976931348623157e308, -1.0]
+    out[0, :] = (specials + [1.5] * shape[1])[: shape[1]]
     return out
 
 

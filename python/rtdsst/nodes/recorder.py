@@ -12,7 +12,8 @@ Lifecycle (the handshake of :mod:`rtdsst.bridge.wire`):
 3. ``RUNNING`` at control START (recorded with the rest);
 4. stop at control STOP (after a short linger for messages already on their way),
    SIGINT/SIGTERM, ``stop_event``, when no START came within ``start_timeout``, or
-   when no data message arrived for ``timeout`` seconds after START; drain, close the file (index and footer), write ``recorder.json``;
+   when no data message arrived for ``timeout`` seconds after START; drain,
+   close the file (index and footer), write ``recorder.json``;
 5. only then publish the last status (``DONE``, or ``STOPPED`` / ``FAILED``), so
    ``rtdsst-up`` can wait for it to know the file is complete.
 
@@ -344,7 +345,8 @@ def run_recorder(
     return report
 
 
-def _loop(recorder: _Recorder, status_pub, stop_event: threading.Event, timeout, start_timeout, flush_interval: float) -> None:
+def _loop(recorder: _Recorder, status_pub, stop_event: threading.Event, timeout, start_timeout,
+          flush_interval: float) -> None:
     begin = time.monotonic()
     next_status = next_flush = 0.0
     while True:
@@ -445,7 +447,8 @@ def main(argv: list[str] | None = None) -> int:
         config = replace_in(config, "zenoh.run_id", args.run_id)
     report = run_recorder(
         config, args.run_dir, profile=args.profile, connect=args.connect, listen=args.listen,
-        timeout=args.timeout, start_timeout=args.start_timeout, flush_interval=args.flush_interval, argv=sys.argv if argv is None else argv,
+        timeout=args.timeout, start_timeout=args.start_timeout, flush_interval=args.flush_interval,
+        argv=sys.argv if argv is None else argv,
     )
     print(report.summary_text(), file=sys.stderr, flush=True)
     return 0 if report.state in ("done", "stopped") else 1

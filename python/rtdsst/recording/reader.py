@@ -186,7 +186,8 @@ def read_run(path: str | Path) -> Recording:
     malformed: dict[str, list[bytes]] = {}
     for cid, channel in channels.items():
         if channel.message_encoding == "cdr":
-            topics[channel.topic] = _decode_topic(path, channel, schemas_by_id[channel.schema_id], payloads[cid], log_times[cid])
+            schema = schemas_by_id[channel.schema_id]
+            topics[channel.topic] = _decode_topic(path, channel, schema, payloads[cid], log_times[cid])
         elif channel.message_encoding == "json" and channel.schema_id in schemas_by_id:
             if schemas_by_id[channel.schema_id].name == schemas.EVENT_SCHEMA_NAME:
                 events.extend(_decode_event(p) for p in payloads[cid])
