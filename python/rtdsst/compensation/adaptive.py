@@ -33,8 +33,11 @@ class AdaptiveParams:
 
     Attributes
     ----------
-    forgetting
-        RLS forgetting factor (memory about dt / (1 - forgetting) seconds).
+    memory
+        RLS memory [s]: forgetting factor 1 - dt / memory (rate-independent).
+    derivative_span
+        Time step of the backward differences giving r' and r'' [s] (at least one
+        sample; rate-independent smoothing of the reference's derivatives).
     filter_hz
         Corner of the state-variable filter used for the regression [Hz].
     initial_covariance
@@ -49,19 +52,22 @@ class AdaptiveParams:
         False: keep the nominal coefficients (a fixed ATS).
     """
 
-    forgetting: float = 0.9995
+    memory: float = 2.0
+    derivative_span: float = 1.0e-3
     filter_hz: float = 15.0
-    initial_covariance: float = 1.0e-3
+    initial_covariance: float = 0.1
     max_covariance: float = 1.0
-    min_excitation: float = 0.02
+    min_excitation: float = 0.05
     low: float = 0.25
     high: float = 4.0
     adapt: bool = True
 
     def check(self):
         problems = []
-        if not 0.9 <= self.forgetting <= 1.0:
-            problems.append(("forgetting", "a factor in [0.9, 1]"))
+        if not self.memory > 0.0:
+            problems.append(("memory", "a positive duration in s"))
+        if not 0.0 <= self.derivative_span <= 0.05:
+            problems.append(("derivative_span", "a duration from 0 to 0.05 s"))
         if not self.filter_hz > 0.0:
             problems.append(("filter_hz", "a positive frequency in Hz"))
         if not self.initial_covariance > 0.0:
@@ -106,6 +112,9 @@ class AdaptiveTimeSeries(Compensator):
         phi, gamma, _c, _d = zoh_matrices(a, b, np.eye(3), np.zeros((3, 1)), dt)
         self._svf = np.ascontiguousarray(np.hstack([phi, gamma]))
         self._svf.setflags(write=False)
+        self._forgetting = max(0.0, 1.0 - self.dt / params.memory)
+        self._span = max(1, int(round(params.derivative_span / self.dt)))
+        self._history = np.zeros(2 * self._span + 1)
         self._zu = np.zeros(4)
         self._zy = np.zeros(4)
         self._next = np.zeros(3)
@@ -123,7 +132,8 @@ class AdaptiveTimeSeries(Compensator):
         self._p = [[p0, 0.0, 0.0], [0.0, p0, 0.0], [0.0, 0.0, p0]]
         self._zu.fill(0.0)
         self._zy.fill(0.0)
-        self._r1 = self._r2 = 0.0
+        self._history.fill(0.0)
+        self._head = 0
         self._previous_command = 0.0
         self.n_updates = 0
 
@@ -137,7 +147,7 @@ class AdaptiveTimeSeries(Compensator):
         phi = (self._zy[0], tau * self._zy[1], tau * tau * self._zy[2])
         if phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] < self.params.min_excitation**2:
             return
-        p, th, lam = self._p, self._theta, self.params.forgetting
+        p, th, lam = self._p, self._theta, self._forgetting
         p_phi = [p[i][0] * phi[0] + p[i][1] * phi[1] + p[i][2] * phi[2] for i in range(3)]
         denom = lam + phi[0] * p_phi[0] + phi[1] * p_phi[1] + phi[2] * p_phi[2]
         err = self._zu[0] - (th[0] * phi[0] + th[1] * phi[1] + th[2] * phi[2])
@@ -164,12 +174,16 @@ class AdaptiveTimeSeries(Compensator):
             self._filter(self._zu, self._previous_command)
             self._filter(self._zy, finite_or_zero(measured))
             self._update()
-        dt, tau = self.dt, self._tau
-        rd = (r - self._r1) / dt
-        rdd = (r - 2.0 * self._r1 + self._r2) / (dt * dt)
-        th = self._theta
+        size, span = self._history.shape[0], self._span
+        self._head = (self._head + 1) % size
+        self._history[self._head] = r
+        r1 = self._history[(self._head - span) % size]
+        r2 = self._history[(self._head - 2 * span) % size]
+        h = span * self.dt
+        rd = (r - r1) / h
+        rdd = (r - 2.0 * r1 + r2) / (h * h)
+        th, tau = self._theta, self._tau
         u = th[0] * r + th[1] * tau * rd + th[2] * tau * tau * rdd
-        self._r2, self._r1 = self._r1, r
         self._previous_command = u
         return u
 

@@ -34,7 +34,8 @@ def earthquake_like_reference(
     White noise through a Kanai-Tajimi ground filter (``ground_frequency`` [Hz],
     ``ground_damping``), band-limited by 4th-order Butterworth high- and low-pass filters
     at ``band`` [Hz] (the high-pass keeps the table displacement bounded), shaped by a
-    build-up / strong-motion / decay envelope and scaled to ``peak`` [m/s^2].
+    build-up / strong-motion / decay envelope, baseline-corrected (zero velocity and
+    displacement at both ends) and scaled to ``peak`` [m/s^2].
     """
     n = int(round(duration / dt))
     fs = 1.0 / dt
@@ -49,9 +50,26 @@ def earthquake_like_reference(
     t = np.arange(n) * dt
     rise, hold = 0.15 * duration, 0.45 * duration
     envelope = np.where(t < rise, (t / rise) ** 2, np.where(t < hold, 1.0, np.exp(-3.0 * (t - hold) / (duration - hold))))
-    envelope *= scipy.signal.windows.tukey(n, alpha=min(1.0, 1.0 / max(duration, 1e-9)))
     signal *= envelope
+    # baseline correction, as for a processed record: the table starts and ends at rest.
+    # Integrate to displacement, remove a cubic trend, taper to zero, difference back.
+    displacement = np.cumsum(np.cumsum(signal)) * dt * dt
+    displacement -= np.polyval(np.polyfit(t, displacement, 3), t)
+    displacement *= _smooth_taper(t, min(1.0, 0.25 * duration))
+    signal = np.zeros(n)
+    signal[1:-1] = (displacement[2:] - 2.0 * displacement[1:-1] + displacement[:-2]) / (dt * dt)
     return signal * (peak / np.max(np.abs(signal)))
+
+
+def _smooth_taper(t: np.ndarray, length: float) -> np.ndarray:
+    """1 inside, 0 at both ends, C2-smooth ramps (x^3 (10 - 15 x + 6 x^2)) of ``length`` [s].
+
+    The second derivative is continuous, so the tapered displacement's acceleration has no
+    step (a step would make an inverse-dynamics compensator spike).
+    """
+    duration = t[-1]
+    x = np.clip(np.minimum(t, duration - t) / length, 0.0, 1.0)
+    return x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
 
 
 def default_cases(delay: float = 0.005, noise_rms: float = 0.02) -> dict[str, EmulatorSpec]:
