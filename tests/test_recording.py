@@ -317,4 +317,6 @@ def test_by_layout_finds_the_one_topic(tmp_path):
         run.by_layout("probe")
     with pytest.raises(KeyError, match="no topic"):
         run["nope"]
+    only = read_run(path, topics=[KEYS.command])
+    assert list(only) == [KEYS.command] and len(only[KEYS.command]) == 3
     shutil.rmtree(tmp_path)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import struct
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -143,8 +143,16 @@ class Recording(Mapping):
         return json.loads(self.metadata[meta.CONFIG_RECORD]["json"])
 
 
-def read_run(path: str | Path) -> Recording:
+def read_run(path: str | Path, topics: Iterable[str] | None = None) -> Recording:
     """Read a run file written by :class:`rtdsst.recording.RunWriter`.
+
+    Parameters
+    ----------
+    path
+        The ``run.mcap`` file.
+    topics
+        Keep only these topics (key expressions), to save memory on long runs;
+        default: all. Events and metadata are always read.
 
     Raises
     ------
@@ -160,14 +168,17 @@ def read_run(path: str | Path) -> Recording:
     log_times: dict[int, list[int]] = {}
     metadata: dict[str, dict[str, str]] = {}
     truncated = True
+    wanted = None if topics is None else set(topics)
     with open(path, "rb") as stream:
         try:
             for record in StreamReader(stream).records:
                 if isinstance(record, Message):
-                    payloads[record.channel_id].append(record.data)
-                    log_times[record.channel_id].append(record.log_time)
+                    if record.channel_id in payloads:
+                        payloads[record.channel_id].append(record.data)
+                        log_times[record.channel_id].append(record.log_time)
                 elif isinstance(record, Channel):
-                    if record.id not in channels:
+                    keep = wanted is None or record.topic in wanted or record.message_encoding == "json"
+                    if keep and record.id not in channels:
                         channels[record.id] = record
                         payloads[record.id] = []
                         log_times[record.id] = []
@@ -181,13 +192,13 @@ def read_run(path: str | Path) -> Recording:
             pass  # killed recorder: the last record is cut; keep every complete one before it
         except McapError as exc:
             raise RecordingError(f"{path}: not a readable MCAP run file ({exc})") from None
-    topics: dict[str, RecordedTopic] = {}
+    decoded: dict[str, RecordedTopic] = {}
     events: list[Event] = []
     malformed: dict[str, list[bytes]] = {}
     for cid, channel in channels.items():
         if channel.message_encoding == "cdr":
             schema = schemas_by_id[channel.schema_id]
-            topics[channel.topic] = _decode_topic(path, channel, schema, payloads[cid], log_times[cid])
+            decoded[channel.topic] = _decode_topic(path, channel, schema, payloads[cid], log_times[cid])
         elif channel.message_encoding == "json" and channel.schema_id in schemas_by_id:
             if schemas_by_id[channel.schema_id].name == schemas.EVENT_SCHEMA_NAME:
                 events.extend(_decode_event(p) for p in payloads[cid])
@@ -195,7 +206,7 @@ def read_run(path: str | Path) -> Recording:
             malformed.setdefault(channel.topic, []).extend(payloads[cid])
     return Recording(
         path=path,
-        topics=topics,
+        topics=decoded,
         metadata=metadata,
         events=tuple(events),
         malformed={k: tuple(v) for k, v in malformed.items()},
