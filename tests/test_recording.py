@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 import socket
 import time
 import warnings
@@ -319,4 +318,3 @@ def test_by_layout_finds_the_one_topic(tmp_path):
         run["nope"]
     only = read_run(path, topics=[KEYS.command])
     assert list(only) == [KEYS.command] and len(only[KEYS.command]) == 3
-    shutil.rmtree(tmp_path)
