@@ -19,8 +19,9 @@ Idle loop: the Pacer alone. A step is *late* (a miss) when it wakes more than
 or more after it (the next deadline had already passed). Both are reported.
 
 Placements: ``unpinned`` (defaults), ``core`` (all processes on the critical core,
-the last CPU), ``core-fifo`` (the same with SCHED_FIFO, priority 10; only when
-permitted). The orchestrating process keeps off the critical core. The shared
+the last CPU), ``core-fifo`` (the same with SCHED_FIFO priority 10 and mlockall;
+only when permitted; Zenoh's threads inherit FIFO), ``core-fifo-main`` (FIFO on
+the main thread only, Zenoh's threads normal: Zenoh ring at 1 kHz only). The orchestrating process keeps off the critical core. The shared
 memory ring is not run under SCHED_FIFO (spinning RT processes hit the kernel's RT
 throttle and starve the core).
 
@@ -64,7 +65,7 @@ from rtdsst.config.schema import RealtimeSpec
 from rtdsst.rt import LatencyHistogram, Pacer, apply_off_critical, apply_realtime, restore_normal, rt_throttle
 
 RATES = (500.0, 1000.0, 2000.0, 4096.0)
-PLACEMENTS = ("unpinned", "core", "core-fifo")
+PLACEMENTS = ("unpinned", "core", "core-fifo", "core-fifo-main")
 FIFO_PRIORITY = 10
 RING_HOPS = 3
 MESSAGE = struct.Struct("<qq6d")  # seq, send time [ns], six float64 values: 64 bytes
@@ -126,7 +127,7 @@ def placement_spec(placement: str, cpu: int | None = None) -> RealtimeSpec:
         return RealtimeSpec()
     if placement == "core":
         return RealtimeSpec(cpu=cpu)
-    if placement == "core-fifo":
+    if placement in ("core-fifo", "core-fifo-main"):
         return RealtimeSpec(cpu=cpu, policy="fifo", priority=FIFO_PRIORITY, lock_memory=True)
     raise ValueError(f"placement: found {placement!r}; expected one of {', '.join(PLACEMENTS)}")
 
@@ -423,7 +424,8 @@ def _hop_process(plan: RingPlan, index: int, results) -> None:
     _unpin(plan.cpus)
     spec = placement_spec(plan.placement, plan.cpus[-1])
     try:
-        applied = apply_realtime(spec, f"ring-hop{index}")  # before zenoh.open: its threads inherit
+        # before zenoh.open, so that its threads inherit (except in core-fifo-main)
+        applied = apply_realtime(spec, f"ring-hop{index}", threads_inherit=plan.placement != "core-fifo-main")
         hop = _open_hop(plan, index)
         try:
             out = _drive(hop, plan) if index == 0 else {"forwarded": _forward(hop)}
@@ -553,10 +555,10 @@ def ring(kind: str, rate_hz: float, seconds: float, placement: str = "unpinned",
             raise ValueError(f"zenoh variant: found {variant!r}; expected one of {', '.join(ZENOH_VARIANTS)}")
     record = {"kind": kind, "variant": variant, "placement": placement, "rate_hz": rate_hz,
               "seconds": seconds}
-    if placement == "core-fifo" and not fifo_permitted():
+    if placement.startswith("core-fifo") and not fifo_permitted():
         return record | {"status": "skipped", "reason": "SCHED_FIFO not permitted for this user"}
     spins = kind == "shm" or (kind == "zenoh" and ZENOH_VARIANTS[variant].wait == "spin")
-    if placement == "core-fifo" and spins:
+    if placement.startswith("core-fifo") and spins:
         return record | {"status": "skipped",
                          "reason": "spin/yield under SCHED_FIFO starves the core (RT throttle)"}
     tag = uuid.uuid4().hex[:12]
@@ -613,9 +615,9 @@ def idle_case(rate_hz: float, seconds: float, variant: str = "sleep", placement:
     wait = IDLE_VARIANTS[variant][0]
     record = {"kind": "idle", "variant": variant, "placement": placement, "rate_hz": rate_hz,
               "seconds": seconds}
-    if placement == "core-fifo" and not fifo_permitted():
+    if placement.startswith("core-fifo") and not fifo_permitted():
         return record | {"status": "skipped", "reason": "SCHED_FIFO not permitted for this user"}
-    if placement == "core-fifo" and wait == "spin":
+    if placement.startswith("core-fifo") and wait == "spin":
         return record | {"status": "skipped", "reason": "spin under SCHED_FIFO is refused"}
     ctx = _ctx()
     results = ctx.Queue()
@@ -642,6 +644,9 @@ def plan_cases(quick: bool, rates=RATES, placements=None) -> list[tuple]:
     placements = placements or PLACEMENTS
     cases = []
     for placement in placements:
+        if placement == "core-fifo-main":  # only differs for multi-threaded (Zenoh) hops
+            cases.append(("ring", "zenoh", ZENOH_RATE_SWEEP, 1000.0, placement))
+            continue
         # Zenoh transport variants at 1 kHz; the chosen one across all rates.
         for variant in ZENOH_VARIANTS:
             if variant != ZENOH_RATE_SWEEP:

@@ -84,8 +84,7 @@ def test_what_is_applied_is_requested_from_the_kernel(monkeypatch):
         warnings.simplefilter("error", RealtimeSettingWarning)
         applied = apply_realtime(FULL_SPEC, "compensator")
     assert calls["affinity"] == [(101, {0}), (102, {0})]
-    fifo = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
-    assert calls["sched"] == [(101, fifo, 10), (102, fifo, 10)]
+    assert calls["sched"] == [(101, os.SCHED_FIFO, 10), (102, os.SCHED_FIFO, 10)]
     assert calls["mlock"] == [1 | 2]  # MCL_CURRENT | MCL_FUTURE
     assert (29, 1000) in calls["prctl"]  # PR_SET_TIMERSLACK
     assert applied.memory_locked is True and applied.not_applied == ()
@@ -167,3 +166,13 @@ def test_real_kernel_agrees_in_a_short_lived_child(policy, priority):
     if kernel["slack"] is not None and not kernel["policy_is_fifo"]:
         # /proc reads the kernel value independently of the prctl read-back
         assert kernel["slack"] == applied["timer_slack_ns"] == 1234
+
+
+def test_threads_inherit_false_asks_for_reset_on_fork(monkeypatch):
+    if not hasattr(os, "SCHED_RESET_ON_FORK"):
+        pytest.skip("no SCHED_RESET_ON_FORK on this platform")
+    calls = []
+    monkeypatch.setattr(os, "sched_setscheduler", lambda tid, pol, param: calls.append(pol))
+    monkeypatch.setattr(settings, "_thread_ids", lambda: [0])
+    apply_realtime(RealtimeSpec(policy="rr", priority=3), "soil", threads_inherit=False)
+    assert calls == [os.SCHED_RR | os.SCHED_RESET_ON_FORK]

@@ -15,8 +15,15 @@ inherit the placement; existing threads are also updated (``all_threads=True``).
 Safety: a SCHED_FIFO/RR thread that never sleeps starves everything else on its
 core. The kernel's RT throttle (``/proc/sys/kernel/sched_rt_runtime_us``, default
 95 % of each second) is the last line of defence; we refuse ``wait="spin"``
-together with an RT policy and warn when the throttle is disabled. RT policies are
-set with ``SCHED_RESET_ON_FORK`` so that child processes start as normal ones.
+together with an RT policy and warn when the throttle is disabled.
+
+Threads created later inherit the RT policy (``threads_inherit=True``, the
+default): Zenoh's own threads (``app-0``, ``net-0``, ``acc-0``) carry every sample
+between the wire and ``recv()``, so they must run at the same priority as the
+loop, or any normal process on the core delays each hop by milliseconds (seen in
+``bench/latency_baselines.py``: with ``SCHED_RESET_ON_FORK`` they fell back to
+SCHED_OTHER and the Zenoh ring's p99 was 4-8 ms). ``threads_inherit=False`` sets
+``SCHED_RESET_ON_FORK``: threads and child processes then start as normal ones.
 """
 
 from __future__ import annotations
@@ -232,13 +239,14 @@ def _set_affinity(cpus: set[int], all_threads: bool, problems: list[str]) -> Non
         problems.append(f"CPU affinity {sorted(cpus)}: {exc.strerror or exc}")
 
 
-def _set_policy(policy: str, priority: int, all_threads: bool, problems: list[str]) -> None:
+def _set_policy(policy: str, priority: int, all_threads: bool, problems: list[str],
+                reset_on_fork: bool = False) -> None:
     code = getattr(os, _POLICY_NAMES[policy], None)
     if code is None or not hasattr(os, "sched_setscheduler"):
         problems.append(f"policy {policy}: not supported on this system")
         return
     prio = priority if policy in ("fifo", "rr") else 0
-    if policy in ("fifo", "rr"):
+    if policy in ("fifo", "rr") and reset_on_fork:
         code |= getattr(os, "SCHED_RESET_ON_FORK", 0)
     tids = _thread_ids() if all_threads else [0]
     try:
@@ -286,7 +294,8 @@ def _check_spec(spec: RealtimeSpec) -> None:
 # ---------------------------------------------------------------------------
 
 
-def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True) -> AppliedSettings:
+def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
+                   threads_inherit: bool = True) -> AppliedSettings:
     """Apply ``spec`` to the calling process; warn once about what is not permitted.
 
     Parameters
@@ -299,6 +308,9 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True) -
     all_threads : bool
         Also apply affinity and policy to the threads that already exist (Zenoh's,
         when the session is already open). Threads created later inherit them.
+    threads_inherit : bool
+        False: set ``SCHED_RESET_ON_FORK`` so that threads and processes created
+        later start with the normal policy (they keep the affinity).
 
     Returns
     -------
@@ -320,7 +332,7 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True) -
         if throttle is not None and throttle < 0:
             _warn_once(["the kernel's RT throttle is disabled (sched_rt_runtime_us = -1): "
                         "a runaway RT loop can lock this core"], role)
-    _set_policy(spec.policy, spec.priority, all_threads, problems)
+    _set_policy(spec.policy, spec.priority, all_threads, problems, reset_on_fork=not threads_inherit)
     locked = _lock_memory(problems) if spec.lock_memory else False
     if spec.timer_slack_ns > 0:
         _set_timer_slack(spec.timer_slack_ns, problems)
