@@ -27,7 +27,8 @@ if(RTDSST_BUILD_PYTHON)
   target_link_libraries(rtdsst_soil_kernel_core PUBLIC Eigen3::Eigen)
   set_target_properties(rtdsst_soil_kernel_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
-  pybind11_add_module(_soil_kernel MODULE python/module.cpp)
+  # NO_EXTRAS: no LTO (slow links on every editable rebuild, no gain: the hot loop is one TU).
+  pybind11_add_module(_soil_kernel MODULE NO_EXTRAS python/module.cpp)
   rtdsst_kernel_settings(_soil_kernel)
   target_link_libraries(_soil_kernel PRIVATE rtdsst_soil_kernel_core)
   install(TARGETS _soil_kernel LIBRARY DESTINATION rtdsst)

@@ -6,7 +6,9 @@
 #include <pybind11/pybind11.h>
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <memory>
 #include <sstream>
 #include <string>
@@ -270,10 +272,16 @@ py::array_t<double> run(PyKernel& kernel, py::handle U) {
   if (!rtdsst::all_finite(source, n_steps * m)) raise_not_finite("U", source, n_steps * m, m);
   py::array_t<double> outputs({n_steps, p});
   double* target = outputs.mutable_data();
-  {
-    BusyGuard guard(kernel.busy);
-    py::gil_scoped_release release;
-    kernel.core.run(source, n_steps, target);
+  // Chunks, so that Ctrl-C is seen within a fraction of a second even in long runs.
+  constexpr Index kChunk = 1 << 16;
+  BusyGuard guard(kernel.busy);
+  for (Index first = 0; first < n_steps; first += kChunk) {
+    const Index count = std::min(kChunk, n_steps - first);
+    {
+      py::gil_scoped_release release;
+      kernel.core.run(source + first * m, count, target + first * p);
+    }
+    if (PyErr_CheckSignals() != 0) throw py::error_already_set();
   }
   return outputs;
 }
@@ -461,6 +469,14 @@ Raises
 ------
 ValueError
     Wrong shape, non-numeric or non-finite U (checked before any step).
+KeyboardInterrupt
+    On Ctrl-C; the state is then the one after the last completed block of
+    65536 samples.
+
+Notes
+-----
+A C-contiguous float64 U is read in place while the GIL is released: do not
+modify it from another thread during the call.
 )doc")
       .def("reset", &reset, py::arg("x0") = py::none(),
            R"doc(Set the state to x0 (shape (n_states,)), or to zero if x0 is None.)doc")
