@@ -222,6 +222,9 @@ def _write_atomic(path: Path, arrays: dict) -> None:
                 np.savez(fh, **{k: np.asarray(v) for k, v in arrays.items()})
                 fh.flush()
                 os.fsync(fh.fileno())
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; a cache is shareable
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
