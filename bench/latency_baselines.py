@@ -693,6 +693,28 @@ HEADER = (f"{'case':<22} {'placement':<10} {'rate':>6} {'p50':>8} {'p90':>8} {'p
           f"{'max':>8}  (us; rings: full cycle, idle: lateness)")
 
 
+def ratios(records: list[dict]) -> list[dict]:
+    """In-run ratios of the Zenoh ring (rate-sweep variant) to the socket and shm floors.
+
+    One row per (placement, rate) with the p50 and p99 ratios zenoh / udp,
+    zenoh / unix and zenoh / shm; comparable across runs on a noisy machine
+    where absolute numbers are not.
+    """
+    ok = {(r["kind"], r["variant"], r["placement"], r["rate_hz"]): r for r in records if r["status"] == "ok"}
+    rows = []
+    for (kind, variant, placement, rate), zen in ok.items():
+        if kind != "zenoh" or variant != ZENOH_RATE_SWEEP:
+            continue
+        row = {"placement": placement, "rate_hz": rate}
+        for floor in ("udp", "unix", "shm"):
+            base = ok.get((floor, "", placement, rate))
+            for q in ("p50", "p99"):
+                if base and base["cycle_us"][q] > 0:
+                    row[f"zenoh/{floor} {q}"] = round(zen["cycle_us"][q] / base["cycle_us"][q], 2)
+        rows.append(row)
+    return rows
+
+
 def machine_info() -> dict:
     """What the numbers depend on: CPUs, kernel, Python, Zenoh, RT throttle, load."""
     try:
@@ -748,9 +770,13 @@ def main(argv=None) -> int:
                             "overrun": "idle step woken one period or more after its deadline",
                         }},
         "cases": records,
+        "ratios": ratios(records),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=1))
+    for row in doc["ratios"]:
+        cells = "  ".join(f"{k} {v:.2f}" for k, v in row.items() if "/" in k)
+        print(f"ratios {row['placement']:<10} {row['rate_hz']:>6.0f} Hz: {cells}")
     print(f"wrote {args.out} ({info['wall_s']} s)")
     return 0 if all(r["status"] in ("ok", "skipped") for r in records) else 1
 
