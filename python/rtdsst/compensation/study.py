@@ -218,3 +218,20 @@ def run_study(
                 )
             )
     return StudyResult(float(rate), tuple(rows), tuple(cases))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m rtdsst.compensation.study [--rate HZ] [--duration S] [--seed N]``: print the table."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rate", type=float, default=1000.0, help="loop rate [Hz] (default 1000)")
+    parser.add_argument("--duration", type=float, default=20.0, help="reference length [s] (default 20)")
+    parser.add_argument("--seed", type=int, default=0, help="reference seed (default 0)")
+    args = parser.parse_args(argv)
+    print(run_study(rate=args.rate, duration=args.duration, seed=args.seed).format_table())
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
