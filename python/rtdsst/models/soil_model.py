@@ -77,6 +77,9 @@ class SoilModel:
         the top centre of the foundation, ``u_x = u_h + phi * (z - z_top)`` (z upward).
     metadata : dict
         How the model was made (mesh, boundary formula, source files, ...).
+    fill_order : numpy.ndarray or None
+        Optional fill-reducing permutation of the DOFs for sparse factorisations of K
+        (the builder gives a nested-dissection order of its grid); None: the solver's own.
     """
 
     K: sp.csr_matrix
@@ -86,6 +89,7 @@ class SoilModel:
     dof_h: int
     dof_phi: int
     metadata: dict = field(default_factory=dict)
+    fill_order: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         K = _frozen_csr("K", self.K, None)
@@ -125,6 +129,13 @@ class SoilModel:
         if iota[dof_phi] != 0.0:
             raise ModelError(f"soil model: iota[dof_phi={dof_phi}] = {iota[dof_phi]:g}, expected 0 (rotation)")
         iota.flags.writeable = False
+        order = self.fill_order
+        if order is not None:
+            order = np.array(order, dtype=np.int64, copy=True).reshape(-1)
+            if order.size != n or not np.array_equal(np.sort(order), np.arange(n)):
+                raise ModelError(f"soil model: fill_order must be a permutation of 0..{n - 1}")
+            order.flags.writeable = False
+            object.__setattr__(self, "fill_order", order)
         meta = dict(self.metadata)
         meta.setdefault("n_dofs", n)
         for name, value in (("K", K), ("M", M), ("C", C), ("iota", iota), ("dof_h", dof_h),
@@ -154,3 +165,11 @@ def load_soil_model(matrices, dof_map, **options) -> SoilModel:
     from rtdsst.models.matrix_import import load_soil_model as _load
 
     return _load(matrices, dof_map, **options)
+
+
+def rayleigh_coefficients(damping_ratio: float, f1: float, f2: float) -> tuple[float, float]:
+    """Rayleigh coefficients (a0 [1/s], a1 [s]) of ``C = a0 M + a1 K`` with ``damping_ratio`` at f1 and f2 [Hz]."""
+    if not (0.0 < f1 < f2) or not np.isfinite(f2):
+        raise ModelError(f"Rayleigh damping: need two increasing positive frequencies, got {f1!r}, {f2!r}")
+    w1, w2 = 2.0 * np.pi * f1, 2.0 * np.pi * f2
+    return 2.0 * damping_ratio * w1 * w2 / (w1 + w2), 2.0 * damping_ratio / (w1 + w2)

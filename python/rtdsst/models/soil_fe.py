@@ -1,0 +1,213 @@
+"""Build the soil + foundation FE model (:class:`SoilModel`) from the config.
+
+Layered 3-D box of 8-node hexahedra (:mod:`.hexahedra`, full 2x2x2 Gauss integration,
+consistent mass by default) on the structured graded grid of :mod:`.soil_mesh`,
+fixed base, viscoelastic lateral boundaries (:mod:`.boundaries`) or fixed lateral
+faces, rigid foundation slaved to a 6-DOF master at its top centre
+(:mod:`.constraints`), Rayleigh soil damping::
+
+    K = T^T (K_el + K_b) T      M = T^T M_el T
+    C = T^T (a0 M_el + a1 K_el + C_b) T
+
+(K_el: elements, K_b, C_b: boundary springs and dashpots; the Rayleigh term leaves the
+boundary springs out: they have their own dashpots).
+
+Assembly is vectorised: element matrices are computed once per distinct element
+(size in x, y, z and material; a graded structured grid has few) and scattered
+with one COO assembly; there is no Python loop over elements.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from rtdsst.errors import ModelError
+from rtdsst.models.boundaries import viscoelastic_boundary
+from rtdsst.models.constraints import MASTER_RY, MASTER_UX, reduction_transformation
+from rtdsst.models.hexahedra import NODE_XI, element_matrices
+from rtdsst.models.ordering import grid_nested_dissection
+from rtdsst.models.soil_mesh import FOUNDATION_ID, SoilGrid, build_grid, layer_properties
+from rtdsst.models.soil_model import Progress, SoilModel, rayleigh_coefficients
+
+
+def material_table(soil, foundation) -> dict[str, np.ndarray]:
+    """Arrays indexed by material id (0: foundation, i + 1: layer i): E, nu, rho, G, cs, cp."""
+    solids = [foundation] + list(soil.layers)
+    table = {
+        "E": np.array([s.youngs_modulus for s in solids], dtype=float),
+        "nu": np.array([s.poisson_ratio for s in solids], dtype=float),
+        "rho": np.array([s.density for s in solids], dtype=float),
+    }
+    props = [layer_properties(s) for s in solids]
+    for key in ("G", "cs", "cp"):
+        table[key] = np.array([p[key] for p in props])
+    return table
+
+
+def _unique_elements(grid: SoilGrid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distinct (dx, dy, dz, material) of the grid: their sizes (u, 3), materials (u,) and each element's id."""
+    nx, ny, nz = grid.shape
+    codes = []
+    for axis_lines in (grid.x, grid.y, grid.z):
+        _, code = np.unique(np.round(np.diff(axis_lines), 9), return_inverse=True)
+        codes.append(code)
+    K, J, I = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
+    key = np.stack([codes[0][I.ravel()], codes[1][J.ravel()], codes[2][K.ravel()],
+                    grid.material.ravel()], axis=1)
+    ukeys, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    i, j, k = I.ravel()[first], J.ravel()[first], K.ravel()[first]
+    sizes = np.column_stack([np.diff(grid.x)[i], np.diff(grid.y)[j], np.diff(grid.z)[k]])
+    return sizes, ukeys[:, 3], inverse.reshape(-1)
+
+
+def assemble_grid(grid: SoilGrid, materials: dict, *, lumped_mass: bool = False):
+    """Element stiffness and mass of the whole grid, full 3 DOF a node (no boundary conditions).
+
+    Returns
+    -------
+    K_el, M_el : scipy.sparse.csr_matrix (3 n_nodes, 3 n_nodes) [N/m], [kg]
+    n_unique : number of distinct element matrices computed
+    """
+    sizes, mats, uid = _unique_elements(grid)
+    box = 0.5 * (NODE_XI + 1.0)                                   # unit cube corners
+    coords = box[None, :, :] * sizes[:, None, :]
+    Ke, Me = element_matrices(coords, materials["E"][mats], materials["nu"][mats], materials["rho"][mats],
+                              lumped_mass=lumped_mass)
+    conn = grid.element_connectivity()
+    dofs = (3 * conn[:, :, None] + np.arange(3)[None, None, :]).reshape(-1, 24).astype(np.int64)
+    rows = np.broadcast_to(dofs[:, :, None], (dofs.shape[0], 24, 24)).ravel()
+    cols = np.broadcast_to(dofs[:, None, :], (dofs.shape[0], 24, 24)).ravel()
+    n = 3 * grid.n_nodes
+    K_el = sp.csr_matrix((Ke[uid].ravel(), (rows, cols)), shape=(n, n))
+    M_el = sp.csr_matrix((Me[uid].ravel(), (rows, cols)), shape=(n, n))
+    return K_el, M_el, sizes.shape[0]
+
+
+def claimed_frequency(grid: SoilGrid, materials: dict, wavelength_fraction: float) -> float:
+    """Highest frequency [Hz] at which every soil element is <= wavelength_fraction * lambda_s."""
+    dx, dy, dz = np.diff(grid.x), np.diff(grid.y), np.diff(grid.z)
+    h = np.maximum(np.maximum(dx[None, None, :], dy[None, :, None]), dz[:, None, None])
+    soil = grid.material != FOUNDATION_ID
+    return float(np.min(wavelength_fraction * materials["cs"][grid.material[soil]] / h[soil]))
+
+
+def _sym(a: sp.spmatrix) -> sp.csr_matrix:
+    return (0.5 * (a + a.T)).tocsr()
+
+
+def _dof_order(grid: SoilGrid, fixed: np.ndarray, rigid: np.ndarray, master: int) -> np.ndarray:
+    """Nested-dissection order of the model DOFs (free node DOFs as numbered by T, masters last)."""
+    free = ~fixed & ~rigid
+    reduced = np.full(grid.n_nodes, -1)
+    reduced[free] = np.arange(np.count_nonzero(free))
+    nodes = reduced[grid_nested_dissection(len(grid.x), len(grid.y), len(grid.z))]
+    nodes = nodes[nodes >= 0]
+    return np.concatenate([(3 * nodes[:, None] + np.arange(3)).ravel(), master + np.arange(6)])
+
+
+def build_soil_model(soil, foundation, *, progress: Progress | None = None, lumped_mass: bool = False,
+                     foundation_divisions: int = 4, growth: float = 1.3) -> SoilModel:
+    """Build the layered soil box with its embedded rigid foundation.
+
+    Parameters
+    ----------
+    soil : rtdsst.config.schema.SoilSpec
+    foundation : rtdsst.config.schema.FoundationSpec
+    progress : optional ``progress(stage, fraction)`` callback.
+    lumped_mass : row-sum lumped instead of consistent element mass.
+    foundation_divisions : minimum number of elements across the foundation in x and y.
+    growth : largest ratio of neighbouring element sizes in the graded parts of the grid.
+
+    Returns
+    -------
+    SoilModel
+        DOFs: 3 per free node (x, y, z), then the foundation master
+        [U_x, U_y, U_z, theta_x, theta_y, theta_z]; ``dof_h`` = U_x, ``dof_phi`` = theta_y,
+        pivot at the top centre of the foundation (x = length_x / 2, y = width_y / 2, z = 0).
+    """
+    report = progress or (lambda stage, fraction: None)
+    t0 = time.perf_counter()
+    report("mesh", 0.0)
+    grid = build_grid(soil, foundation, foundation_divisions=foundation_divisions, growth=growth)
+    materials = material_table(soil, foundation)
+    report("assembly", 0.1)
+    K_el, M_el, n_unique = assemble_grid(grid, materials, lumped_mass=lumped_mass)
+    report("boundaries", 0.6)
+    coords = grid.node_coordinates()
+    depth = soil.depth
+    base = np.isclose(coords[:, 2], -depth)
+    lateral = (np.isclose(coords[:, 0], grid.x[0]) | np.isclose(coords[:, 0], grid.x[-1])
+               | np.isclose(coords[:, 1], grid.y[0]) | np.isclose(coords[:, 1], grid.y[-1]))
+    kind = soil.boundary.kind
+    n_full = 3 * grid.n_nodes
+    if kind == "viscoelastic":
+        k_b, c_b = viscoelastic_boundary(grid, materials, soil.boundary.alpha_normal,
+                                         soil.boundary.alpha_tangential)
+        fixed = base
+    elif kind == "fixed":
+        k_b, c_b = np.zeros(n_full), np.zeros(n_full)
+        fixed = base | lateral
+    else:
+        raise ModelError(f"soil model: unknown boundary kind {kind!r} (expected 'viscoelastic' or 'fixed')")
+    (ix0, ix1), (iy0, iy1), (kz0, kz1) = grid.foundation_index
+    eps = 1e-9
+    rigid = ((coords[:, 0] >= grid.x[ix0] - eps) & (coords[:, 0] <= grid.x[ix1] + eps)
+             & (coords[:, 1] >= grid.y[iy0] - eps) & (coords[:, 1] <= grid.y[iy1] + eps)
+             & (coords[:, 2] >= grid.z[kz0] - eps))
+    pivot = np.array([0.5 * (grid.x[ix0] + grid.x[ix1]), 0.5 * (grid.y[iy0] + grid.y[iy1]), 0.0])
+    report("rigid foundation", 0.7)
+    T, master = reduction_transformation(coords, fixed, rigid, pivot)
+    Tt = T.T.tocsr()
+    a0, a1 = rayleigh_coefficients(soil.damping_ratio, *soil.rayleigh_frequencies)
+    K_full = K_el + sp.diags(k_b)
+    C_full = a0 * M_el + a1 * K_el + sp.diags(c_b)
+    K = _sym(Tt @ K_full @ T)
+    M = _sym(Tt @ M_el @ T)
+    C = _sym(Tt @ C_full @ T)
+    report("checks", 0.95)
+    iota = np.zeros(K.shape[0])
+    iota[0:master:3] = 1.0            # free nodes: x is direction 0 of each
+    iota[master + MASTER_UX] = 1.0
+    dx, dy, dz = np.diff(grid.x), np.diff(grid.y), np.diff(grid.z)
+    boundary_text = {
+        "viscoelastic": (f"Liu et al. 2006: K_N = {soil.boundary.alpha_normal:g} G/R A, "
+                         f"K_T = {soil.boundary.alpha_tangential:g} G/R A, C_N = rho c_p A, "
+                         f"C_T = rho c_s A; R = perpendicular distance foundation centre -> face "
+                         f"(x faces {0.5 * soil.length_x:g} m, y faces {0.5 * soil.width_y:g} m)"),
+        "fixed": "lateral faces fixed",
+    }[kind]
+    metadata = {
+        "source": "built",
+        "element": "hex8, full 2x2x2 Gauss integration",
+        "mass": "lumped (row sum)" if lumped_mass else "consistent",
+        "n_elements": grid.n_elements,
+        "n_foundation_elements": int(np.count_nonzero(grid.material == FOUNDATION_ID)),
+        "n_nodes": grid.n_nodes,
+        "n_distinct_element_matrices": int(n_unique),
+        "grid_shape": grid.shape,
+        "element_size_range_m": {"x": (float(dx.min()), float(dx.max())), "y": (float(dy.min()), float(dy.max())),
+                                 "z": (float(dz.min()), float(dz.max()))},
+        "h_max_rule": (f"h_max = {soil.mesh.wavelength_fraction:g} * V_s / {soil.mesh.max_frequency:g} Hz "
+                       f"per layer, capped at {soil.mesh.max_element_size:g} m; plan size = smallest layer h_max"),
+        "h_layers_m": grid.h_layers,
+        "h_plan_m": grid.h_plan,
+        "claimed_frequency_hz": claimed_frequency(grid, materials, soil.mesh.wavelength_fraction),
+        "boundary": boundary_text,
+        "rayleigh": {"a0": a0, "a1": a1, "damping_ratio": soil.damping_ratio,
+                     "frequencies_hz": tuple(soil.rayleigh_frequencies),
+                     "applied_to": "M and element K (not boundary springs)"},
+        "pivot_m": tuple(float(p) for p in pivot),
+        "master_dofs": {"ux": master, "uy": master + 1, "uz": master + 2, "rx": master + 3,
+                        "ry": master + 4, "rz": master + 5},
+        "foundation_mass_kg": float(foundation.density * foundation.length_x * foundation.width_y
+                                    * foundation.height),
+        "build_time_s": None,
+    }
+    model = SoilModel(K=K, M=M, C=C, iota=iota, dof_h=master + MASTER_UX, dof_phi=master + MASTER_RY,
+                      metadata=metadata, fill_order=_dof_order(grid, fixed, rigid, master))
+    model.metadata["build_time_s"] = time.perf_counter() - t0
+    report("done", 1.0)
+    return model
