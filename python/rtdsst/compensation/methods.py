@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from rtdsst.compensation.adaptive import make_adaptive
 from rtdsst.compensation.base import parse_params, register_compensator
 from rtdsst.compensation.idcs import make_idcs
@@ -10,13 +12,12 @@ from rtdsst.compensation.none import NoCompensation
 from rtdsst.compensation.polynomial import make_polynomial
 
 
+@dataclass(frozen=True)
+class _NoParams:
+    """``none`` takes no parameters."""
+
+
 def _make_none(spec, table, dt):
-    from dataclasses import dataclass
-
-    @dataclass(frozen=True)
-    class _NoParams:
-        pass
-
     parse_params("none", _NoParams, spec.params)
     return NoCompensation(dt)
 

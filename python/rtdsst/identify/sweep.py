@@ -73,7 +73,7 @@ def sine_sweep(
         envelope = 0.5 * (1 - np.cos(math.pi * rise)) * 0.5 * (1 - np.cos(math.pi * fall))
     displacement = -amplitude * envelope * np.sin(phase) / w2
     acceleration = (displacement[2:] - 2.0 * displacement[1:-1] + displacement[:-2]) / (dt * dt)
-    arrays = [t[1:-1] , acceleration, displacement[1:-1], frequency[1:-1]]
+    arrays = [t[1:-1], acceleration, displacement[1:-1], frequency[1:-1]]
     for a in arrays:
         a.setflags(write=False)
     return SineSweep(*arrays, dt=float(dt))

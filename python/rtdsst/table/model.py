@@ -164,8 +164,9 @@ class TableModel:
         a, b, c, d = self.state_space()
         slowest = float(np.min(np.abs(self.poles.real)))
         fastest = float(np.max(np.abs(self.poles)))
-        h = 0.05 / fastest
-        n_steps = int(np.ceil(25.0 / slowest / h))
+        horizon = 25.0 / slowest  # e^-25: the tail is negligible
+        h = max(0.05 / fastest, horizon / 200_000)  # at most 2e5 steps, however slow a pole
+        n_steps = int(np.ceil(horizon / h))
         phi = scipy.linalg.expm(a * h)
         x = b[:, 0].copy()
         total = 0.0
