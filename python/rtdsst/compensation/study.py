@@ -9,7 +9,7 @@ r[k], so an ideal loop still shows the one-sample transport of the loop itself.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 import scipy.signal
@@ -143,6 +143,10 @@ class StudyResult:
                 "j3_worst": float(np.max(j3)),
             }
         return out
+
+    def as_records(self) -> list[dict]:
+        """The rows as plain dicts (for JSON output)."""
+        return [asdict(r) for r in self.rows]
 
     def format_table(self) -> str:
         """The rows and the summary as plain text."""

@@ -63,7 +63,9 @@ class EmulatedTable:
 
     *Limits*: the command is clipped so that the commanded acceleration, velocity and
     displacement stay within limit / ||g_true||_1; since the true motion is g_true applied to
-    them, the true platen never exceeds the limits (counters on ``governor``).
+    them, the true platen never exceeds the limits (counters on ``governor``). This block
+    always saturates; acting on ``limits.on_limit = "abort"`` (and ``ramp_down``) is the
+    caller's job, from ``governor.last_limited`` / ``governor.n_limited``.
     """
 
     def __init__(self, table, emulator, limits, dt: float, substeps: int | None = None) -> None:
