@@ -10,7 +10,7 @@ driven by it, produces about T r. The physical closed loop (base class) corrects
 real table's deviation from the simulated one.
 
 Why not the exact discrete inverse: the ZOH model of this 4th-order all-pole G has
-sampling zeros outside the unit circle (about -3.7 at 1 kHz), so its exact inverse is
+a sampling zero outside the unit circle (about -8.4 at 1 kHz), so its exact inverse is
 unstable; state feedback leaves those zeros in T, where they are harmless.
 """
 
