@@ -35,7 +35,7 @@ from rtdsst.errors import ConfigError
 from rtdsst.motion.gb50011 import SPECTRUM_MAX_PERIOD, DesignSpectrum
 from rtdsst.motion.processing import baseline_correct
 from rtdsst.motion.record import GroundMotion
-from rtdsst.motion.spectrum import peak_responses
+from rtdsst.motion.spectrum import peak_responses, sdof_history
 
 #: Shortest period whose spectral value is corrected [s]; below it the record is free.
 CORRECTION_MIN_PERIOD = 0.04
@@ -46,6 +46,14 @@ PAD_FACTOR = 1.25
 RELAXATION = 1.0
 #: Periods of the correction grid (log-spaced over 0.04-6 s).
 N_PERIODS = 150
+#: Periods of the check grid (log-spaced over the check range, both ends included):
+#: dense, because the spectrum of a 20 s record can change by several per cent
+#: between periods 1 % apart.
+N_CHECK = 200
+#: Records drawn (from the same seeded Generator) until one is within the tolerance.
+ATTEMPTS = 4
+#: Frequency-domain iterations without a new best before moving on.
+STALL_ITERATIONS = 8
 
 
 @dataclass(frozen=True)
@@ -263,6 +271,10 @@ ProgressCallback = Callable[[int, float, float], None]
 def synthesize(spec: SynthSpec, progress: ProgressCallback | None = None) -> tuple[GroundMotion, MatchReport]:
     """Generate the spectrum-compatible record of ``spec``.
 
+    Up to :data:`ATTEMPTS` records are drawn from the seeded Generator in turn; the
+    first one within the tolerance (else the best) is returned, so the result depends
+    on the seed only.
+
     Parameters
     ----------
     spec : SynthSpec
@@ -272,57 +284,29 @@ def synthesize(spec: SynthSpec, progress: ProgressCallback | None = None) -> tup
     Returns
     -------
     (GroundMotion, MatchReport)
-        The record (acceleration [m/s^2]) and its match over ``spec.period_range``.
+        The record (acceleration [m/s^2]) and its match over ``spec.period_range``
+        (checked on :data:`N_CHECK` log-spaced periods including both ends).
     """
     target = spec.spectrum
     pga = spec.target_pga
-    n = int(round(spec.duration / spec.dt)) + 1
-    npad = _fft_length(int(PAD_FACTOR * n))  # padding keeps the corrections from wrapping round
-    time = np.arange(n) * spec.dt
-    env = envelope(time, spec.duration, spec.rise, spec.strong_end)
-    freq = np.fft.rfftfreq(npad, spec.dt)
-
-    rng = np.random.default_rng(spec.seed)
-    df = freq[1]
-    noise = np.fft.rfft(rng.standard_normal(npad)) / math.sqrt(npad)
-    strong = (spec.strong_end - spec.rise) * spec.duration
-    stationary = np.fft.irfft(noise * np.sqrt(target_psd(freq, target, strong) * df * npad), npad)[:n]
-    acc = env * stationary
-
-    # Correction grid over the code's range; check grid = its part inside period_range.
-    periods = np.geomspace(CORRECTION_MIN_PERIOD, SPECTRUM_MAX_PERIOD, N_PERIODS)
     lo, hi = spec.period_range
-    check = (periods >= lo * (1 - 1e-9)) & (periods <= hi * (1 + 1e-9))
-    if check.sum() < 10:
-        periods = np.unique(np.concatenate((periods, np.geomspace(lo, hi, 20))))
-        check = (periods >= lo * (1 - 1e-9)) & (periods <= hi * (1 + 1e-9))
-    sa_target = target.pseudo_acceleration(periods)
-    omega2 = (2 * np.pi / periods) ** 2
-    with np.errstate(divide="ignore"):
-        log_period = np.log(np.clip(1.0 / np.where(freq > 0, freq, 1e-12), periods[0], periods[-1]))
-    corrected = freq >= 1.0 / periods[-1]
-
-    acc = _hold_pga(_detrend(acc, spec.dt), pga)
+    # One grid for correcting (the code's whole range) and checking (dense, in range).
+    periods = np.union1d(
+        np.geomspace(CORRECTION_MIN_PERIOD, SPECTRUM_MAX_PERIOD, N_PERIODS), np.geomspace(lo, hi, N_CHECK)
+    )
+    check = (periods >= lo * (1 - 1e-12)) & (periods <= hi * (1 + 1e-12))
+    grid = _Grid(periods, check, target.pseudo_acceleration(periods))
+    rng = np.random.default_rng(spec.seed)
+    history: list[tuple[float, float]] = []
     best = None
-    history = []
-    relaxation = RELAXATION
-    for iteration in range(1, spec.max_iterations + 1):
-        sd, _ = peak_responses(acc, spec.dt, periods, spec.damping)
-        ratio = omega2 * sd / sa_target
-        worst = float(np.max(np.abs(ratio[check] - 1.0)))
-        history.append((worst, float(ratio[check].mean())))
-        if best is None or worst < best[0]:
-            best = (worst, iteration, acc, ratio[check])
-        if progress is not None:
-            progress(iteration, worst, float(ratio[check].mean()))
-        if worst <= 0.5 * spec.tolerance or iteration == spec.max_iterations:
+    for attempt in range(1, ATTEMPTS + 1):
+        found = _match(spec, grid, rng, pga, history, progress)
+        if best is None or found[0] < best[0]:
+            best = found + (attempt,)
+        if best[0] <= spec.tolerance:
             break
-        gain = np.interp(log_period, np.log(periods), ratio ** -relaxation)
-        gain[~corrected] = 1.0
-        acc = np.fft.irfft(np.fft.rfft(acc, npad) * gain, npad)[:n]
-        acc = _hold_pga(_detrend(acc, spec.dt), pga)
-
-    worst, iteration, acc, ratio = best
+    worst, iteration, acc, ratio, attempt = best
+    report = MatchReport(periods[check], ratio, spec.tolerance, iteration, float(np.max(np.abs(acc))), pga, tuple(history))
     motion = GroundMotion(
         dt=spec.dt,
         acceleration=acc,
@@ -332,14 +316,151 @@ def synthesize(spec: SynthSpec, progress: ProgressCallback | None = None) -> tup
             "generator": "rtdsst.motion.synth",
             "target": target.label(),
             "spec": spec.text(),
-            "method": "Gaussian process (Vanmarcke PSD) x envelope, iterative Fourier-amplitude "
-            "matching over 0.04-6 s, cubic displacement detrend, PGA held at the target",
-            "match": MatchReport(periods[check], ratio, spec.tolerance, iteration, float(np.max(np.abs(acc))), pga).as_dict(),
+            "attempt": attempt,
+            "method": "Gaussian process (Vanmarcke PSD) x envelope; iterative Fourier-amplitude matching "
+            "over 0.04-6 s, then reverse impulse-response wavelets; cubic displacement detrend; "
+            "PGA held at the target (peaks clipped)",
+            "match": report.as_dict(),
             "history": ({"step": "synth", "spec": spec.text()},),
         },
     )
-    report = MatchReport(periods[check], ratio, spec.tolerance, iteration, motion.pga, pga, tuple(history))
     return motion, report
+
+
+@dataclass(frozen=True)
+class _Grid:
+    """Periods [s], the mask of the checked ones, and the target Sa [m/s^2]."""
+
+    periods: np.ndarray
+    check: np.ndarray
+    sa_target: np.ndarray
+
+    def ratio(self, acc: np.ndarray, dt: float, damping: float) -> np.ndarray:
+        sd, _ = peak_responses(acc, dt, self.periods, damping)
+        return (2 * np.pi / self.periods) ** 2 * sd / self.sa_target
+
+
+def _match(spec, grid, rng, pga, history, progress):
+    """One attempt: new noise, frequency-domain matching, time-domain refinement.
+
+    Returns (worst |ratio - 1| over the check range, iteration, record, ratios there).
+    """
+    n = int(round(spec.duration / spec.dt)) + 1
+    npad = _fft_length(int(PAD_FACTOR * n))  # padding keeps the corrections from wrapping round
+    time = np.arange(n) * spec.dt
+    env = envelope(time, spec.duration, spec.rise, spec.strong_end)
+    freq = np.fft.rfftfreq(npad, spec.dt)
+    noise = np.fft.rfft(rng.standard_normal(npad)) / math.sqrt(npad)
+    strong = (spec.strong_end - spec.rise) * spec.duration
+    stationary = np.fft.irfft(noise * np.sqrt(target_psd(freq, spec.spectrum, strong) * freq[1] * npad), npad)[:n]
+    acc = _hold_pga(_detrend(env * stationary, spec.dt), pga)
+
+    periods, check = grid.periods, grid.check
+    with np.errstate(divide="ignore"):
+        log_period = np.log(np.clip(1.0 / np.where(freq > 0, freq, 1e-12), periods[0], periods[-1]))
+    corrected = freq >= 1.0 / periods[-1]
+    best = None
+    for iteration in range(1, spec.max_iterations + 1):
+        ratio = grid.ratio(acc, spec.dt, spec.damping)
+        worst = float(np.max(np.abs(ratio[check] - 1.0)))
+        history.append((worst, float(ratio[check].mean())))
+        if progress is not None:
+            progress(len(history), worst, float(ratio[check].mean()))
+        if best is None or worst < best[0]:
+            best = (worst, len(history), acc, ratio[check])
+        if worst <= 0.5 * spec.tolerance or iteration == spec.max_iterations:
+            break
+        if len(history) - best[1] >= STALL_ITERATIONS:
+            break  # no progress for a while: hand over to the time-domain stage
+        gain = np.interp(log_period, np.log(periods), ratio**-RELAXATION)
+        gain[~corrected] = 1.0
+        acc = np.fft.irfft(np.fft.rfft(acc, npad) * gain, npad)[:n]
+        acc = _hold_pga(_detrend(acc, spec.dt), pga)
+    if best[0] > 0.5 * spec.tolerance:
+        # Frequency-domain matching stalls at several per cent; finish in the time domain.
+        best = _refine(best, spec, grid, pga, history, progress)
+    return best
+
+
+#: Time-domain refinement: iterations, and the grid thinning (every k-th period).
+REFINE_ITERATIONS = 12
+REFINE_STRIDE = 2
+REFINE_DAMPING = 1e-3
+REFINE_GAIN = 0.7
+#: Length of each refinement wavelet, in periods of its oscillator.
+WAVELET_CYCLES = 4.0
+
+
+def _refine(best, spec, grid, pga, history, progress):
+    """Time-domain matching by reverse impulse-response wavelets (Lilhanand & Tseng 1988).
+
+    For each oscillator the peak of its response (time t_j, sign s_j) is moved to the
+    target by adding a wavelet -h_j(t_j - tau) (the oscillator's impulse response,
+    time-reversed, tapered over ``WAVELET_CYCLES`` periods before t_j): the wavelet
+    amplitudes solve the linear system of the peak changes, C b = s (Sd_target - |u|),
+    where C_ij is oscillator i's response at t_i to wavelet j. Repeated because the
+    peaks move; the PGA is held and the drift removed after each step.
+    """
+    lo, hi = spec.period_range
+    periods = grid.periods
+    band = (periods >= 0.8 * lo) & (periods <= min(1.25 * hi, SPECTRUM_MAX_PERIOD))
+    chosen = np.flatnonzero(band)[::REFINE_STRIDE]
+    t_sel = periods[chosen]
+    sd_target = grid.sa_target[chosen] / (2 * np.pi / t_sel) ** 2
+    acc = best[2]
+    for _ in range(REFINE_ITERATIONS):
+        u, _ = sdof_history(acc, spec.dt, t_sel, spec.damping)
+        peak_index = np.argmax(np.abs(u), axis=0)
+        peak = u[peak_index, np.arange(t_sel.size)]
+        wavelets = _wavelets(t_sel, peak_index, spec.dt, spec.damping, acc.size)
+        c = _responses_at(wavelets, t_sel, peak_index, spec.dt, spec.damping)
+        # Relative peak changes (rows scaled by the target), solved by damped least
+        # squares: neighbouring oscillators are nearly collinear.
+        cw = c / sd_target[:, None]
+        delta = np.sign(peak) * (sd_target - np.abs(peak)) / sd_target
+        ctc = cw.T @ cw
+        amp = np.linalg.solve(ctc + REFINE_DAMPING * np.trace(ctc) / ctc.shape[0] * np.eye(ctc.shape[0]), cw.T @ delta)
+        # A partial step: the peaks move, so the linear prediction overshoots.
+        acc = _hold_pga(_detrend(acc + REFINE_GAIN * (wavelets @ amp), spec.dt), pga)
+        ratio = grid.ratio(acc, spec.dt, spec.damping)
+        worst = float(np.max(np.abs(ratio[grid.check] - 1.0)))
+        history.append((worst, float(ratio[grid.check].mean())))
+        if progress is not None:
+            progress(len(history), worst, float(ratio[grid.check].mean()))
+        if worst < best[0]:
+            best = (worst, len(history), acc, ratio[grid.check])
+        if worst <= 0.25 * spec.tolerance:
+            break
+    return best
+
+
+def _wavelets(periods, peak_index, dt, damping, n):
+    """Tapered reverse impulse responses, one column per oscillator, shape (n, m)."""
+    w = 2 * np.pi / periods
+    wd = w * np.sqrt(1 - damping**2)
+    out = np.zeros((n, periods.size))
+    for j, (k, tj) in enumerate(zip(peak_index, periods)):
+        start = max(0, k - int(round(WAVELET_CYCLES * tj / dt)))
+        lag = (k - np.arange(start, k + 1)) * dt
+        x = np.linspace(0.0, 1.0, lag.size) if lag.size > 1 else np.ones(1)
+        taper = np.sin(0.5 * np.pi * x) ** 2
+        out[start:k + 1, j] = -np.exp(-damping * w[j] * lag) * np.sin(wd[j] * lag) / wd[j] * taper
+    return out
+
+
+def _responses_at(wavelets, periods, peak_index, dt, damping):
+    """C[i, j]: displacement of oscillator i at its peak sample due to wavelet j.
+
+    By the Duhamel integral u_i(t_i) = -sum_m h_i(t_i - t_m) a_m dt (rectangle rule:
+    only the step direction needs it, each step is measured exactly afterwards).
+    """
+    w = 2 * np.pi / periods
+    wd = w * np.sqrt(1 - damping**2)
+    lag = (peak_index[None, :] - np.arange(wavelets.shape[0])[:, None]) * dt
+    causal = lag >= 0
+    lag = np.where(causal, lag, 0.0)
+    kernel = np.where(causal, -np.exp(-damping * w * lag) * np.sin(wd * lag) / wd * dt, 0.0)
+    return kernel.T @ wavelets
 
 
 def _detrend(acc: np.ndarray, dt: float) -> np.ndarray:

@@ -1,0 +1,242 @@
+"""Turn a motion specification (file, built-in name, ``synth:...``) into a GroundMotion.
+
+Every command that takes a ground motion uses :func:`resolve_motion`, and adds its
+options with :func:`add_motion_arguments` / reads them with :func:`motion_from_args`,
+so ``--pga``, ``--level`` and the processing options mean the same everywhere.
+"""
+
+from __future__ import annotations
+
+import argparse
+from importlib import resources
+from pathlib import Path
+
+from rtdsst.errors import ConfigError, MotionFileError
+from rtdsst.motion.gb50011 import parse_level, preset_pga
+from rtdsst.motion.processing import RESAMPLE_METHODS, bandpass, baseline_correct, resample, scale_to_pga
+from rtdsst.motion.readers import FORMATS, read_motion
+from rtdsst.motion.record import GroundMotion
+from rtdsst.motion.synth import ProgressCallback, parse_synth_spec, synthesize
+from rtdsst.motion.units import KNOWN_UNITS, parse_acceleration
+
+#: Built-in records (package data), by name -> (file, units).
+BUILTIN_MOTIONS = {
+    "elcentro": ("elcentro_1940_NS_chopra_dt0.02.csv", "El Centro 1940 N-S (Chopra, Appendix 6), dt 0.02 s"),
+}
+_BUILTIN_ALIASES = {"elcentro": "elcentro", "el-centro": "elcentro", "el_centro": "elcentro", "elcentro1940": "elcentro"}
+
+#: The motion the default test case uses.
+DEFAULT_MOTION = "elcentro"
+
+
+def builtin_path(name: str) -> Path:
+    """Path of the package-data file of built-in motion ``name``."""
+    key = _BUILTIN_ALIASES.get(name.strip().lower())
+    if key is None:
+        raise MotionFileError(f"no built-in motion {name!r}; built-in names: {', '.join(BUILTIN_MOTIONS)}")
+    return Path(str(resources.files("rtdsst") / "data" / BUILTIN_MOTIONS[key][0]))
+
+
+def is_builtin(spec: str) -> bool:
+    return spec.strip().lower() in _BUILTIN_ALIASES
+
+
+def load_motion(
+    spec: str,
+    *,
+    units: str | None = None,
+    record_dt: float | None = None,
+    fmt: str = "auto",
+    progress: ProgressCallback | None = None,
+) -> GroundMotion:
+    """The unprocessed motion named by ``spec`` (see :func:`resolve_motion`)."""
+    text = str(spec).strip()
+    if not text:
+        raise ConfigError("motion: empty specification; expected a file, a built-in name "
+                          f"({', '.join(BUILTIN_MOTIONS)}) or synth:key=value,...")
+    if text.lower() == "synth" or text.lower().startswith("synth:"):
+        motion, _ = synthesize(parse_synth_spec(text), progress=progress)
+        return motion
+    if is_builtin(text):
+        key = _BUILTIN_ALIASES[text.lower()]
+        motion = read_motion(builtin_path(key), name=key)
+        meta = dict(motion.metadata)
+        meta["builtin"] = key
+        meta["description"] = BUILTIN_MOTIONS[key][1]
+        return GroundMotion(dt=motion.dt, acceleration=motion.acceleration, name=key, source=f"builtin:{key}", metadata=meta)
+    path = Path(text).expanduser()
+    if not path.exists():
+        raise MotionFileError(
+            f"{text}: no such ground-motion file, and not a built-in name ({', '.join(BUILTIN_MOTIONS)}) "
+            "or a synth:... specification"
+        )
+    return read_motion(path, units=units, dt=record_dt, fmt=fmt)
+
+
+def target_pga(pga: str | float | None, level: str | None) -> tuple[float | None, str]:
+    """(PGA [m/s^2] or None, description) from ``--pga`` or ``--level``; not both."""
+    if pga is not None and level is not None:
+        raise ConfigError(f"give either --pga ({pga}) or --level ({level}), not both")
+    if pga is not None:
+        value = parse_acceleration(pga, what="--pga")
+        return value, f"--pga {pga}"
+    if level is not None:
+        intensity, name = parse_level(level)
+        return preset_pga(intensity, name), f"GB 50011 intensity {intensity} {name}"
+    return None, ""
+
+
+def resolve_motion(
+    spec: str,
+    *,
+    pga: str | float | None = None,
+    level: str | None = None,
+    dt: float | None = None,
+    interpolation: str = "linear",
+    units: str | None = None,
+    record_dt: float | None = None,
+    fmt: str = "auto",
+    baseline: int | None = None,
+    baseline_displacement: int | None = None,
+    band: tuple[float | None, float | None] | None = None,
+    band_order: int = 4,
+    progress: ProgressCallback | None = None,
+) -> GroundMotion:
+    """Load and process a ground motion.
+
+    Parameters
+    ----------
+    spec : str
+        A file path (any format of :mod:`rtdsst.motion.readers`), a built-in name
+        (``elcentro``), or ``synth:key=value,...`` (see
+        :func:`rtdsst.motion.synth.parse_synth_spec`).
+    pga : str or float, optional
+        Scale to this PGA: m/s^2, or with a unit suffix (``0.3g``, ``70gal``).
+    level : str, optional
+        Scale to a GB 50011 time-history preset (``8-frequent``, ``8:design``,
+        ``minor``); exclusive with ``pga``.
+    dt : float, optional
+        Resample to this time step [s] (e.g. the 1 kHz control rate, 0.001).
+    interpolation : {"linear", "cubic", "bandlimited"}
+        Resampling method (see :func:`rtdsst.motion.processing.resample`).
+    units, record_dt, fmt
+        Reader options for files without declared units / time step.
+    baseline : int, optional
+        Degree of the polynomial removed from the acceleration (None: no correction).
+    baseline_displacement : int, optional
+        Degree of the polynomial removed from the displacement (>= 2).
+    band : (low, high), optional
+        Zero-phase Butterworth band-pass corners [Hz] (either may be None).
+    band_order : int
+        Butterworth order.
+    progress : callable, optional
+        Progress of synthetic-motion matching.
+
+    Processing order: baseline, band-pass, scaling, resampling; each step is recorded
+    in ``metadata["history"]``.
+    """
+    if interpolation not in RESAMPLE_METHODS:
+        raise ConfigError(f"interpolation {interpolation!r} unknown; expected one of {', '.join(RESAMPLE_METHODS)}")
+    target, why = target_pga(pga, level)
+    motion = load_motion(spec, units=units, record_dt=record_dt, fmt=fmt, progress=progress)
+    if baseline is not None or baseline_displacement is not None:
+        motion = baseline_correct(motion, -1 if baseline is None else baseline, baseline_displacement)
+    if band is not None:
+        motion = bandpass(motion, band[0], band[1], band_order)
+    if target is not None:
+        motion = scale_to_pga(motion, target, reason=why)
+    if dt is not None:
+        motion = resample(motion, dt, interpolation)
+    return motion
+
+
+# --- argparse helpers ---------------------------------------------------------------
+def add_motion_arguments(
+    parser: argparse.ArgumentParser,
+    *,
+    positional: bool = False,
+    default: str | None = None,
+    resampling: bool = True,
+) -> None:
+    """Add the ground-motion options to ``parser``.
+
+    Parameters
+    ----------
+    positional : bool
+        Take the motion as a positional ``MOTION`` argument instead of ``--motion``.
+    default : str, optional
+        Default of ``--motion`` (e.g. :data:`DEFAULT_MOTION`); None leaves it to the
+        caller (e.g. the test description).
+    resampling : bool
+        Add ``--interpolation`` (for commands that resample to their control rate).
+    """
+    what = f"a file, a built-in name ({', '.join(BUILTIN_MOTIONS)}) or synth:key=value,... (e.g. synth:site=III,group=1,intensity=8,level=frequent,seed=1,duration=20)"
+    if positional:
+        parser.add_argument("motion", metavar="MOTION", help=f"ground motion: {what}")
+    else:
+        parser.add_argument("--motion", metavar="SPEC", default=default, help=f"ground motion: {what}")
+    group = parser.add_argument_group("ground-motion options")
+    group.add_argument("--pga", metavar="VALUE", help="scale to this PGA: m/s^2 or with a unit, e.g. 2.0, 0.3g, 70gal")
+    group.add_argument(
+        "--level", metavar="PRESET",
+        help="scale to a GB 50011 time-history PGA: INTENSITY-LEVEL (6, 7, 7.5, 8, 8.5, 9; frequent/design/rare "
+        "or minor/medium/major), e.g. 8-frequent, 8:design, minor (= 8-frequent)",
+    )
+    group.add_argument("--units", choices=KNOWN_UNITS, help="acceleration units of a file that does not declare them")
+    group.add_argument("--record-dt", type=float, metavar="S", help="time step [s] of a file without time column or DT header")
+    group.add_argument("--motion-format", dest="motion_format", choices=FORMATS, default="auto", help="file format (default: from the content)")
+    group.add_argument("--baseline", type=int, metavar="ORDER", help="remove a polynomial of this degree from the acceleration")
+    group.add_argument("--baseline-displacement", type=int, metavar="ORDER", help="remove a polynomial of this degree (>= 2) from the displacement")
+    group.add_argument("--bandpass", metavar="LOW,HIGH", help="zero-phase Butterworth band-pass corners [Hz]; leave one empty for high/low-pass only, e.g. 0.1,25 or 0.1,")
+    group.add_argument("--bandpass-order", type=int, default=4, metavar="N", help="Butterworth order (default 4)")
+    if resampling:
+        group.add_argument(
+            "--interpolation", choices=RESAMPLE_METHODS, default="linear",
+            help="resampling to the control rate (default linear: what a held-input integrator expects)",
+        )
+
+
+def parse_band(text: str | None) -> tuple[float | None, float | None] | None:
+    """Read ``--bandpass LOW,HIGH`` (either side may be empty)."""
+    if text is None:
+        return None
+    parts = [p.strip() for p in str(text).split(",")]
+    if len(parts) != 2:
+        raise ConfigError(f"--bandpass {text!r}: expected LOW,HIGH in Hz, e.g. 0.1,25 (or 0.1, / ,25)")
+    try:
+        low, high = (float(p) if p else None for p in parts)
+    except ValueError:
+        raise ConfigError(f"--bandpass {text!r}: expected numbers in Hz, e.g. 0.1,25") from None
+    return low, high
+
+
+def motion_from_args(
+    args: argparse.Namespace,
+    *,
+    spec: str | None = None,
+    dt: float | None = None,
+    progress: ProgressCallback | None = None,
+) -> GroundMotion:
+    """Resolve the motion named by the options of :func:`add_motion_arguments`.
+
+    ``spec`` overrides ``args.motion`` (e.g. the test description's motion when the
+    option is absent); ``dt`` is the time step to resample to.
+    """
+    chosen = spec if spec is not None else getattr(args, "motion", None)
+    if chosen is None:
+        raise ConfigError("no ground motion given; use --motion (a file, a built-in name or synth:...)")
+    return resolve_motion(
+        chosen,
+        pga=getattr(args, "pga", None),
+        level=getattr(args, "level", None),
+        dt=dt,
+        interpolation=getattr(args, "interpolation", "linear"),
+        units=getattr(args, "units", None),
+        record_dt=getattr(args, "record_dt", None),
+        fmt=getattr(args, "motion_format", "auto"),
+        baseline=getattr(args, "baseline", None),
+        baseline_displacement=getattr(args, "baseline_displacement", None),
+        band=parse_band(getattr(args, "bandpass", None)),
+        band_order=getattr(args, "bandpass_order", 4),
+        progress=progress,
+    )
