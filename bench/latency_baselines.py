@@ -675,6 +675,25 @@ def run_cases(cases, seconds: float, progress=print) -> list[dict]:
     return out
 
 
+def compare_zenoh(placement: str, repeats: int, seconds: float, rate_hz: float = 1000.0,
+                  variants=None, progress=print) -> dict:
+    """Zenoh variants interleaved ``repeats`` times (A B C A B C ...) so that load drifts hit all alike.
+
+    Returns ``{variant: {"p50": [...], "p99": [...], "p99.9": [...]}}`` over the repeats [us].
+    """
+    variants = list(variants or ZENOH_VARIANTS)
+    out = {v: {"p50": [], "p99": [], "p99.9": [], "status": []} for v in variants}
+    for _ in range(repeats):
+        for v in variants:
+            rec = ring("zenoh", rate_hz, seconds, placement, v)
+            progress(_row(rec))
+            out[v]["status"].append(rec["status"])
+            if rec["status"] == "ok":
+                for q in ("p50", "p99", "p99.9"):
+                    out[v][q].append(rec["cycle_us"][q])
+    return out
+
+
 def _row(rec: dict) -> str:
     name = f"{rec['kind']}:{rec['variant']}" if rec["variant"] else rec["kind"]
     head = f"{name:<22} {rec['placement']:<10} {rec['rate_hz']:>6.0f}"
@@ -747,12 +766,30 @@ def main(argv=None) -> int:
                         help="default: all (with --quick: unpinned)")
     parser.add_argument("--out", type=Path,
                         default=Path(__file__).resolve().parent / "results" / "latency_baselines.json")
+    parser.add_argument("--compare-zenoh", type=int, default=0, metavar="REPEATS",
+                        help="instead: only the Zenoh variants at 1 kHz, interleaved REPEATS times per placement")
     args = parser.parse_args(argv)
     seconds = args.seconds if args.seconds is not None else (0.3 if args.quick else 2.0)
     if seconds <= 0:
         parser.error("--seconds: expected a positive number of seconds")
     # The orchestrator is off the critical path: keep it off the critical core.
     apply_off_critical(RealtimeSpec(cpu=critical_cpu()), "bench", nice=0)
+    if args.compare_zenoh:
+        import statistics
+
+        study = {}
+        for placement in args.placements or ("core-fifo",):
+            res = compare_zenoh(placement, args.compare_zenoh, seconds)
+            study[placement] = res
+            for v, r in res.items():
+                if r["p50"]:
+                    print(f"median over {len(r['p50'])}: {placement:<10} {v:<18} "
+                          f"p50 {statistics.median(r['p50']):7.1f}  p99 {statistics.median(r['p99']):8.1f}  "
+                          f"p99.9 {statistics.median(r['p99.9']):8.1f} us")
+        out = args.out.with_name("latency_zenoh_variants.json") if args.out.name == "latency_baselines.json" else args.out
+        out.write_text(json.dumps({"meta": machine_info() | {"seconds_per_case": seconds}, "study": study}, indent=1))
+        print(f"wrote {out}")
+        return 0
     cases = plan_cases(args.quick, tuple(args.rates), tuple(args.placements) if args.placements else None)
     info = machine_info()
     print(f"latency baselines: {len(cases)} cases x {seconds:g} s, critical core {info['critical_cpu']}, "
