@@ -157,6 +157,7 @@ def add_motion_arguments(
     positional: bool = False,
     default: str | None = None,
     resampling: bool = True,
+    level: bool = True,
 ) -> None:
     """Add the ground-motion options to ``parser``.
 
@@ -169,6 +170,9 @@ def add_motion_arguments(
         caller (e.g. the test description).
     resampling : bool
         Add ``--interpolation`` (for commands that resample to their control rate).
+    level : bool
+        Add ``--level`` (scaling to a GB 50011 preset); a command that uses
+        ``--level`` for something else passes False.
     """
     what = f"a file, a built-in name ({', '.join(BUILTIN_MOTIONS)}) or synth:key=value,... (e.g. synth:site=III,group=1,intensity=8,level=frequent,seed=1,duration=20)"
     if positional:
@@ -177,11 +181,12 @@ def add_motion_arguments(
         parser.add_argument("--motion", metavar="SPEC", default=default, help=f"ground motion: {what}")
     group = parser.add_argument_group("ground-motion options")
     group.add_argument("--pga", metavar="VALUE", help="scale to this PGA: m/s^2 or with a unit, e.g. 2.0, 0.3g, 70gal")
-    group.add_argument(
-        "--level", metavar="PRESET",
-        help="scale to a GB 50011 time-history PGA: INTENSITY-LEVEL (6, 7, 7.5, 8, 8.5, 9; frequent/design/rare "
-        "or minor/medium/major), e.g. 8-frequent, 8:design, minor (= 8-frequent)",
-    )
+    if level:
+        group.add_argument(
+            "--level", metavar="PRESET",
+            help="scale to a GB 50011 time-history PGA: INTENSITY-LEVEL (6, 7, 7.5, 8, 8.5, 9; frequent/design/"
+            "rare or minor/medium/major), e.g. 8-frequent, 8:design, minor (= 8-frequent)",
+        )
     group.add_argument("--units", choices=KNOWN_UNITS, help="acceleration units of a file that does not declare them")
     group.add_argument("--record-dt", type=float, metavar="S", help="time step [s] of a file without time column or DT header")
     group.add_argument("--motion-format", dest="motion_format", choices=FORMATS, default="auto", help="file format (default: from the content)")
@@ -216,19 +221,23 @@ def motion_from_args(
     spec: str | None = None,
     dt: float | None = None,
     progress: ProgressCallback | None = None,
+    pga: str | float | None = None,
+    level_option: bool = True,
 ) -> GroundMotion:
     """Resolve the motion named by the options of :func:`add_motion_arguments`.
 
     ``spec`` overrides ``args.motion`` (e.g. the test description's motion when the
-    option is absent); ``dt`` is the time step to resample to.
+    option is absent); ``dt`` is the time step to resample to; ``pga`` is used when
+    ``--pga`` is absent; ``level_option=False`` ignores ``args.level`` (for a command
+    whose ``--level`` means something else).
     """
     chosen = spec if spec is not None else getattr(args, "motion", None)
     if chosen is None:
         raise ConfigError("no ground motion given; use --motion (a file, a built-in name or synth:...)")
     return resolve_motion(
         chosen,
-        pga=getattr(args, "pga", None),
-        level=getattr(args, "level", None),
+        pga=getattr(args, "pga", None) if getattr(args, "pga", None) is not None else pga,
+        level=getattr(args, "level", None) if level_option else None,
         dt=dt,
         interpolation=getattr(args, "interpolation", "linear"),
         units=getattr(args, "units", None),
