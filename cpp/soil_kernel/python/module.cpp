@@ -57,7 +57,7 @@ std::string shape_of(const py::array& array) {
 std::string type_name(py::handle obj) { return py::str(py::type::of(obj).attr("__name__")); }
 
 // obj as a float64 C-contiguous array (copied only if needed); refuses
-// non-numeric input. ``model`` selects the error type (ModelInvalid / ArgumentInvalid).
+// non-numeric input. Error is the exception type (ModelInvalid or ArgumentInvalid).
 template <class Error>
 DoubleArray as_float64(py::handle obj, const std::string& name, const std::string& expected) {
   if (obj.is_none()) throw Error(name + " is None; expected an array of shape " + expected);
@@ -71,7 +71,12 @@ DoubleArray as_float64(py::handle obj, const std::string& name, const std::strin
     throw Error(name + " must hold real numbers (float or int) of shape " + expected +
                 "; got dtype " + std::string(py::str(array.dtype())));
   }
-  return DoubleArray::ensure(array);
+  DoubleArray converted = DoubleArray::ensure(array);
+  if (!converted) {
+    throw Error(name + " could not be converted to float64 (dtype " +
+                std::string(py::str(array.dtype())) + ")");
+  }
+  return converted;
 }
 
 Eigen::MatrixXd to_matrix(py::handle obj, const std::string& name, const std::string& expected) {

@@ -169,7 +169,7 @@ void StateSpaceKernel::diagonalize() {
       if (j >= 0) basis.col(j) /= norm;
     }
   }
-  const Eigen::JacobiSVD<Eigen::MatrixXd> svd(basis);
+  const Eigen::BDCSVD<Eigen::MatrixXd> svd(basis);  // singular values only
   const Eigen::VectorXd sigma = svd.singularValues();
   modal_condition_ = sigma(sigma.size() - 1) > 0.0 ? sigma(0) / sigma(sigma.size() - 1)
                                                    : std::numeric_limits<double>::infinity();
