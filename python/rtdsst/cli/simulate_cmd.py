@@ -7,6 +7,9 @@ import json
 from rtdsst.config import load_config
 from rtdsst.errors import ConfigError
 
+#: Default step of the unreduced system [s]: period error < 0.1 % below 4.5 Hz, 0.5 % at 10 Hz.
+FULL_SYSTEM_DT = 0.005
+
 SYSTEM_HELP = ("ess: reduced soil + ES [5]; es: ES on a rigid base; full: unreduced soil + ES; "
                "ess-eq: reduced soil, ES driven by the equivalent translation [9]")
 
@@ -26,7 +29,9 @@ def register(subparsers) -> None:
     level.add_argument("--pga", metavar="VALUE", help="scale to this PGA: m/s^2, or with suffix g or gal")
     level.add_argument("--level", metavar="PRESET", help="GB 50011 preset, e.g. 8-frequent, 8-design, 8-rare")
     p.add_argument("--system", choices=SYSTEMS, default="ess", help=SYSTEM_HELP)
-    p.add_argument("--dt", type=float, metavar="S", help="integration step [s] (default 1 / loop.rate)")
+    p.add_argument("--dt", type=float, metavar="S",
+                   help="integration step [s] (default 1 / loop.rate; 5 ms for --system full, whose every "
+                   "step is a sparse solve of the whole soil)")
     p.add_argument("--duration", type=float, metavar="S", help="simulate only the first S seconds")
     p.add_argument("--nonlinear", action="store_true", help="hysteretic ES springs ([structure.nonlinear])")
     p.add_argument("--out", metavar="FILE", help="write the time histories (.npz or .csv)")
@@ -56,7 +61,10 @@ def run(args) -> int:
         pga, level = spec.pga, spec.level
     duration = args.duration if args.duration is not None else spec.duration
     acc, acc_dt, name = load_ground_motion(args.motion or spec.source, pga=pga, level=level, duration=duration)
-    dt = args.dt if args.dt is not None else 1.0 / config.loop.rate
+    if args.dt is not None:
+        dt = args.dt
+    else:
+        dt = FULL_SYSTEM_DT if args.system == "full" else 1.0 / config.loop.rate
     nonlinear = bool(args.nonlinear)
     progress = StderrProgress()
     soil = None

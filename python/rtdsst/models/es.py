@@ -242,6 +242,7 @@ class ESStepper:
             self._Ad, self._G0, self._G1 = Ad, G0[:, 0].copy(), G1[:, 0].copy()
             self._x = np.zeros(2 * n)
             self._tmp = np.zeros(2 * n)
+            self._buf = np.zeros(2 * n)
             self._Cabs = Cout[2 * n : 3 * n].copy()
         self._started = False
 
@@ -274,8 +275,10 @@ class ESStepper:
             np.add(nm.a, base_acc_end, out=self.absolute_acceleration)
         else:
             np.matmul(self._Ad, self._x, out=self._tmp)
-            self._tmp += self._G0 * base_acc_start
-            self._tmp += self._G1 * base_acc_end
+            np.multiply(self._G0, base_acc_start, out=self._buf)
+            self._tmp += self._buf
+            np.multiply(self._G1, base_acc_end, out=self._buf)
+            self._tmp += self._buf
             self._x, self._tmp = self._tmp, self._x
             self.displacement[:] = self._x[:n]
             self.velocity[:] = self._x[n:]
