@@ -549,6 +549,10 @@ def ring(kind: str, rate_hz: float, seconds: float, placement: str = "unpinned",
     variant : str
         For ``zenoh``: one of :data:`ZENOH_VARIANTS` (default ``tuned-unix``).
     """
+    if kind not in RING_KINDS:
+        raise ValueError(f"ring kind: found {kind!r}; expected one of {', '.join(RING_KINDS)}")
+    if placement not in PLACEMENTS:
+        raise ValueError(f"placement: found {placement!r}; expected one of {', '.join(PLACEMENTS)}")
     if kind == "zenoh":
         variant = variant or ZENOH_RATE_SWEEP
         if variant not in ZENOH_VARIANTS:

@@ -165,3 +165,11 @@ def test_epoch_instant_maps_onto_the_monotonic_clock(monkeypatch):
     monkeypatch.setattr(time, "monotonic_ns", lambda: 1_234_000_000_000)
     t_start = 1_700_000_000_000_000_000 + 2_000_000_000  # START two seconds from "now"
     assert clock_module.epoch_to_monotonic_ns(t_start) == 1_234_000_000_000 + 2_000_000_000
+
+
+@pytest.mark.parametrize("policy, wait", [("fifo", "hybrid"), ("rr", "hybrid"), ("other", "sleep"),
+                                          ("batch", "sleep")])
+def test_pacer_wait_follows_the_applied_policy(policy, wait):
+    from rtdsst.rt import pacer_wait_for
+
+    assert pacer_wait_for(policy) == wait

@@ -176,3 +176,12 @@ def test_threads_inherit_false_asks_for_reset_on_fork(monkeypatch):
     monkeypatch.setattr(settings, "_thread_ids", lambda: [0])
     apply_realtime(RealtimeSpec(policy="rr", priority=3), "soil", threads_inherit=False)
     assert calls == [os.SCHED_RR | os.SCHED_RESET_ON_FORK]
+
+
+def test_lab_spec_is_a_valid_rt_spec_on_an_existing_core():
+    from rtdsst.rt import lab_spec
+
+    spec = lab_spec()
+    assert spec.cpu in os.sched_getaffinity(0)
+    assert spec.policy == "fifo" and 1 <= spec.priority <= 99 and spec.wait != "spin"
+    assert lab_spec(cpu=0).cpu == 0

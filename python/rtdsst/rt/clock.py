@@ -47,13 +47,24 @@ from collections.abc import Callable
 
 from rtdsst.rt.histogram import LatencyHistogram
 
-__all__ = ["WAIT_STRATEGIES", "Pacer", "abs_sleeper", "epoch_to_monotonic_ns"]
+__all__ = ["WAIT_STRATEGIES", "Pacer", "abs_sleeper", "epoch_to_monotonic_ns", "pacer_wait_for"]
 
 WAIT_STRATEGIES = ("sleep", "pysleep", "hybrid", "spin", "block")
 
 _CLOCK_MONOTONIC = 1
 _TIMER_ABSTIME = 1
 _EINTR = 4
+
+
+def pacer_wait_for(policy: str) -> str:
+    """The pacer wait strategy measured best for a scheduling policy (``docs/timing.md``).
+
+    ``hybrid`` under an RT policy (``fifo``/``rr``: the spin tail cannot be
+    preempted and the sleep part keeps the core free); ``sleep`` otherwise
+    (a spinning SCHED_OTHER task is preempted and overruns more).
+    Pass :attr:`rtdsst.rt.AppliedSettings.policy`, i.e. what was actually applied.
+    """
+    return "hybrid" if policy in ("fifo", "rr") else "sleep"
 
 
 def epoch_to_monotonic_ns(t_epoch_ns: int) -> int:

@@ -41,6 +41,7 @@ from rtdsst.errors import ConfigError
 
 __all__ = [
     "AppliedSettings",
+    "lab_spec",
     "RealtimeSettingWarning",
     "apply_off_critical",
     "apply_realtime",
@@ -338,6 +339,23 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
         _set_timer_slack(spec.timer_slack_ns, problems)
     _warn_once(problems, role)
     return _read_back(role, spec.wait, locked, problems)
+
+
+def lab_spec(cpu: int | None = None) -> RealtimeSpec:
+    """The measured best settings for the critical processes (``docs/timing.md``).
+
+    All critical processes on one core (default: the last core this process may
+    use), SCHED_FIFO priority 10 (above every normal task, below the kernel's IRQ
+    threads at 50), memory locked, timer slack 1 us (only matters when FIFO is
+    refused) and a blocking ``recv()``.
+    """
+    if cpu is None:
+        try:
+            cpu = max(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            cpu = (os.cpu_count() or 1) - 1
+    return RealtimeSpec(cpu=cpu, policy="fifo", priority=10, lock_memory=True, timer_slack_ns=1000,
+                        wait="block")
 
 
 def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
