@@ -17,13 +17,44 @@ REPO = Path(__file__).resolve().parents[1]
 BENCH = REPO / "bench" / "latency_baselines.py"
 
 
-@pytest.mark.slow
-def test_quick_baselines_write_valid_json_with_every_case(tmp_path):
+def _bench_module():
     sys.path.insert(0, str(BENCH.parent))
     try:
-        import latency_baselines as lb
+        import latency_baselines
     finally:
         sys.path.remove(str(BENCH.parent))
+    return latency_baselines
+
+
+def test_full_plan_covers_every_kind_rate_and_placement_without_spinning_fifo():
+    lb = _bench_module()
+    cases = lb.plan_cases(False)
+    for placement in ("unpinned", "core", "core-fifo"):
+        for rate in lb.RATES:
+            kinds = {(c[1], c[2]) for c in cases if c[3] == rate and c[4] == placement}
+            assert {("zenoh", lb.ZENOH_RATE_SWEEP), ("udp", ""), ("unix", ""), ("shm", "")} <= kinds
+            assert {("idle", v) for v in lb.IDLE_VARIANTS} <= kinds
+    assert len(cases) == len(set(cases))
+    with pytest.raises(ValueError, match="ring kind"):
+        lb.ring("carrier-pigeon", 1000.0, 0.1)
+
+
+def test_ratios_divide_the_zenoh_percentiles_by_the_floors():
+    lb = _bench_module()
+
+    def rec(kind, variant, p50, p99):
+        return {"kind": kind, "variant": variant, "placement": "core", "rate_hz": 1000.0, "status": "ok",
+                "cycle_us": {"p50": p50, "p99": p99}}
+
+    rows = lb.ratios([rec("zenoh", lb.ZENOH_RATE_SWEEP, 300.0, 900.0), rec("udp", "", 60.0, 300.0),
+                      rec("unix", "", 100.0, 450.0), rec("zenoh", "default-tcp", 1.0, 1.0)])
+    assert rows == [{"placement": "core", "rate_hz": 1000.0, "zenoh/udp p50": 5.0, "zenoh/udp p99": 3.0,
+                     "zenoh/unix p50": 3.0, "zenoh/unix p99": 2.0}]
+
+
+@pytest.mark.slow
+def test_quick_baselines_write_valid_json_with_every_case(tmp_path):
+    lb = _bench_module()
     out = tmp_path / "baselines.json"
     env = dict(os.environ, PYTHONPATH=str(REPO / "python") + os.pathsep + os.environ.get("PYTHONPATH", ""))
     run = subprocess.run([sys.executable, str(BENCH), "--quick", "--seconds", "0.2", "--out", str(out)],
