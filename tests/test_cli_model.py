@@ -132,7 +132,7 @@ def test_simulate_writes_time_histories(small_config, cache, tmp_path, capsys):
     "argv, words",
     [
         (["--pga", "fast"], "--pga"),
-        (["--motion", "/no/such/file.at2"], "no such file"),
+        (["--motion", "/no/such/file.at2"], "/no/such/file.at2"),
         (["--dt", "-1"], "--dt"),
         (["--out", "x.txt"], ".npz or .csv"),
         (["--nonlinear"], "nonlinear"),

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+
 from rtdsst.config import load_config
 from rtdsst.errors import ConfigError
 
@@ -24,10 +26,11 @@ def register(subparsers) -> None:
         "linearly interpolated onto the integration step). " + SYSTEM_HELP,
     )
     p.add_argument("config", nargs="?", help="test description (TOML); default: the paper's system")
-    p.add_argument("--motion", metavar="SPEC", help="ground motion: file, built-in name (elcentro); default from the config")
-    level = p.add_mutually_exclusive_group()
-    level.add_argument("--pga", metavar="VALUE", help="scale to this PGA: m/s^2, or with suffix g or gal")
-    level.add_argument("--level", metavar="PRESET", help="GB 50011 preset, e.g. 8-frequent, 8-design, 8-rare")
+    from rtdsst.motion import add_motion_arguments
+
+    # --motion (default: the config's [motion]), --pga / --level and the reader options;
+    # no resampling option: the motion is interpolated linearly onto the integration step.
+    add_motion_arguments(p, resampling=False)
     p.add_argument("--system", choices=SYSTEMS, default="ess", help=SYSTEM_HELP)
     p.add_argument("--dt", type=float, metavar="S",
                    help="integration step [s] (default 1 / loop.rate; 5 ms for --system full, whose every "
@@ -45,7 +48,8 @@ def run(args) -> int:
     from rtdsst.models.coupling import SoilBlock
     from rtdsst.models.es import ESModel
     from rtdsst.sim.integrated import simulate
-    from rtdsst.sim.motion_input import load_ground_motion
+    from rtdsst.motion import motion_from_args
+    from rtdsst.sim.motion_input import truncate
 
     config = load_config(args.config)
     if args.dt is not None and not (args.dt > 0 and args.dt <= 0.05):
@@ -55,12 +59,12 @@ def run(args) -> int:
     if args.out and not args.out.lower().endswith((".npz", ".csv")):
         raise ConfigError(f"--out {args.out}: expected a file name ending in .npz or .csv")
     spec = config.motion
-    if args.pga is not None or args.level is not None:
-        pga, level = args.pga, args.level
-    else:
-        pga, level = spec.pga, spec.level
+    if args.pga is None and args.level is None:  # the config's scaling: pga wins over level
+        args.pga, args.level = (spec.pga or None), (None if spec.pga else spec.level or None)
     duration = args.duration if args.duration is not None else spec.duration
-    acc, acc_dt, name = load_ground_motion(args.motion or spec.source, pga=pga, level=level, duration=duration)
+    motion = motion_from_args(args, spec=args.motion or spec.source)
+    acc_dt, name = float(motion.dt), motion.name
+    acc = truncate(np.asarray(motion.acceleration, dtype=float), acc_dt, duration)
     if args.dt is not None:
         dt = args.dt
     else:
