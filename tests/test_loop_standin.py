@@ -82,3 +82,19 @@ def test_ground_motion_is_the_windowed_sine_on_the_loop_grid():
     ug = ground(config)
     assert ug.size == 2001 and ug[0] == 0.0 and abs(ug[-1]) < 1e-12
     assert 0.5 < np.max(np.abs(ug)) <= 0.7
+
+
+def integrated_solutions(config):
+    """ess-eq and ess integrated solutions of the toy system (same grid as the loop)."""
+    from types import SimpleNamespace
+
+    from rtdsst.models.coupling import SoilBlock
+    from rtdsst.models.es import ESModel
+    from rtdsst.sim.toy_soil import toy_soil_model
+
+    toy = toy_soil_model(rocking_inertia=2.0e5, rocking_stiffness=4.0e8)
+    model = SimpleNamespace(es=ESModel.from_spec(config.structure), soil_block=SoilBlock.reduced(toy, np.eye(toy.K.shape[0])))
+    from rtdsst.sim.integrated import simulate
+
+    dt = loop_dt(config)
+    return {s: simulate(s, model.es, ground(config), dt, soil=model.soil_block, dt=dt) for s in real.COMPARED_SYSTEMS}

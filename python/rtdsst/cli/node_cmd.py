@@ -10,14 +10,18 @@ from rtdsst.loop.options import add_override_arguments, apply_overrides, read_co
 from rtdsst.nodes import NODE_MODULES
 
 
+DESCRIPTION = (
+    "Run one node of a split test; rtdsst-up starts all of them. The node declares its Zenoh "
+    "publishers and subscribers, answers the start handshake, runs the loop and exits."
+)
+
+
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "node",
-        help="run one process of a split real-time test",
-        description="Run one node of a split test; rtdsst-up starts all of them. "
-        "The node declares its Zenoh publishers and subscribers, answers the start "
-        "handshake, runs the loop and exits.",
-    )
+    p = subparsers.add_parser("node", help="run one process of a split real-time test", description=DESCRIPTION)
+    _add_arguments(p)
+
+
+def _add_arguments(p) -> None:
     p.add_argument("name", choices=tuple(NODE_MODULES), help="which node")
     p.add_argument("--config", help="test description (TOML, or the run's config.json); default: built-in")
     add_override_arguments(p)
@@ -25,6 +29,7 @@ def register(subparsers) -> None:
                    help="Zenoh endpoint to connect to (replaces the profile's; repeatable)")
     p.add_argument("--out", type=Path, help="run directory for the node's trace and counters")
     p.add_argument("--timeout", type=float, default=20.0, help="longest wait for one input or the handshake [s]")
+    p.add_argument("--start-timeout", type=float, default=300.0, help="longest wait for the start handshake [s]")
     p.add_argument("--blocks", default="rtdsst.loop.build", help="module building the loop blocks")
     p.set_defaults(func=run)
 
@@ -33,6 +38,7 @@ def run(args) -> int:
     from rtdsst.nodes.base import NodeOptions
 
     config = apply_overrides(read_config(args.config), args)
+    apply_process_settings(config, args.name)
     try:
         module = importlib.import_module(NODE_MODULES[args.name])
     except ModuleNotFoundError as exc:
@@ -44,6 +50,40 @@ def run(args) -> int:
         connect=tuple(args.connect) if args.connect else None,
         out_dir=args.out,
         timeout=args.timeout,
+        start_timeout=args.start_timeout,
         blocks=args.blocks,
     )
     return module.run_node(options)
+
+
+def apply_process_settings(config, name: str) -> None:
+    """RealtimeSpec for the loop nodes (before Zenoh starts its threads); the recorder does its own."""
+    if name == "recorder":
+        return
+    try:
+        from rtdsst.rt.settings import apply_realtime
+    except ImportError:
+        from rtdsst.loop.realtime import apply_realtime
+    apply_realtime(config.realtime, name)
+
+
+def main(argv=None) -> int:
+    """``python -m rtdsst.cli.node_cmd NAME ...`` (how rtdsst-up starts the nodes: it does not
+    depend on the other sub-commands importing)."""
+    import argparse
+    import sys
+
+    from rtdsst.errors import RtdsstError
+
+    parser = argparse.ArgumentParser(prog="rtdsst node", description=DESCRIPTION)
+    _add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except RtdsstError as exc:
+        print(f"rtdsst node {args.name}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -43,9 +43,7 @@ def loop_steps(config) -> int:
 
 def soil_state_space(config):
     """The reduced soil state space of the test (:class:`rtdsst.models.coupling.SoilStateSpace`)."""
-    from rtdsst.models.pipeline import build_reduced_model
-
-    return build_reduced_model(config).state_space
+    return build_reduced_model_cached(config).state_space
 
 
 def make_kernel(state_space, dt: float):
@@ -138,3 +136,28 @@ def build_blocks(config) -> LoopBlocks:
     """All three blocks of ``config`` (the in-process reference loop)."""
     return LoopBlocks(build_soil_block(config), build_compensator_block(config), build_emulator_block(config),
                       loop_dt(config))
+
+
+#: Integrated systems the split test is compared with (see :mod:`rtdsst.sim.integrated`):
+#: ``ess-eq`` is the RTDSST idealisation with a perfect table (the ES driven by the
+#: equivalent translation [9]), so its error isolates table, compensation and loop
+#: delay; ``ess`` is the coupled ESS with true translation and rocking.
+COMPARED_SYSTEMS = ("ess-eq", "ess")
+
+
+def integrated_solutions(config, reduced=None) -> dict:
+    """The integrated numerical solutions of the same test on the loop's grid, by system."""
+    from rtdsst.sim.integrated import simulate
+
+    model = build_reduced_model_cached(config) if reduced is None else reduced
+    ug = loop_ground_motion(config)
+    dt = loop_dt(config)
+    nonlinear = config.emulator.specimen == "nonlinear"
+    return {system: simulate(system, model.es, ug, dt, soil=model.soil_block, dt=dt, nonlinear=nonlinear)
+            for system in COMPARED_SYSTEMS}
+
+
+def build_reduced_model_cached(config):
+    from rtdsst.models.pipeline import build_reduced_model
+
+    return build_reduced_model(config)

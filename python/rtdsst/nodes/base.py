@@ -53,7 +53,9 @@ class NodeOptions:
     out_dir : Path or None
         Where the node writes its trace/stats at the end (``RUN_DIR``).
     timeout : float
-        Longest wait for one input or for the handshake [s].
+        Longest wait for one input once running [s].
+    start_timeout : float
+        Longest wait for the handshake (the other nodes may still build their models) [s].
     blocks : str
         module building the loop blocks (see :func:`rtdsst.nodes.common.blocks_module`).
     """
@@ -64,6 +66,7 @@ class NodeOptions:
     connect: tuple[str, ...] | None = None
     out_dir: Path | None = None
     timeout: float = 20.0
+    start_timeout: float = 300.0
     blocks: str = "rtdsst.loop.build"
     extra: dict = field(default_factory=dict)
 
@@ -178,7 +181,7 @@ class NodeRuntime:
         (t0_ns, n_steps) : tuple of int
             Start time (``time.time_ns()`` epoch: deadline of step 0) and step count.
         """
-        timeout = self.options.timeout if timeout is None else timeout
+        timeout = self.options.start_timeout if timeout is None else timeout
         heard = {ch: False for ch in self.inputs}
         probe = wire.PROBE.pack(0, 0, 0, ())
         end = time.monotonic() + timeout

@@ -1,0 +1,356 @@
+"""``rtdsst-up``: run a split real-time test: soil, compensator, emulator and recorder processes.
+
+Without arguments it runs the built-in default test (the paper's system under the
+default El Centro record, realtime at 1 kHz) and writes ``runs/<timestamp>/``:
+``run.mcap`` (every message, by the recorder), ``summary.json``, ``config.json``
+(the effective test description), one ``<node>.json``/``.npz`` per process and
+``logs/<node>.log``.
+
+Sequence: open a Zenoh session listening on a free loopback port (the rendezvous
+of the ``local`` profile), start every node as ``python -m rtdsst.cli.main node
+NAME``, wait until each reports READY (its subscribers heard a probe on every input:
+no message lost at start), send START with t0, show progress on stderr, and stop
+everything at the end, on Ctrl-C/SIGTERM, or as soon as any process dies (exit
+code 1, naming it and why).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from rtdsst.bridge import wire
+from rtdsst.bridge.zenoh_config import free_loopback_endpoint, load_zenoh_config
+from rtdsst.errors import OutputError, RtdsstError
+from rtdsst.loop.options import add_override_arguments, apply_overrides, read_config, write_config_json
+from rtdsst.nodes.common import blocks_module
+
+LOOP_NODES = ("soil", "compensator", "emulator")
+START_DELAY_NS = 300_000_000  # t0 lies this far after START: every node gets it first
+PROGRESS_PERIOD_S = 0.5
+EXIT_FAILED, EXIT_INTERRUPTED = 1, 130
+
+
+class UpFailure(RuntimeError):
+    """A process died or the test could not start: the message names it and why."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="rtdsst-up",
+        description="Run a split real-time test (soil, compensator, emulator, recorder processes over Zenoh). "
+        "Without options: the built-in default test.",
+    )
+    p.add_argument("config", nargs="?", help="test description (TOML); default: the built-in paper system")
+    p.add_argument("--config", dest="config_opt", help="same as the positional CONFIG")
+    add_override_arguments(p)
+    p.add_argument("--out", type=Path, help="run directory (default runs/<UTC timestamp>)")
+    p.add_argument("--no-recorder", action="store_true", help="do not start the recorder (no run.mcap)")
+    p.add_argument("--timeout", type=float, default=20.0, help="longest wait for one message once running [s]")
+    p.add_argument("--start-timeout", type=float, default=300.0,
+                   help="longest wait for every node to build its model and answer the handshake [s]")
+    p.add_argument("--blocks", default="rtdsst.loop.build", help=argparse.SUPPRESS)
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return Up(args).run()
+    except RtdsstError as exc:
+        print(f"rtdsst-up: error: {exc}", file=sys.stderr)
+        return 2
+    except UpFailure as exc:
+        print(f"rtdsst-up: failed: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+def _default_run_dir() -> Path:
+    return Path("runs") / datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+
+
+def _die_with_parent() -> None:
+    # PR_SET_PDEATHSIG: a node gets SIGTERM if rtdsst-up itself is killed.
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)
+    except OSError:
+        pass
+
+
+class Up:
+    """One launch: the processes, the control session and the monitoring."""
+
+    def __init__(self, args):
+        self.args = args
+        self.config = apply_overrides(read_config(args.config_opt or args.config), args)
+        self.run_dir = Path(args.out) if args.out else _default_run_dir()
+        self.names = LOOP_NODES + (() if args.no_recorder else ("recorder",))
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.status: dict[str, tuple] = {}
+        self.interrupted = ""
+        self.keys = wire.Keys(self.config.zenoh.run_id)
+        self.session = None
+
+    # --- main sequence ----------------------------------------------------------------
+    def run(self) -> int:
+        try:
+            (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"{self.run_dir}: cannot create the run directory ({exc})") from None
+        config_path = write_config_json(self.config, self.run_dir / "config.json")
+        module = blocks_module(self.args.blocks)
+        n_steps = int(module.loop_steps(self.config))
+        previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+        t_start = time.monotonic()
+        try:
+            self._open_session()
+            self._start_nodes(config_path)
+            self._wait_ready()
+            self._start(n_steps)
+            self._monitor(n_steps)
+            self._stop_recorder()
+            code = 0
+        except UpFailure as exc:
+            print(f"rtdsst-up: failed: {exc}", file=sys.stderr)
+            code = EXIT_FAILED
+        finally:
+            self._shutdown()
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        if self.interrupted and code == 0:
+            print(f"rtdsst-up: interrupted ({self.interrupted}); processes stopped", file=sys.stderr)
+            code = EXIT_INTERRUPTED
+        summary = self._summary(n_steps, module, time.monotonic() - t_start, code)
+        self._print_summary(summary)
+        if code == 0 and summary["lost_total"] > 0:
+            code = EXIT_FAILED
+        return code
+
+    def _on_signal(self, signum, frame) -> None:
+        self.interrupted = signal.Signals(signum).name
+
+    def _open_session(self) -> None:
+        import zenoh
+
+        profile = self.config.zenoh.profile
+        self.endpoint = free_loopback_endpoint() if profile == "local" else None
+        listen = [self.endpoint] if self.endpoint else None
+        conf = load_zenoh_config(profile, listen=listen, connect=[] if self.endpoint else None)
+        self.session = zenoh.open(conf)
+        self.status_queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._sub = self.session.declare_subscriber(
+            self.keys.status("*"), lambda s: self.status_queue.put((str(s.key_expr), s.payload.to_bytes()))
+        )
+        self.control = self.session.declare_publisher(
+            self.keys.control, express=True, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+
+    def _start_nodes(self, config_path: Path) -> None:
+        for name in self.names:
+            cmd = [sys.executable, "-m", "rtdsst.cli.node_cmd", name, "--config", str(config_path),
+                   "--out", str(self.run_dir), "--timeout", str(self.args.timeout),
+                   "--start-timeout", str(self.args.start_timeout), "--blocks", self.args.blocks]
+            if self.endpoint:
+                cmd += ["--connect", self.endpoint]
+            log = open(self.run_dir / "logs" / f"{name}.log", "wb")
+            self.procs[name] = subprocess.Popen(
+                cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                start_new_session=True,  # Ctrl-C reaches rtdsst-up only; it stops the nodes in order
+                preexec_fn=_die_with_parent,
+            )
+            log.close()
+
+    # --- status -----------------------------------------------------------------------
+    def _read_status(self, timeout: float) -> None:
+        try:
+            key, data = self.status_queue.get(timeout=timeout)
+        except queue.Empty:
+            return
+        while True:
+            name = key.split("/")[-2]
+            try:
+                self.status[name] = wire.STATUS.unpack(data).values
+            except wire.WireError:
+                pass
+            try:
+                key, data = self.status_queue.get_nowait()
+            except queue.Empty:
+                return
+
+    def _state(self, name: str) -> int:
+        values = self.status.get(name)
+        return int(values[0]) if values else wire.NodeState.STARTING
+
+    def _check_processes(self, allow_exit=()) -> None:
+        for name, proc in self.procs.items():
+            code = proc.poll()
+            if code is None or (code == 0 and name in allow_exit):
+                continue
+            raise UpFailure(f"process {name} (pid {proc.pid}) {self._exit_text(code)}: {self._last_log_line(name)}")
+
+    @staticmethod
+    def _exit_text(code: int) -> str:
+        if code < 0:
+            return f"was killed by {signal.Signals(-code).name}"
+        return f"exited with code {code}"
+
+    def _last_log_line(self, name: str) -> str:
+        try:
+            lines = (self.run_dir / "logs" / f"{name}.log").read_text(errors="replace").strip().splitlines()
+        except OSError:
+            lines = []
+        return lines[-1] if lines else "no output"
+
+    # --- phases -----------------------------------------------------------------------
+    def _wait_ready(self) -> None:
+        end = time.monotonic() + self.args.start_timeout
+        while not all(self._state(n) == wire.NodeState.READY for n in self.names):
+            self._read_status(0.05)
+            self._check_processes()
+            if self.interrupted:
+                return
+            if time.monotonic() > end:
+                waiting = [n for n in self.names if self._state(n) != wire.NodeState.READY]
+                raise UpFailure(f"handshake not done after {self.args.start_timeout:g} s: "
+                                f"{', '.join(waiting)} not READY")
+
+    def _start(self, n_steps: int) -> None:
+        if self.interrupted:
+            return
+        t0 = time.time_ns() + START_DELAY_NS
+        start = wire.CONTROL.pack(0, t0, time.time_ns(), (wire.ControlCode.START, n_steps))
+        end = time.monotonic() + 10.0
+        # START is repeated until every node runs: the control route may still be settling.
+        while not all(self._state(n) >= wire.NodeState.RUNNING for n in self.names):
+            self.control.put(start)
+            self._read_status(0.05)
+            self._check_processes(allow_exit=self.names)
+            if time.monotonic() > end:
+                raise UpFailure("START not acknowledged within 10 s by "
+                                + ", ".join(n for n in self.names if self._state(n) < wire.NodeState.RUNNING))
+
+    def _monitor(self, n_steps: int) -> None:
+        next_progress = 0.0
+        dt = 1.0 / self.config.loop.rate
+        while True:
+            self._read_status(0.05)
+            self._check_processes(allow_exit=LOOP_NODES)
+            if self.interrupted:
+                return
+            if all(self.procs[n].poll() == 0 for n in LOOP_NODES):
+                break
+            now = time.monotonic()
+            if not self.args.quiet and now >= next_progress:
+                next_progress = now + PROGRESS_PERIOD_S
+                step = int(self.status.get("soil", (0, 0))[1])
+                late = sum(int(v[2]) for v in self.status.values())
+                print(f"\rrtdsst-up: step {step}/{n_steps}  t = {step * dt:7.3f} s  late {late}   ",
+                      end="", file=sys.stderr, flush=True)
+        if not self.args.quiet:
+            print(f"\rrtdsst-up: step {n_steps}/{n_steps}  t = {n_steps * dt:7.3f} s  done" + " " * 12,
+                  file=sys.stderr, flush=True)
+
+    def _stop_recorder(self) -> None:
+        if "recorder" not in self.procs or self.interrupted:
+            return
+        stop = wire.CONTROL.pack(0, 0, time.time_ns(), (wire.ControlCode.STOP, 0))
+        self.control.put(stop)
+        proc = self.procs["recorder"]
+        try:
+            proc.wait(timeout=30.0)
+        except subprocess.TimeoutExpired:
+            raise UpFailure(f"process recorder (pid {proc.pid}) did not finish the run file within 30 s") from None
+        if proc.returncode != 0:
+            raise UpFailure(f"process recorder (pid {proc.pid}) {self._exit_text(proc.returncode)}: "
+                            f"{self._last_log_line('recorder')}")
+
+    def _shutdown(self) -> None:
+        """STOP on the bus, then SIGTERM, then SIGKILL: no process left behind."""
+        alive = [p for p in self.procs.values() if p.poll() is None]
+        if alive and self.session is not None:
+            try:
+                self.control.put(wire.CONTROL.pack(0, 0, time.time_ns(), (wire.ControlCode.STOP, 0)))
+            except Exception:
+                pass
+        for sig, grace in ((None, 5.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+            alive = [p for p in self.procs.values() if p.poll() is None]
+            if not alive:
+                break
+            for p in alive:
+                if sig is not None:
+                    try:
+                        p.send_signal(sig)
+                    except ProcessLookupError:
+                        pass
+            end = time.monotonic() + grace
+            for p in alive:
+                try:
+                    p.wait(timeout=max(0.0, end - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+        if self.session is not None:
+            try:
+                self.session.close()
+            except Exception:
+                pass
+            self.session = None
+
+    # --- summary ----------------------------------------------------------------------
+    def _summary(self, n_steps: int, module, wall_s: float, code: int) -> dict:
+        from rtdsst.loop.summary import build_summary
+
+        summary = build_summary(self.run_dir, self.config, module, self.names, n_steps)
+        summary.update(
+            exit_code=code,
+            interrupted=self.interrupted,
+            wall_time_s=wall_s,
+            processes={n: {"pid": p.pid, "exit_code": p.returncode} for n, p in self.procs.items()},
+        )
+        try:
+            (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+        except OSError as exc:
+            raise OutputError(f"{self.run_dir / 'summary.json'}: cannot be written ({exc})") from None
+        return summary
+
+    def _print_summary(self, s: dict) -> None:
+        per = ", ".join(f"{n}: {v.get('late', 0)} late / {v.get('lost', 0)} lost" for n, v in s["nodes"].items())
+        print(f"rtdsst-up: {s['steps']} of {s['n_steps']} steps; {per}", file=sys.stderr)
+        lat = s.get("cycle_latency_us") or {}
+        if lat:
+            print(f"rtdsst-up: cycle latency p50 {lat['p50']:.0f} us, p99 {lat['p99']:.0f} us, "
+                  f"max {lat['max']:.0f} us", file=sys.stderr)
+        cmp = s.get("comparison") or {}
+        for system, errs in cmp.items():
+            if isinstance(errs, dict) and "equipment_top" in errs:
+                e, t = errs["equipment_top"], errs["structure_top"]
+                print(f"rtdsst-up: vs integrated {system}: equipment top peak {e['peak_error_pct']:+.2f} %, "
+                      f"NRMS {e['nrms_pct']:.2f} %; structure top peak {t['peak_error_pct']:+.2f} %, "
+                      f"NRMS {t['nrms_pct']:.2f} %", file=sys.stderr)
+        print(f"rtdsst-up: wrote {self.run_dir / 'summary.json'}", file=sys.stderr)
+
+
+
+def _json_default(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return str(value)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
