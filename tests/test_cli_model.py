@@ -150,3 +150,18 @@ def test_model_build_bad_config_exits_2(tmp_path, capsys):
     bad.write_text("[structure]\nmasses = [1.0, -2.0]\n")
     assert main(["model", "build", str(bad)]) == 2
     assert "structure.masses" in capsys.readouterr().err
+
+
+def test_corrupt_soil_cache_entry_is_rebuilt(small_config, tmp_path):
+    from rtdsst.config import load_config
+    from rtdsst.models.pipeline import cached_soil_model
+
+    config = load_config(small_config)
+    first = cached_soil_model(config, cache_dir=tmp_path)
+    entry = next(tmp_path.glob("soil-*.npz"))
+    entry.write_bytes(entry.read_bytes()[:1000])  # truncated, as by a crash without atomic writes
+    with pytest.warns(UserWarning, match="unreadable"):
+        again = cached_soil_model(config, cache_dir=tmp_path)
+    assert again.n_dofs == first.n_dofs
+    assert abs(again.K - first.K).max() == 0.0
+    assert cached_soil_model(config, cache_dir=tmp_path).n_dofs == first.n_dofs

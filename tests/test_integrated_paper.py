@@ -12,7 +12,7 @@ import pytest
 from rtdsst.config import load_config
 from rtdsst.constants import STANDARD_GRAVITY
 from rtdsst.models.coupling import SoilBlock
-from rtdsst.models.pipeline import build_reduced_model, load_soil_model
+from rtdsst.models.pipeline import build_reduced_model, cached_soil_model
 from rtdsst.sim.integrated import simulate
 
 pytestmark = pytest.mark.slow
@@ -53,12 +53,12 @@ def test_paper_model_summary(model):
 @pytest.mark.xfail(
     strict=False,
     reason="measured with the current soil model (22998 DOFs, 60 Ritz vectors, first 2.48 Hz): "
-    "reduced/full foundation-centre peak = -23 % (dt 10 ms); 150 vectors: -10 %. The reduction, "
-    "not the coupling, misses the foundation's 4-15 Hz response (see report)",
+    "reduced/full foundation-centre peak -23 % (dt 10 ms), -24 % (dt 5 ms); 150 vectors: -14 %. "
+    "The reduction, not the coupling, misses the foundation's 4-15 Hz response",
 )
 def test_reduced_vs_full_foundation_peak_within_5_percent(model, cache, elcentro):
     acc, dt_rec = elcentro
-    soil = SoilBlock.full(load_soil_model(load_config(), cache_dir=cache))
+    soil = SoilBlock.full(cached_soil_model(load_config(), cache_dir=cache))
     kw = dict(dt=0.01, duration=8.0)  # the strong part of the record; peak before 3 s
     full = simulate("full", model.es, MINOR * acc, dt_rec, soil=soil, **kw).peaks()
     red = simulate("ess", model.es, MINOR * acc, dt_rec, soil=model.soil_block, **kw).peaks()

@@ -9,7 +9,7 @@ import numpy as np
 from rtdsst.config import load_config
 from rtdsst.errors import ConfigError
 
-#: Default step of the unreduced system [s]: period error < 0.1 % below 4.5 Hz, 0.5 % at 10 Hz.
+#: Default step of the unreduced system [s]: Newmark period error < 0.1 % below 7 Hz, 0.2 % at 10 Hz.
 FULL_SYSTEM_DT = 0.005
 
 SYSTEM_HELP = ("ess: reduced soil + ES [5]; es: ES on a rigid base; full: unreduced soil + ES; "
@@ -75,10 +75,10 @@ def run(args) -> int:
     if args.system == "es":
         es = ESModel.from_spec(config.structure)
     elif args.system == "full":
-        from rtdsst.models.pipeline import load_soil_model
+        from rtdsst.models.pipeline import cached_soil_model
 
         es = ESModel.from_spec(config.structure)
-        soil = SoilBlock.full(load_soil_model(config, cache_dir=args.cache_dir, progress=progress))
+        soil = SoilBlock.full(cached_soil_model(config, cache_dir=args.cache_dir, progress=progress))
     else:
         from rtdsst.models.pipeline import build_reduced_model
 

@@ -149,7 +149,7 @@ def build_reduced_model(config, *, cache_dir=None, progress: Progress | None = N
             return assemble_reduced_model(config, block, freqs, part, n_dofs, digest=key, cache_hit=True,
                                           metadata={**meta, "cache_path": str(path)})
     t0 = time.perf_counter()
-    soil_model = load_soil_model(config, cache_dir=cache_dir, progress=progress, use_cache=use_cache)
+    soil_model = cached_soil_model(config, cache_dir=cache_dir, progress=progress, use_cache=use_cache)
     basis, block = reduce_soil_model(soil_model, config.reduction, progress=progress)
     elapsed = time.perf_counter() - t0
     meta = {"ritz_generation_time_s": float(basis.generation_time_s), "n_dropped": int(basis.n_dropped),
@@ -166,7 +166,7 @@ def build_reduced_model(config, *, cache_dir=None, progress: Progress | None = N
                                   digest=key, build_time_s=elapsed, metadata=meta)
 
 
-def load_soil_model(config, *, cache_dir=None, progress: Progress | None = None, use_cache: bool = True):
+def cached_soil_model(config, *, cache_dir=None, progress: Progress | None = None, use_cache: bool = True):
     """The unreduced soil model of ``config`` (built once, then read from the cache)."""
     from rtdsst.models.soil_model import SoilModel, build_soil_model
 
