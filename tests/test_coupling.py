@@ -180,3 +180,33 @@ def test_state_space_rejects_the_sparse_full_soil(soil, es):
 def test_basis_of_wrong_size_is_rejected(soil):
     with pytest.raises(ModelError):
         SoilBlock.reduced(soil, np.ones((3, 2)))
+
+
+SMALL_MESH = {
+    "soil": {
+        "length_x": 8.0, "width_y": 6.0, "mesh": {"max_element_size": 4.0, "max_frequency": 3.0},
+        "layers": [
+            {"name": "a", "thickness": 2.0, "youngs_modulus": 2.11e7, "density": 1730.0},
+            {"name": "b", "thickness": 2.0, "youngs_modulus": 5.64e7, "density": 1950.0},
+        ],
+    },
+    "reduction": {"n_vectors": 10},
+}
+
+
+def test_split_form_equals_eq5_on_the_hexahedral_soil_model(es):
+    """Same closure check on a small mesh of the FE soil builder with its Ritz vectors."""
+    from rtdsst.config import config_from_dict
+    from rtdsst.models.pipeline import reduce_soil_model
+    from rtdsst.models.soil_model import build_soil_model
+
+    config = config_from_dict(SMALL_MESH)
+    soil_fe = build_soil_model(config.soil, config.foundation)
+    basis, block = reduce_soil_model(soil_fe, config.reduction)
+    ss = SoilStateSpace.build(block, es, dt=1e-3)
+    A_split, B_split = _close_split(ss, es)
+    A5, B5 = _first_order(*_reference_eq5(soil_fe, np.asarray(basis.Phi), es))
+    m = basis.Phi.shape[1]
+    perm = np.concatenate([np.arange(m), 2 * m + np.arange(5), m + np.arange(m), 2 * m + 5 + np.arange(5)])
+    np.testing.assert_allclose(A_split[np.ix_(perm, perm)], A5, rtol=1e-7, atol=1e-8 * np.abs(A5).max())
+    np.testing.assert_allclose(B_split[perm], B5, rtol=1e-7, atol=1e-9 * np.abs(B5).max())
