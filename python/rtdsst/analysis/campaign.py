@@ -1,0 +1,296 @@
+"""The paper's test matrix: motions x intensity levels x {ES on a rigid base, ESS}.
+
+For each motion, scaled to the peak ground acceleration of each stage (GB 50011,
+intensity VIII: minor = frequent 0.70 m/s^2, medium = design 2.00 m/s^2), the
+integrated simulation (:mod:`rtdsst.sim.integrated`) of the ES on a rigid base and
+of the coupled ESS gives the peaks the paper tabulates: floor accelerations
+(Tables 3-4), floor displacements relative to the base (Figs. 14-15) and base shear
+(Figs. 12-13), and the reductions ESS vs ES in % of ES. Optionally the in-process
+RTDSST loop (table emulator + compensator, no transport) runs the ESS cell too.
+
+The bedrock motion drives both systems: the ES on a rigid base receives it directly,
+the ESS at the base of the soil box.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from rtdsst.errors import ConfigError
+
+Progress = Callable[[str, float], None]
+
+#: Stages of the paper and their GB 50011 presets (intensity VIII).
+STAGE_LEVELS = {"minor": "8-frequent", "medium": "8-design"}
+#: Default artificial motion: GB 50011 site III (the paper's site class), group 1, intensity VIII.
+DEFAULT_ARTIFICIAL = "synth:site=III,group=1,intensity=8,level=frequent,seed=1,duration=20"
+#: Quantities compared ES vs ESS (key -> (what, unit)).
+QUANTITIES = {
+    "equipment_top_acceleration": ("equipment-top peak absolute acceleration", "m/s^2"),
+    "structure_top_acceleration": ("structure-top (storey 4) peak absolute acceleration", "m/s^2"),
+    "base_shear": ("peak base shear", "N"),
+    "equipment_top_displacement": ("equipment-top peak displacement relative to the base", "m"),
+    "structure_top_displacement": ("structure-top peak displacement relative to the base", "m"),
+}
+
+
+@dataclass(frozen=True)
+class CampaignMotion:
+    """One motion of the matrix, unscaled (its shape; each stage rescales the PGA).
+
+    Attributes
+    ----------
+    key : str
+        Short name used in files and JSON (``elcentro``, ``record2``, ``artificial``).
+    label : str
+        Name in tables.
+    acceleration : ndarray
+        Bedrock acceleration [m/s^2] at ``dt`` [s].
+    paper_motion : str
+        The paper's motion this one stands for (``El Centro``, ``TianJin``, ``PerSon``).
+    note : str
+        How it relates to the paper's motion (e.g. a stand-in).
+    """
+
+    key: str
+    label: str
+    acceleration: np.ndarray
+    dt: float
+    paper_motion: str
+    note: str = ""
+
+    def scaled(self, pga: float) -> np.ndarray:
+        """The record scaled to peak |a| = ``pga`` [m/s^2]."""
+        peak = float(np.max(np.abs(self.acceleration)))
+        if not peak > 0:
+            raise ConfigError(f"motion {self.label!r}: all zero, cannot be scaled to a PGA")
+        return np.asarray(self.acceleration, dtype=float) * (pga / peak)
+
+
+def builtin_elcentro() -> CampaignMotion:
+    from rtdsst.sim.motion_input import load_ground_motion
+
+    acc, dt, _ = load_ground_motion("elcentro")
+    return CampaignMotion("elcentro", "El Centro 1940 NS", acc, dt, "El Centro",
+                          "the record the paper used (Chopra's digitisation)")
+
+
+def record_motion(path: str | Path, key: str = "record2", stands_for: str = "TianJin") -> CampaignMotion:
+    """A recorded motion from a file (AT2, CSV, ...) standing for one of the paper's."""
+    from rtdsst.sim.motion_input import load_ground_motion
+
+    path = Path(path)
+    acc, dt, name = load_ground_motion(str(path))
+    note = f"stand-in for the paper's {stands_for} record (not available), read from {path.name}"
+    if "ELC" in path.name.upper() or "CENTRO" in path.name.upper():
+        note += "; NOTE: another station of the same 1940 Imperial Valley event as El Centro, not an independent record"
+    return CampaignMotion(key, name, acc, dt, stands_for, note)
+
+
+def artificial_motion(spec: str = DEFAULT_ARTIFICIAL, progress: Progress | None = None) -> CampaignMotion:
+    """A GB 50011 spectrum-compatible artificial motion (stands for the paper's PerSon wave)."""
+    from rtdsst.motion.synth import parse_synth_spec, synthesize
+
+    if progress:
+        progress("synthesising the artificial motion", 0.0)
+    motion, match = synthesize(parse_synth_spec(spec))
+    if progress:
+        progress("synthesising the artificial motion", 1.0)
+    return CampaignMotion("artificial", "artificial GB 50011", np.asarray(motion.acceleration, dtype=float),
+                          float(motion.dt), "PerSon",
+                          f"stand-in for the paper's artificial PerSon wave: {spec} ({match.summary()})")
+
+
+def peaks_of(result) -> dict:
+    """Peak |value| of the compared quantities of a :class:`~rtdsst.sim.integrated.SimulationResult`."""
+    acc = np.max(np.abs(result.absolute_acceleration), axis=0)
+    disp = np.max(np.abs(result.displacement), axis=0)
+    return {
+        "absolute_acceleration": acc.tolist(),
+        "relative_displacement": disp.tolist(),
+        "base_shear": float(np.max(np.abs(result.base_shear))),
+        "foundation_abs_acc": float(np.max(np.abs(result.foundation_abs_acc))),
+        "ground_acceleration": float(np.max(np.abs(result.ground_acceleration))),
+    }
+
+
+def quantities_of(peaks: dict) -> dict:
+    """The five compared values (see :data:`QUANTITIES`) from :func:`peaks_of` output."""
+    acc, disp = peaks["absolute_acceleration"], peaks["relative_displacement"]
+    return {
+        "equipment_top_acceleration": acc[-1],
+        "structure_top_acceleration": acc[-2],
+        "base_shear": peaks["base_shear"],
+        "equipment_top_displacement": disp[-1],
+        "structure_top_displacement": disp[-2],
+    }
+
+
+def reduction_pct(es: float, ess: float) -> float:
+    """100 (ES - ESS) / ES [%]: positive when the soil lowers the response."""
+    return 100.0 * (es - ess) / es if es else float("nan")
+
+
+def reductions(es_peaks: dict, ess_peaks: dict) -> dict:
+    """Reduction ESS vs ES [%] of every compared quantity."""
+    es_q, ess_q = quantities_of(es_peaks), quantities_of(ess_peaks)
+    return {k: reduction_pct(es_q[k], ess_q[k]) for k in QUANTITIES}
+
+
+@dataclass
+class CampaignCell:
+    """One (motion, stage): peaks of each system and the reductions ESS vs ES."""
+
+    motion: str
+    paper_motion: str
+    stage: str
+    level: str
+    pga: float
+    duration: float
+    peaks: dict  # system ("ES", "ESS", optionally "RTDSST") -> peaks_of(...)
+    reductions_pct: dict
+    loop_vs_integrated: dict = field(default_factory=dict)
+    histories: dict = field(default_factory=dict, repr=False)  # not in JSON: for the figures
+
+    def to_dict(self) -> dict:
+        return {"motion": self.motion, "paper_motion": self.paper_motion, "stage": self.stage, "level": self.level,
+                "pga": self.pga, "duration": self.duration, "peaks": self.peaks,
+                "reductions_pct": self.reductions_pct, "loop_vs_integrated": self.loop_vs_integrated}
+
+
+@dataclass
+class CampaignResult:
+    """The whole matrix and what it was run with."""
+
+    motions: list[CampaignMotion]
+    cells: list[CampaignCell]
+    labels: tuple[str, ...]
+    dt: float
+    settings: dict
+
+    def cell(self, motion_key: str, stage: str) -> CampaignCell:
+        for c in self.cells:
+            if c.motion == motion_key and c.stage == stage:
+                return c
+        raise KeyError(f"no campaign cell ({motion_key}, {stage})")
+
+    def to_dict(self) -> dict:
+        return {
+            "settings": self.settings,
+            "labels": list(self.labels),
+            "dt": self.dt,
+            "motions": [{"key": m.key, "label": m.label, "paper_motion": m.paper_motion, "dt": m.dt,
+                         "points": int(m.acceleration.size), "note": m.note} for m in self.motions],
+            "cells": [c.to_dict() for c in self.cells],
+        }
+
+
+def run_campaign(config, motions: list[CampaignMotion], *, stages=("minor", "medium"), duration: float | None = None,
+                 with_loop: bool = False, model=None, progress: Progress | None = None,
+                 cache_dir=None) -> CampaignResult:
+    """Run every (motion, stage) on ES and ESS (and the in-process loop if ``with_loop``).
+
+    Parameters
+    ----------
+    config : TestConfig
+        The structure, soil and loop rate (the integration step is 1 / loop.rate).
+    motions : list of CampaignMotion
+    stages : iterable of {"minor", "medium"}
+    duration : float, optional
+        Simulate only the first ``duration`` seconds of each motion [s].
+    with_loop : bool
+        Also run the RTDSST loop in process (emulated table + compensator) on the ESS.
+    model : ReducedModel, optional
+        A built reduced model (else :func:`rtdsst.models.pipeline.build_reduced_model`).
+    progress : callable(stage, fraction), optional
+    """
+    from rtdsst.motion.gb50011 import parse_level, preset_pga
+    from rtdsst.sim.integrated import resample, simulate
+
+    for s in stages:
+        if s not in STAGE_LEVELS:
+            raise ConfigError(f"campaign stage {s!r}: expected one of {', '.join(STAGE_LEVELS)}")
+    if duration is not None and not duration > 0:
+        raise ConfigError(f"--duration {duration}: expected a positive number of seconds")
+    if not motions:
+        raise ConfigError("campaign: no motion to run")
+    report = progress or (lambda stage, fraction: None)
+    if model is None:
+        from rtdsst.models.pipeline import build_reduced_model
+
+        model = build_reduced_model(config, cache_dir=cache_dir, progress=progress)
+    dt = 1.0 / config.loop.rate
+    n_total = len(motions) * len(stages)
+    cells = []
+    for i, motion in enumerate(motions):
+        for j, stage in enumerate(stages):
+            done = (i * len(stages) + j) / n_total
+            level = STAGE_LEVELS[stage]
+            pga = preset_pga(*parse_level(level))
+            acc = motion.scaled(pga)
+            report(f"campaign {motion.key} {stage}: ES and ESS", done)
+            es = simulate("es", model.es, acc, motion.dt, dt=dt, duration=duration)
+            ess = simulate("ess", model.es, acc, motion.dt, soil=model.soil_block, dt=dt, duration=duration)
+            peaks = {"ES": peaks_of(es), "ESS": peaks_of(ess)}
+            histories = {"time": es.time, "ES_base_shear": es.base_shear, "ESS_base_shear": ess.base_shear,
+                         "ES_equipment_acc": es.absolute_acceleration[:, -1],
+                         "ESS_equipment_acc": ess.absolute_acceleration[:, -1]}
+            loop_cmp = {}
+            if with_loop:
+                report(f"campaign {motion.key} {stage}: in-process RTDSST loop", done)
+                _t, ug = resample(acc, motion.dt, dt, duration)
+                trace = _run_loop(config, model, ug)
+                peaks["RTDSST"] = _loop_peaks(trace, model.es)
+                loop_cmp = _loop_vs(trace, {"ess": ess})
+                histories["RTDSST_equipment_acc"] = trace.column("measurement", "a5")
+            cells.append(CampaignCell(motion.key, motion.paper_motion, stage, level, pga, float(es.time[-1]), peaks,
+                                      reductions(peaks["ES"], peaks["ESS"]), loop_cmp, histories))
+    report("campaign done", 1.0)
+    settings = {"stages": list(stages), "duration": duration, "with_loop": with_loop, "dt": dt,
+                "config_name": config.meta.name, "model_digest": model.digest}
+    return CampaignResult(list(motions), cells, tuple(model.es.labels), dt, settings)
+
+
+def _run_loop(config, model, ug):
+    from rtdsst.loop.blocks import LoopBlocks
+    from rtdsst.loop.build import build_compensator_block, build_emulator_block, build_soil_block, loop_dt
+    from rtdsst.loop.reference import run_blocks
+
+    blocks = LoopBlocks(build_soil_block(config, state_space=model.state_space, ground=ug),
+                        build_compensator_block(config), build_emulator_block(config), loop_dt(config))
+    return run_blocks(blocks)
+
+
+def _loop_peaks(trace, es) -> dict:
+    n = len(es.labels)
+    acc = [float(np.max(np.abs(trace.column("measurement", f"a{i}")))) for i in range(1, n + 1)]
+    disp = [float(np.max(np.abs(trace.column("measurement", f"d{i}")))) for i in range(1, n + 1)]
+    return {"absolute_acceleration": acc, "relative_displacement": disp,
+            "base_shear": float(np.max(np.abs(trace.column("measurement", "base_shear")))),
+            "foundation_abs_acc": float(np.max(np.abs(trace.column("reference", "ug")
+                                                        + trace.column("reference", "uh_ddot")))),
+            "ground_acceleration": float(np.max(np.abs(trace.column("reference", "ug"))))}
+
+
+def _loop_vs(trace, solutions: dict) -> dict:
+    """Equipment/structure-top peak and NRMS errors of the loop against integrated solutions.
+
+    Measurement row k is the response at the end of sample k, i.e. sample k + 1 of the
+    integrated solution on the grid k dt.
+    """
+    from rtdsst.analysis.metrics import nrms_error, peak_difference
+
+    out = {}
+    for system, sim in solutions.items():
+        n = min(trace.n_steps, sim.absolute_acceleration.shape[0] - 1)
+        row = {}
+        for label, fld, dof in (("equipment_top", "a5", 4), ("structure_top", "a4", 3)):
+            loop = trace.column("measurement", fld)[:n]
+            ref = sim.absolute_acceleration[1:n + 1, dof]
+            row[label] = {"peak_error_pct": peak_difference(loop, ref), "nrms_pct": nrms_error(loop, ref)}
+        out[system] = row
+    return out

@@ -1,0 +1,94 @@
+"""``rtdsst report RUN_DIR`` and ``rtdsst campaign [CONFIG]``: Markdown reports with PNG figures."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "report",
+        help="write report.md (figures, tables) of a run directory",
+        description="Write RUN_DIR/report.md with PNG figures and tables from run.mcap and summary.json: "
+        "RT test vs integrated numerical (Fig. 10), reduced vs full soil (Fig. 6, with --full-soil), "
+        "tracking J1-J3, ES vs ESS (Figs. 12-15, Tables 3-4) and the timing of the run.",
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR", help="run directory written by rtdsst-up")
+    p.add_argument("--out", metavar="DIR", help="write the report here (default: RUN_DIR)")
+    p.add_argument("--full-soil", action="store_true",
+                   help="also simulate the unreduced soil for the reduced-vs-full comparison (minutes)")
+    p.add_argument("--cache-dir", metavar="DIR", help="model cache folder")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run_report)
+
+    c = subparsers.add_parser(
+        "campaign",
+        help="run the paper's matrix (motions x minor/medium x ES/ESS) and tabulate it against Tables 3-4",
+        description="Integrated simulations of the paper's campaign: El Centro, a second recorded motion "
+        "(--record2) and an artificial GB 50011 motion, each at the minor (8-frequent) and medium (8-design) "
+        "levels, on the ES on a rigid base and on the ESS. Writes OUT/campaign.md, campaign.json and PNGs.",
+    )
+    c.add_argument("config", nargs="?", help="test description (TOML); default: the paper's system")
+    c.add_argument("--out", metavar="DIR", default="campaign", help="output folder (default ./campaign)")
+    c.add_argument("--record2", metavar="FILE",
+                   help="second recorded motion (stands for the paper's TianJin 1976 record, not shipped)")
+    c.add_argument("--artificial", metavar="SPEC", default=None,
+                   help="artificial motion, a synth: spec (default: GB 50011 site III, group 1, VIII, seed 1, 20 s)")
+    c.add_argument("--no-artificial", action="store_true", help="leave the artificial motion out")
+    c.add_argument("--stages", default="minor,medium", help="comma-separated: minor, medium (default both)")
+    c.add_argument("--duration", type=float, metavar="S", help="simulate only the first S seconds of each motion")
+    c.add_argument("--loop", action="store_true",
+                   help="also run the in-process RTDSST loop (emulated table + compensator) on each ESS cell")
+    c.add_argument("--cache-dir", metavar="DIR", help="model cache folder")
+    c.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    c.set_defaults(func=run_campaign_cmd)
+
+
+def _progress(quiet: bool):
+    if quiet:
+        return None
+    from rtdsst.cli.model_cmd import StderrProgress
+
+    return StderrProgress()
+
+
+def run_report(args) -> int:
+    from rtdsst.report import write_run_report
+
+    result = write_run_report(args.run_dir, args.out, full_soil=args.full_soil, cache_dir=args.cache_dir,
+                              progress=_progress(args.quiet))
+    print(f"report written to {result.path} ({len(result.figures)} figures)")
+    return 0
+
+
+def run_campaign_cmd(args) -> int:
+    from rtdsst.analysis.campaign import (
+        DEFAULT_ARTIFICIAL,
+        artificial_motion,
+        builtin_elcentro,
+        record_motion,
+        run_campaign,
+    )
+    from rtdsst.config import load_config
+    from rtdsst.errors import ConfigError
+    from rtdsst.report.campaign_report import write_campaign_report
+
+    config = load_config(args.config)
+    stages = tuple(s.strip() for s in args.stages.split(",") if s.strip())
+    progress = _progress(args.quiet)
+    motions = [builtin_elcentro()]
+    if args.record2:
+        if not Path(args.record2).is_file():
+            raise ConfigError(f"--record2 {args.record2}: no such file")
+        motions.append(record_motion(args.record2))
+    else:
+        print("rtdsst campaign: no --record2 given: the matrix has no stand-in for the paper's TianJin record",
+              file=sys.stderr)
+    if not args.no_artificial:
+        motions.append(artificial_motion(args.artificial or DEFAULT_ARTIFICIAL, progress=progress))
+    result = run_campaign(config, motions, stages=stages, duration=args.duration, with_loop=args.loop,
+                          progress=progress, cache_dir=args.cache_dir)
+    written = write_campaign_report(result, args.out)
+    print(f"campaign written to {written.markdown} and {written.json} ({len(written.figures)} figures)")
+    return 0
