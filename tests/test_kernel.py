@@ -275,3 +275,18 @@ def test_two_instances_in_two_threads_match_serial():
         thread.join()
     for i in range(2):
         np.testing.assert_array_equal(np.vstack([results[i], stepped[i]]), serial[i])
+
+
+def test_type_stub_matches_the_compiled_module():
+    import ast
+    from pathlib import Path
+
+    import rtdsst._soil_kernel as compiled
+
+    stub = Path(__file__).resolve().parents[1] / "python" / "rtdsst" / "_soil_kernel.pyi"
+    tree = ast.parse(stub.read_text())
+    classes = {node.name: node for node in tree.body if isinstance(node, ast.ClassDef)}
+    assert set(classes) == {"StateSpaceKernel", "UnstableSystemWarning"}
+    stub_members = {node.name for node in classes["StateSpaceKernel"].body if isinstance(node, ast.FunctionDef)}
+    runtime_members = {name for name in dir(compiled.StateSpaceKernel) if not name.startswith("_")}
+    assert stub_members - {"__init__"} == runtime_members
