@@ -247,3 +247,7 @@ def _jsonable(value):
         if isinstance(value, (np.integer, np.floating)):
             return value.item()
         return repr(value)
+
+
+#: Former name of :func:`cached_soil_model` (used by the run report); same function.
+load_soil_model = cached_soil_model
