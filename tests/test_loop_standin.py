@@ -98,3 +98,58 @@ def integrated_solutions(config):
 
     dt = loop_dt(config)
     return {s: simulate(s, model.es, ground(config), dt, soil=model.soil_block, dt=dt) for s in real.COMPARED_SYSTEMS}
+
+
+# --- helpers for the process tests ------------------------------------------------------
+TESTS_DIR = __import__("pathlib").Path(__file__).resolve().parent
+
+
+def subprocess_env() -> dict:
+    """Environment for rtdsst-up and its nodes: this directory importable (for --blocks)."""
+    import os
+
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(TESTS_DIR)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    return env
+
+
+def up_command(out_dir, *extra) -> list[str]:
+    import sys
+
+    return [sys.executable, "-m", "rtdsst.cli.up", "--blocks", "test_loop_standin", "--out", str(out_dir),
+            "--timeout", "20", "--start-timeout", "60", *extra]
+
+
+def alive(pid: int) -> bool:
+    """True while process ``pid`` exists and is not a zombie (via /proc, no psutil)."""
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def node_pids(out_dir) -> dict:
+    """pids of the node processes started for ``out_dir`` (scanning /proc cmdlines)."""
+    import os
+
+    found = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/cmdline", "rb") as f:
+                argv = f.read().split(b"\0")
+        except OSError:
+            continue
+        if b"rtdsst.cli.node_cmd" in argv and str(out_dir).encode() in argv:
+            found[argv[argv.index(b"rtdsst.cli.node_cmd") + 1].decode()] = int(entry)
+    return found

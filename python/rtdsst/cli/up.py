@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", dest="config_opt", help="same as the positional CONFIG")
     add_override_arguments(p)
     p.add_argument("--out", type=Path, help="run directory (default runs/<UTC timestamp>)")
+    p.add_argument("--endpoint", help="rendezvous endpoint of the local profile (default: a free loopback TCP port), "
+                   "e.g. tcp/127.0.0.1:7447 so that outside tools can connect and watch")
     p.add_argument("--no-recorder", action="store_true", help="do not start the recorder (no run.mcap)")
     p.add_argument("--timeout", type=float, default=20.0, help="longest wait for one message once running [s]")
     p.add_argument("--start-timeout", type=float, default=300.0,
@@ -104,6 +106,7 @@ class Up:
         self.interrupted = ""
         self.keys = wire.Keys(self.config.zenoh.run_id)
         self.session = None
+        self.tty = sys.stderr.isatty()
 
     # --- main sequence ----------------------------------------------------------------
     def run(self) -> int:
@@ -147,7 +150,7 @@ class Up:
         import zenoh
 
         profile = self.config.zenoh.profile
-        self.endpoint = free_loopback_endpoint() if profile == "local" else None
+        self.endpoint = (self.args.endpoint or free_loopback_endpoint()) if profile == "local" else None
         listen = [self.endpoint] if self.endpoint else None
         conf = load_zenoh_config(profile, listen=listen, connect=[] if self.endpoint else None)
         self.session = zenoh.open(conf)
@@ -255,11 +258,11 @@ class Up:
                 break
             now = time.monotonic()
             if not self.args.quiet and now >= next_progress:
-                next_progress = now + PROGRESS_PERIOD_S
+                next_progress = now + (PROGRESS_PERIOD_S if self.tty else 5.0)
                 step = int(self.status.get("soil", (0, 0))[1])
                 late = sum(int(v[2]) for v in self.status.values())
                 print(f"\rrtdsst-up: step {step}/{n_steps}  t = {step * dt:7.3f} s  late {late}   ",
-                      end="", file=sys.stderr, flush=True)
+                      end="" if self.tty else "\n", file=sys.stderr, flush=True)
         if not self.args.quiet:
             print(f"\rrtdsst-up: step {n_steps}/{n_steps}  t = {n_steps * dt:7.3f} s  done" + " " * 12,
                   file=sys.stderr, flush=True)

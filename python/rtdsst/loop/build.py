@@ -22,7 +22,8 @@ def resolve_ground_motion(config):
     """(acceleration [m/s^2], dt [s]) of the test's bedrock motion (scaled, truncated)."""
     from rtdsst.motion import resolve_motion
 
-    motion = resolve_motion(config.motion)
+    spec = config.motion
+    motion = resolve_motion(spec.source, pga=spec.pga or None, level=spec.level or None)
     return np.asarray(motion.acceleration, dtype=float), float(motion.dt)
 
 

@@ -1,0 +1,60 @@
+"""The split processes reproduce the in-process reference loop (lockstep and realtime)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+import test_loop_standin as standin
+from rtdsst.loop import LoopTrace, run_blocks
+from rtdsst.loop.options import read_config
+
+pytestmark = pytest.mark.slow  # each run starts 4 processes (~10 s on a busy 2-core machine)
+
+
+def _run(out, *extra):
+    proc = subprocess.run(standin.up_command(out, "--duration", "2", *extra), env=standin.subprocess_env(),
+                          capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return json.loads((out / "summary.json").read_text()), LoopTrace.load(out / "trace.npz")
+
+
+@pytest.fixture(scope="module")
+def lockstep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("lockstep")
+    return out, *_run(out, "--mode", "lockstep")
+
+
+def test_lockstep_equals_the_in_process_reference_loop(lockstep):
+    out, summary, trace = lockstep
+    config = read_config(out / "config.json")
+    ref = run_blocks(standin.build_blocks(config))
+    assert summary["steps"] == summary["n_steps"] == ref.n_steps == 2001
+    for channel in ("reference", "command", "measurement"):
+        np.testing.assert_allclose(getattr(trace, channel), getattr(ref, channel), rtol=0, atol=1e-9)
+    assert summary["lost_total"] == 0
+    assert all(node["lost"] == 0 for node in summary["nodes"].values())
+
+
+def test_lockstep_summary_reports_peaks_latency_and_error(lockstep):
+    out, summary, trace = lockstep
+    peak = summary["peaks"]["measurement.a5"]["value"]
+    assert peak == pytest.approx(np.max(np.abs(trace.column("measurement", "a5"))))
+    assert summary["cycle_latency_us"]["n"] == 2001
+    cmp = summary["comparison"]["ess-eq"]["equipment_top"]
+    assert np.isfinite(cmp["nrms_pct"]) and cmp["unit"] == "m/s^2"
+    if (out / "recorder.json").exists():
+        rec = json.loads((out / "recorder.json").read_text())
+        assert rec["messages"]["rtdsst/default/table/measurement"] == 2001
+        assert (out / "run.mcap").stat().st_size > 0
+
+
+def test_realtime_with_the_sample_clock_equals_lockstep_bit_for_bit(lockstep, tmp_path):
+    _out, _summary, locked = lockstep
+    summary, trace = _run(tmp_path, "--mode", "realtime", "--clock", "sample", "--no-recorder")
+    assert summary["mode"] == "realtime" and summary["lost_total"] == 0
+    for channel in ("reference", "command", "measurement"):
+        assert np.array_equal(getattr(trace, channel), getattr(locked, channel)), channel

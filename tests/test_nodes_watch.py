@@ -1,0 +1,80 @@
+"""An outside tool can watch a run live with only zenoh + struct and the documented layout."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import test_loop_standin as standin
+
+pytestmark = pytest.mark.slow
+
+# Written from bridge/wire.py's docstring only: header "<HHHHQqq" (32 bytes), then float64s.
+WATCHER = textwrap.dedent(
+    """
+    import json, struct, sys, time, zenoh
+    endpoint, key, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    end = time.time() + 30
+    while True:
+        try:
+            session = zenoh.open(conf)
+            break
+        except Exception:
+            if time.time() > end:
+                raise
+            time.sleep(0.2)
+    rows = {}
+    def on_sample(sample):
+        data = sample.payload.to_bytes()
+        version, type_id, n, _r, step, t_ns, send_ns = struct.unpack_from("<HHHHQqq", data)
+        if version == 1 and type_id == 3 and n == 16:
+            rows[step] = struct.unpack_from("<16d", data, 32)
+    sub = session.declare_subscriber(key, on_sample)
+    print("subscribed", flush=True)
+    end = time.time() + seconds
+    while time.time() < end and len(rows) < 2001:
+        time.sleep(0.05)
+    print(json.dumps({str(k): v for k, v in rows.items()}), flush=True)
+    session.close()
+    """
+)
+
+
+def test_an_independent_subscriber_sees_the_measurements(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    up = subprocess.Popen(
+        standin.up_command(tmp_path, "--duration", "2", "--mode", "realtime", "--no-recorder", "--endpoint", endpoint),
+        env=standin.subprocess_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )
+    watcher = subprocess.Popen(
+        [sys.executable, "-c", WATCHER, endpoint, "rtdsst/default/table/measurement", "60"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        _err = up.communicate(timeout=180)[1]
+        out, err = watcher.communicate(timeout=90)
+    finally:
+        for p in (up, watcher):
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    assert up.returncode == 0, _err[-2000:]
+    assert watcher.returncode == 0, err[-2000:]
+    rows = json.loads(out.strip().splitlines()[-1])
+    assert len(rows) > 100  # a live view: it joined while the nodes were starting
+    measured = np.load(tmp_path / "emulator.npz")["measurement"]
+    for step, values in rows.items():
+        assert np.array_equal(np.array(values), measured[int(step)])
