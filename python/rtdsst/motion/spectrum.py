@@ -118,23 +118,26 @@ def response_spectrum(motion: GroundMotion, periods=None, damping: float = 0.05)
     return ResponseSpectrum(periods=periods, damping=float(damping), sd=sd, psa=w**2 * sd, sa=sa)
 
 
-def peak_responses(acceleration: np.ndarray, dt: float, periods, damping: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
-    """(peak |u| [m], peak |absolute acceleration| [m/s^2]) for each period."""
+def peak_responses(
+    acceleration: np.ndarray, dt: float, periods, damping: float = 0.05, *, absolute: bool = True
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """(peak |u| [m], peak |absolute acceleration| [m/s^2] or None) for each period."""
     periods = _check_periods(periods)
     _check_damping(damping)
     w = 2 * np.pi / periods
-    coef = recurrence_coefficients(w, damping, dt)
+    a, b, c, d, a1, b1, c1, d1 = recurrence_coefficients(w, damping, dt)
     p = -np.asarray(acceleration, dtype=float)
     u = np.zeros(periods.size)
     v = np.zeros(periods.size)
     sd = np.zeros(periods.size)
-    sa = np.full(periods.size, abs(p[0]))
+    sa = np.full(periods.size, abs(p[0])) if absolute else None
     cv, ck = 2 * damping * w, w**2
     for i in range(p.size - 1):
-        u, v = _step(coef, u, v, p[i], p[i + 1])
+        u, v = a * u + b * v + c * p[i] + d * p[i + 1], a1 * u + b1 * v + c1 * p[i] + d1 * p[i + 1]
         np.maximum(sd, np.abs(u), out=sd)
-        # absolute acceleration = u'' + a_g = -(2 z w v + w^2 u)
-        np.maximum(sa, np.abs(cv * v + ck * u), out=sa)
+        if absolute:
+            # absolute acceleration = u'' + a_g = -(2 z w v + w^2 u)
+            np.maximum(sa, np.abs(cv * v + ck * u), out=sa)
     return sd, sa
 
 

@@ -49,9 +49,14 @@ N_PERIODS = 150
 #: Periods of the check grid (log-spaced over the check range, both ends included):
 #: dense, because the spectrum of a 20 s record can change by several per cent
 #: between periods 1 % apart.
-N_CHECK = 200
+N_CHECK = 400
 #: Records drawn (from the same seeded Generator) until one is within the tolerance.
 ATTEMPTS = 4
+#: An attempt is accepted when its worst deviation is below this part of the tolerance
+#: (a margin for periods between the check grid's).
+ACCEPT_FRACTION = 0.9
+#: Length of the fade-in and fade-out at the ends of the record [s].
+END_TAPER = 1.0
 #: Frequency-domain iterations without a new best before moving on.
 STALL_ITERATIONS = 8
 
@@ -272,7 +277,7 @@ def synthesize(spec: SynthSpec, progress: ProgressCallback | None = None) -> tup
     """Generate the spectrum-compatible record of ``spec``.
 
     Up to :data:`ATTEMPTS` records are drawn from the seeded Generator in turn; the
-    first one within the tolerance (else the best) is returned, so the result depends
+    first one within 90 % of the tolerance (else the best) is returned, so the result depends
     on the seed only.
 
     Parameters
@@ -303,7 +308,7 @@ def synthesize(spec: SynthSpec, progress: ProgressCallback | None = None) -> tup
         found = _match(spec, grid, rng, pga, history, progress)
         if best is None or found[0] < best[0]:
             best = found + (attempt,)
-        if best[0] <= spec.tolerance:
+        if best[0] <= ACCEPT_FRACTION * spec.tolerance:
             break
     worst, iteration, acc, ratio, attempt = best
     report = MatchReport(periods[check], ratio, spec.tolerance, iteration, float(np.max(np.abs(acc))), pga, tuple(history))
@@ -336,7 +341,7 @@ class _Grid:
     sa_target: np.ndarray
 
     def ratio(self, acc: np.ndarray, dt: float, damping: float) -> np.ndarray:
-        sd, _ = peak_responses(acc, dt, self.periods, damping)
+        sd, _ = peak_responses(acc, dt, self.periods, damping, absolute=False)
         return (2 * np.pi / self.periods) ** 2 * sd / self.sa_target
 
 
@@ -353,7 +358,7 @@ def _match(spec, grid, rng, pga, history, progress):
     noise = np.fft.rfft(rng.standard_normal(npad)) / math.sqrt(npad)
     strong = (spec.strong_end - spec.rise) * spec.duration
     stationary = np.fft.irfft(noise * np.sqrt(target_psd(freq, spec.spectrum, strong) * freq[1] * npad), npad)[:n]
-    acc = _hold_pga(_detrend(env * stationary, spec.dt), pga)
+    acc = _finish(env * stationary, spec.dt, pga)
 
     periods, check = grid.periods, grid.check
     with np.errstate(divide="ignore"):
@@ -375,7 +380,7 @@ def _match(spec, grid, rng, pga, history, progress):
         gain = np.interp(log_period, np.log(periods), ratio**-RELAXATION)
         gain[~corrected] = 1.0
         acc = np.fft.irfft(np.fft.rfft(acc, npad) * gain, npad)[:n]
-        acc = _hold_pga(_detrend(acc, spec.dt), pga)
+        acc = _finish(acc, spec.dt, pga)
     if best[0] > 0.5 * spec.tolerance:
         # Frequency-domain matching stalls at several per cent; finish in the time domain.
         best = _refine(best, spec, grid, pga, history, progress)
@@ -421,7 +426,7 @@ def _refine(best, spec, grid, pga, history, progress):
         ctc = cw.T @ cw
         amp = np.linalg.solve(ctc + REFINE_DAMPING * np.trace(ctc) / ctc.shape[0] * np.eye(ctc.shape[0]), cw.T @ delta)
         # A partial step: the peaks move, so the linear prediction overshoots.
-        acc = _hold_pga(_detrend(acc + REFINE_GAIN * (wavelets @ amp), spec.dt), pga)
+        acc = _finish(acc + REFINE_GAIN * (wavelets @ amp), spec.dt, pga)
         ratio = grid.ratio(acc, spec.dt, spec.damping)
         worst = float(np.max(np.abs(ratio[grid.check] - 1.0)))
         history.append((worst, float(ratio[grid.check].mean())))
@@ -461,6 +466,24 @@ def _responses_at(wavelets, periods, peak_index, dt, damping):
     lag = np.where(causal, lag, 0.0)
     kernel = np.where(causal, -np.exp(-damping * w * lag) * np.sin(wd * lag) / wd * dt, 0.0)
     return kernel.T @ wavelets
+
+
+def _finish(acc: np.ndarray, dt: float, pga: float) -> np.ndarray:
+    """After each change: remove the drift, taper the ends to zero, hold the PGA.
+
+    The corrections are zero-phase filters and spread energy to the start of the
+    record; a table must start from rest, so the first and last :data:`END_TAPER`
+    seconds are faded in and out (half cosine).
+    """
+    acc = _detrend(acc, dt)
+    k = min(int(round(END_TAPER / dt)), acc.size // 4)
+    if k > 1:
+        ramp = 0.5 - 0.5 * np.cos(np.pi * np.arange(k) / k)
+        acc = acc.copy()
+        acc[:k] *= ramp
+        acc[-k:] *= ramp[::-1]
+        acc[-1] = 0.0
+    return _hold_pga(acc, pga)
 
 
 def _detrend(acc: np.ndarray, dt: float) -> np.ndarray:
