@@ -9,7 +9,11 @@ of the coupled ESS gives the peaks the paper tabulates: floor accelerations
 RTDSST loop (table emulator + compensator, no transport) runs the ESS cell too.
 
 The bedrock motion drives both systems: the ES on a rigid base receives it directly,
-the ESS at the base of the soil box.
+the ESS at the base of the soil box. The soft soil column amplifies the bedrock
+motion, so a third system separates that site effect from the interaction:
+``ES-surface``, the ES on a rigid base driven by the motion of the foundation with a
+(practically) massless structure on it - the surface motion without inertial
+interaction. ESS vs ES-surface is the interaction effect alone.
 """
 
 from __future__ import annotations
@@ -105,6 +109,19 @@ def artificial_motion(spec: str = DEFAULT_ARTIFICIAL, progress: Progress | None 
                           f"stand-in for the paper's artificial PerSon wave: {spec} ({match.summary()})")
 
 
+#: Scale on the ES masses, stiffnesses and dampings for the surface-motion run: same
+#: frequencies, inertia too small to load the soil.
+MASSLESS_SCALE = 1e-6
+
+
+def massless_es(es):
+    """``es`` with masses, stiffnesses and dampings scaled by :data:`MASSLESS_SCALE`."""
+    from rtdsst.models.es import ESModel
+
+    return ESModel(masses=np.asarray(es.masses) * MASSLESS_SCALE, stiffnesses=np.asarray(es.stiffnesses) * MASSLESS_SCALE,
+                   dampings=np.asarray(es.dampings) * MASSLESS_SCALE, heights=es.heights, labels=es.labels)
+
+
 def peaks_of(result) -> dict:
     """Peak |value| of the compared quantities of a :class:`~rtdsst.sim.integrated.SimulationResult`."""
     acc = np.max(np.abs(result.absolute_acceleration), axis=0)
@@ -151,15 +168,18 @@ class CampaignCell:
     level: str
     pga: float
     duration: float
-    peaks: dict  # system ("ES", "ESS", optionally "RTDSST") -> peaks_of(...)
+    peaks: dict  # system ("ES", "ESS", "ES-surface", optionally "RTDSST") -> peaks_of(...)
     reductions_pct: dict
+    surface_reductions_pct: dict = field(default_factory=dict)  # ESS vs ES-surface
+    surface_pga: float = float("nan")  # peak free-field (massless-ES) foundation acceleration [m/s^2]
     loop_vs_integrated: dict = field(default_factory=dict)
     histories: dict = field(default_factory=dict, repr=False)  # not in JSON: for the figures
 
     def to_dict(self) -> dict:
         return {"motion": self.motion, "paper_motion": self.paper_motion, "stage": self.stage, "level": self.level,
                 "pga": self.pga, "duration": self.duration, "peaks": self.peaks,
-                "reductions_pct": self.reductions_pct, "loop_vs_integrated": self.loop_vs_integrated}
+                "reductions_pct": self.reductions_pct, "surface_reductions_pct": self.surface_reductions_pct,
+                "surface_pga": self.surface_pga, "loop_vs_integrated": self.loop_vs_integrated}
 
 
 @dataclass
@@ -187,6 +207,11 @@ class CampaignResult:
                          "points": int(m.acceleration.size), "note": m.note} for m in self.motions],
             "cells": [c.to_dict() for c in self.cells],
         }
+
+
+def shear_wave_speed(layer) -> float:
+    """Vs = sqrt(G / rho) [m/s] of a :class:`~rtdsst.config.schema.SoilLayer`, G = E / (2 (1 + nu))."""
+    return float(np.sqrt(layer.youngs_modulus / (2.0 * (1.0 + layer.poisson_ratio)) / layer.density))
 
 
 def run_campaign(config, motions: list[CampaignMotion], *, stages=("minor", "medium"), duration: float | None = None,
@@ -235,7 +260,10 @@ def run_campaign(config, motions: list[CampaignMotion], *, stages=("minor", "med
             report(f"campaign {motion.key} {stage}: ES and ESS", done)
             es = simulate("es", model.es, acc, motion.dt, dt=dt, duration=duration)
             ess = simulate("ess", model.es, acc, motion.dt, soil=model.soil_block, dt=dt, duration=duration)
-            peaks = {"ES": peaks_of(es), "ESS": peaks_of(ess)}
+            surface = simulate("ess", massless_es(model.es), acc, motion.dt, soil=model.soil_block, dt=dt,
+                               duration=duration).foundation_abs_acc
+            es_surface = simulate("es", model.es, surface, dt, dt=dt)
+            peaks = {"ES": peaks_of(es), "ESS": peaks_of(ess), "ES-surface": peaks_of(es_surface)}
             histories = {"time": es.time, "ES_base_shear": es.base_shear, "ESS_base_shear": ess.base_shear,
                          "ES_equipment_acc": es.absolute_acceleration[:, -1],
                          "ESS_equipment_acc": ess.absolute_acceleration[:, -1]}
@@ -247,11 +275,18 @@ def run_campaign(config, motions: list[CampaignMotion], *, stages=("minor", "med
                 peaks["RTDSST"] = _loop_peaks(trace, model.es)
                 loop_cmp = _loop_vs(trace, {"ess": ess})
                 histories["RTDSST_equipment_acc"] = trace.column("measurement", "a5")
-            cells.append(CampaignCell(motion.key, motion.paper_motion, stage, level, pga, float(es.time[-1]), peaks,
-                                      reductions(peaks["ES"], peaks["ESS"]), loop_cmp, histories))
+            cells.append(CampaignCell(
+                motion.key, motion.paper_motion, stage, level, pga, float(es.time[-1]), peaks,
+                reductions_pct=reductions(peaks["ES"], peaks["ESS"]),
+                surface_reductions_pct=reductions(peaks["ES-surface"], peaks["ESS"]),
+                surface_pga=float(np.max(np.abs(surface))), loop_vs_integrated=loop_cmp, histories=histories))
     report("campaign done", 1.0)
     settings = {"stages": list(stages), "duration": duration, "with_loop": with_loop, "dt": dt,
-                "config_name": config.meta.name, "model_digest": model.digest}
+                "config_name": config.meta.name, "model_digest": model.digest,
+                "soil_shear_wave_speeds": [shear_wave_speed(layer) for layer in config.soil.layers],
+                "soil_layer_thicknesses": [layer.thickness for layer in config.soil.layers],
+                "first_ritz_frequency_hz": float(np.min(model.ritz_frequencies_hz)),
+                "es_first_frequency_hz": float(model.es.frequencies_hz[0])}
     return CampaignResult(list(motions), cells, tuple(model.es.labels), dt, settings)
 
 
