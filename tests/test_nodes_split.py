@@ -37,6 +37,9 @@ def test_lockstep_equals_the_in_process_reference_loop(lockstep):
         np.testing.assert_allclose(getattr(trace, channel), getattr(ref, channel), rtol=0, atol=1e-9)
     assert summary["lost_total"] == 0
     assert all(node["lost"] == 0 for node in summary["nodes"].values())
+    # clean stop: every process exited 0 and none is left
+    assert all(p["exit_code"] == 0 for p in summary["processes"].values())
+    assert not [n for n, p in summary["processes"].items() if standin.alive(p["pid"])]
 
 
 def test_lockstep_summary_reports_peaks_latency_and_error(lockstep):
