@@ -31,6 +31,7 @@ def run_node(options: NodeOptions) -> int:
     rows = np.zeros((0, N_REFERENCE))
     sent = recv = np.zeros(0, dtype=np.int64)
     code = 0
+    elapsed = None
     try:
         runtime = NodeRuntime(options)
         t0, n = runtime.handshake()
@@ -64,6 +65,7 @@ def run_node(options: NodeOptions) -> int:
             recv[n - 1] = now = time.time_ns()
             _cycle(runtime, now - sent[n - 1])
         runtime.state = wire.NodeState.DONE
+        elapsed = (time.time_ns() - t0) * 1e-9
     except NodeStopped as exc:
         runtime.state = wire.NodeState.STOPPED
         runtime.reason = str(exc)
@@ -74,7 +76,10 @@ def run_node(options: NodeOptions) -> int:
         if runtime is not None:
             runtime.close()
             done = runtime.counts["steps"]
-            write_node_files(options.out_dir, "soil", runtime.stats(), reference=rows[:done],
+            stats = runtime.stats()
+            if elapsed is not None:  # wall time from t0 to the last measurement vs simulated time
+                stats.update(elapsed_s=elapsed, simulated_s=done * step_ns * 1e-9)
+            write_node_files(options.out_dir, "soil", stats, reference=rows[:done],
                              sent_ns=sent[:done], received_ns=recv[:done])
     return code
 
