@@ -14,6 +14,10 @@ The reduced eigenproblem ``(Phi^T K Phi) Q = (Phi^T M Phi) Q W^2`` (scipy.linalg
 rotates the vectors to its eigenvectors: ``Phi^T M Phi = I``,
 ``Phi^T K Phi = diag(omega^2)``, and gives the Ritz frequencies.
 
+With ``damping_vectors`` (default) each block also holds ``K^-1 C X_j`` for the
+newest vectors, so the space follows the damped (non-proportional: boundary dashpots)
+response too.
+
 Mass participation in x of vector i: ``(phi_i^T M iota)^2 / (iota^T M iota)``.
 """
 
@@ -119,7 +123,7 @@ def _participation(Phi: np.ndarray, Miota: np.ndarray, total: float) -> np.ndarr
 
 def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "count",
                         participation_target: float = 0.90, extra_loads: np.ndarray | None = None,
-                        progress: Progress | None = None) -> RitzBasis:
+                        damping_vectors: bool = True, progress: Progress | None = None) -> RitzBasis:
     """Generate load-dependent Ritz vectors of ``model``.
 
     Parameters
@@ -131,6 +135,11 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
         reaches ``participation_target``.
     participation_target : in (0, 1].
     extra_loads : optional (n, k) further starting load patterns.
+    damping_vectors : also take ``K^-1 C X_j`` into each block (second-order Krylov), so the
+        basis can represent the non-proportional boundary dashpots (default). False: the
+        classic WYD recursion ``K^-1 M X_j``; its basis depends on K and M only, which is
+        enough for proportional damping but misses the dashpot-dominated response
+        (on a small test box: 14 % vs 1 % transfer-function error with 30 vectors).
     progress : optional ``progress(stage, fraction)`` callback.
 
     Returns
@@ -187,7 +196,10 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
         if not new:
             break                     # Krylov space exhausted
         if not done:
-            block = solve(MV[:, new])
+            head = new[: len(loads)]
+            rhs = MV[:, new] if not damping_vectors else np.column_stack(
+                [MV[:, head], model.C @ V[:, head]])
+            block = solve(rhs)
     V = V[:, :m]
     report("reduced eigenproblem", 0.99)
     Kr = V.T @ (model.K @ V)
@@ -201,13 +213,15 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
     return RitzBasis(Phi=Phi, frequencies_hz=freqs, participation=part,
                      cumulative_participation=np.cumsum(part), generation_time_s=elapsed,
                      n_dropped=dropped, stop=stop, target=participation_target,
-                     info={"n_dofs": n, "requested": n_vectors})
+                     info={"n_dofs": n, "requested": n_vectors, "damping_vectors": damping_vectors})
 
 
-def ritz_basis_from_spec(model: SoilModel, reduction, *, progress: Progress | None = None) -> RitzBasis:
+def ritz_basis_from_spec(model: SoilModel, reduction, *, damping_vectors: bool = True,
+                         progress: Progress | None = None) -> RitzBasis:
     """:func:`load_dependent_ritz` with the settings of a :class:`rtdsst.config.schema.ReductionSpec`."""
     return load_dependent_ritz(model, reduction.n_vectors, stop=reduction.stop,
-                               participation_target=reduction.mass_participation_target, progress=progress)
+                               participation_target=reduction.mass_participation_target,
+                               damping_vectors=damping_vectors, progress=progress)
 
 
 @dataclass(frozen=True)
