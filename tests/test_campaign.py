@@ -1,0 +1,200 @@
+"""``rtdsst campaign``: the paper's matrix on a small soil model and short records.
+
+References: scipy.signal.lsim for the ES on a rigid base; linearity (every peak scales
+with the PGA, so the medium/minor ratio is 2.00 / 0.70); the paper's numbers in the
+side-by-side tables.
+"""
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from rtdsst.analysis.campaign import (
+    CampaignMotion,
+    artificial_motion,
+    builtin_elcentro,
+    record_motion,
+    run_campaign,
+)
+from rtdsst.cli.main import main
+from rtdsst.config import parse_config
+from rtdsst.report import paper_tables as pt
+from rtdsst.report.campaign_report import write_campaign_report
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+RSN6 = SHARED / "groundmotions" / "RSN6_IMPVALL.I_I-ELC180.AT2"
+DURATION = 3.0
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+SMALL_TOML = """
+[meta]
+name = "small-campaign"
+[soil]
+length_x = 8.0
+width_y = 6.0
+[soil.mesh]
+max_element_size = 4.0
+max_frequency = 3.0
+[[soil.layers]]
+name = "a"
+thickness = 2.0
+youngs_modulus = 2.11e7
+density = 1730.0
+[[soil.layers]]
+name = "b"
+thickness = 2.0
+youngs_modulus = 5.64e7
+density = 1950.0
+[reduction]
+n_vectors = 12
+"""
+ARTIFICIAL = "synth:site=III,group=1,intensity=8,level=frequent,seed=2,duration=4,max_iterations=10"
+
+
+@pytest.fixture(scope="module")
+def small_toml(tmp_path_factory):
+    path = tmp_path_factory.mktemp("cfg") / "small.toml"
+    path.write_text(SMALL_TOML)
+    return path
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("rtdsst-cache")
+
+
+@pytest.fixture(scope="module")
+def motions():
+    found = [builtin_elcentro()]
+    if RSN6.is_file():
+        found.append(record_motion(RSN6))
+    found.append(artificial_motion(ARTIFICIAL))
+    return found
+
+
+@pytest.fixture(scope="module")
+def campaign(motions, cache):
+    config = parse_config(SMALL_TOML, source="small.toml")
+    return run_campaign(config, motions, duration=DURATION, cache_dir=cache), config
+
+
+def test_matrix_has_every_cell(campaign, motions):
+    result, _ = campaign
+    cells = {(c.motion, c.stage) for c in result.cells}
+    assert cells == {(m.key, s) for m in motions for s in ("minor", "medium")}
+    for c in result.cells:
+        assert set(c.peaks) == {"ES", "ESS", "ES-surface"}
+        assert c.pga == pytest.approx({"minor": 0.70, "medium": 2.00}[c.stage])
+        assert c.duration == pytest.approx(DURATION, abs=1e-9)
+
+
+def test_second_record_is_labelled_a_stand_in(motions):
+    if not RSN6.is_file():
+        pytest.skip("../shared ground motions not available")
+    rec = [m for m in motions if m.key == "record2"][0]
+    assert rec.paper_motion == "TianJin"
+    assert "stand-in" in rec.note and "same 1940" in rec.note
+
+
+def test_peaks_scale_linearly_with_the_level(campaign):
+    result, _ = campaign
+    for key in {c.motion for c in result.cells}:
+        minor, medium = result.cell(key, "minor"), result.cell(key, "medium")
+        for system in ("ES", "ESS"):
+            ratio = np.array(medium.peaks[system]["absolute_acceleration"]) / np.array(minor.peaks[system]["absolute_acceleration"])
+            np.testing.assert_allclose(ratio, 2.00 / 0.70, rtol=1e-9)
+        assert medium.reductions_pct == pytest.approx(minor.reductions_pct)
+
+
+def test_es_peaks_match_scipy_lsim(campaign):
+    result, config = campaign
+    cell = result.cell("elcentro", "minor")
+    elc = builtin_elcentro()
+    acc = elc.scaled(0.70)
+    t = np.arange(int(round(DURATION / result.dt)) + 1) * result.dt
+    ug = np.interp(t, np.arange(acc.size) * elc.dt, acc)
+    s = config.structure
+    m, k, c = (np.array(v, dtype=float) for v in (s.masses, s.stiffnesses, s.dampings))
+    n = m.size
+    K = np.diag(k + np.r_[k[1:], 0.0]) - np.diag(k[1:], 1) - np.diag(k[1:], -1)
+    C = np.diag(c + np.r_[c[1:], 0.0]) - np.diag(c[1:], 1) - np.diag(c[1:], -1)
+    Minv = np.diag(1.0 / m)
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ C]])
+    B = np.r_[np.zeros(n), -np.ones(n)][:, None]
+    Cabs = np.hstack([-Minv @ K, -Minv @ C])  # absolute acceleration
+    _, y, x = scipy.signal.lsim((A, B, Cabs, np.zeros((n, 1))), ug, t)
+    np.testing.assert_allclose(cell.peaks["ES"]["absolute_acceleration"], np.max(np.abs(y), axis=0), rtol=0.01)
+    np.testing.assert_allclose(cell.peaks["ES"]["relative_displacement"], np.max(np.abs(x[:, :n]), axis=0), rtol=0.01)
+    shear = np.max(np.abs(y @ m))
+    assert cell.peaks["ES"]["base_shear"] == pytest.approx(shear, rel=0.01)
+
+
+def _rows(text: str, heading: str) -> list[list[str]]:
+    part = text.split(heading, 1)[1]
+    rows, started = [], False
+    for line in part.splitlines():
+        if line.startswith("|"):
+            started = True
+            rows.append([c.strip() for c in line.strip("|").split("|")])
+        elif started:
+            break
+    return rows[2:]
+
+
+def test_written_tables_sit_next_to_the_paper(campaign, tmp_path):
+    result, _ = campaign
+    files = write_campaign_report(result, tmp_path)
+    text = files.markdown.read_text()
+    rows = _rows(text, "## Table 3:")
+    assert len(rows) == len(result.cells)
+    elc_minor = [r for r in rows if r[0] == "minor" and r[7] == "El Centro"][0]
+    published = pt.TABLE3_EQUIPMENT_TOP[("minor", "El Centro")]
+    assert (float(elc_minor[8]), float(elc_minor[9])) == (published["ES"], published["ESS"])
+    ours = result.cell("elcentro", "minor")
+    es, ess = (ours.peaks[s]["absolute_acceleration"][-1] for s in ("ES", "ESS"))
+    assert float(elc_minor[4]) == pytest.approx(100 * (es - ess) / es, abs=0.051)
+    rows4 = _rows(text, "## Table 4:")
+    assert len(rows4) == len(result.cells)
+    assert "Where and why ours differ" in text
+    data = json.loads(files.json.read_text())
+    assert len(data["cells"]) == len(result.cells)
+    assert data["paper"]["table3_equipment_top"]["minor/El Centro"] == {"ES": 6.19, "ESS": 5.62}
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert len(links) == len(files.figures) >= 6
+    for link in links:
+        assert (tmp_path / link).read_bytes()[:8] == PNG_SIGNATURE
+
+
+def test_cli_campaign_writes_outputs_and_progress(small_toml, cache, tmp_path, capsys):
+    out = tmp_path / "camp"
+    code = main(["campaign", str(small_toml), "--out", str(out), "--duration", "1.5", "--no-artificial",
+                 "--stages", "minor", "--cache-dir", str(cache)])
+    captured = capsys.readouterr()
+    assert code == 0
+    assert "campaign elcentro minor" in captured.err  # progress on stderr
+    assert (out / "campaign.md").is_file() and (out / "campaign.json").is_file()
+    assert len(json.loads((out / "campaign.json").read_text())["cells"]) == 1
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--record2", "/nonexistent/record.at2"], "--record2"),
+    (["--stages", "major"], "stage"),
+    (["--duration", "-1"], "--duration"),
+])
+def test_cli_campaign_bad_input_exit_2(small_toml, cache, tmp_path, capsys, argv, needle):
+    code = main(["campaign", str(small_toml), "--out", str(tmp_path), "--no-artificial", "--quiet",
+                 "--cache-dir", str(cache), *argv])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert needle in err[-1]
+
+
+def test_scaling_an_all_zero_motion_is_a_config_error():
+    from rtdsst.errors import ConfigError
+
+    with pytest.raises(ConfigError):
+        CampaignMotion("z", "zero", np.zeros(10), 0.01, "El Centro").scaled(0.7)
