@@ -19,6 +19,17 @@ DESCRIPTION = (
 def register(subparsers) -> None:
     p = subparsers.add_parser("node", help="run one process of a split real-time test", description=DESCRIPTION)
     _add_arguments(p)
+    q = subparsers.add_parser(
+        "loop", help="run the control loop in one process (the reference of the split test)",
+        description="Run the soil, compensator and emulator blocks in order in this process, no "
+        "transport: the definition the split processes reproduce. Prints peaks and the error "
+        "against the integrated solution; --out saves the time histories (.npz).",
+    )
+    q.add_argument("--config", help="test description (TOML); default: built-in")
+    add_override_arguments(q)
+    q.add_argument("--out", type=Path, help="write the loop trace here (.npz)")
+    q.add_argument("--blocks", default="rtdsst.loop.build", help="module building the loop blocks")
+    q.set_defaults(func=run_loop)
 
 
 def _add_arguments(p) -> None:
@@ -32,6 +43,31 @@ def _add_arguments(p) -> None:
     p.add_argument("--start-timeout", type=float, default=300.0, help="longest wait for the start handshake [s]")
     p.add_argument("--blocks", default="rtdsst.loop.build", help="module building the loop blocks")
     p.set_defaults(func=run)
+
+
+def run_loop(args) -> int:
+    """``rtdsst loop``: the in-process reference loop."""
+    import json
+    import sys
+
+    from rtdsst.loop.reference import run_blocks
+    from rtdsst.loop.summary import compare, peaks
+    from rtdsst.nodes.common import blocks_module
+
+    config = apply_overrides(read_config(args.config), args)
+    module = blocks_module(args.blocks)
+    trace = run_blocks(module.build_blocks(config))
+    if args.out:
+        trace.save(args.out)
+    result = {"steps": trace.n_steps, "dt": trace.dt,
+              "peaks": {k: v["value"] for k, v in peaks(trace).items()}}
+    try:
+        result["comparison"] = compare(trace, module.integrated_solutions(config))
+    except Exception as exc:  # the loop result still stands
+        result["comparison"] = {"unavailable": str(exc)}
+    json.dump(result, sys.stdout, indent=2)
+    print()
+    return 0
 
 
 def run(args) -> int:

@@ -38,6 +38,7 @@ from rtdsst.loop.options import add_override_arguments, apply_overrides, read_co
 from rtdsst.nodes.common import blocks_module
 
 LOOP_NODES = ("soil", "compensator", "emulator")
+DEFAULT_BLOCKS = "rtdsst.loop.build"
 START_DELAY_NS = 300_000_000  # t0 lies this far after START: every node gets it first
 PROGRESS_PERIOD_S = 0.5
 EXIT_FAILED, EXIT_INTERRUPTED = 1, 130
@@ -55,7 +56,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("config", nargs="?", help="test description (TOML); default: the built-in paper system")
     p.add_argument("--config", dest="config_opt", help="same as the positional CONFIG")
-    add_override_arguments(p)
+    try:
+        from rtdsst.motion import add_motion_arguments
+    except ImportError:  # motion options from the test description only
+        add_override_arguments(p)
+    else:
+        add_override_arguments(p, motion=False)
+        add_motion_arguments(p)
     p.add_argument("--out", type=Path, help="run directory (default runs/<UTC timestamp>)")
     p.add_argument("--endpoint", help="rendezvous endpoint of the local profile (default: a free loopback TCP port), "
                    "e.g. tcp/127.0.0.1:7447 so that outside tools can connect and watch")
@@ -63,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=20.0, help="longest wait for one message once running [s]")
     p.add_argument("--start-timeout", type=float, default=300.0,
                    help="longest wait for every node to build its model and answer the handshake [s]")
-    p.add_argument("--blocks", default="rtdsst.loop.build", help=argparse.SUPPRESS)
+    p.add_argument("--blocks", default=DEFAULT_BLOCKS, help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true", help="no progress line")
     return p
 
@@ -114,6 +121,8 @@ class Up:
             (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise OutputError(f"{self.run_dir}: cannot create the run directory ({exc})") from None
+        if self.args.blocks == DEFAULT_BLOCKS:
+            self.config = self._materialise_motion()
         config_path = write_config_json(self.config, self.run_dir / "config.json")
         module = blocks_module(self.args.blocks)
         n_steps = int(module.loop_steps(self.config))
@@ -142,6 +151,26 @@ class Up:
         if code == 0 and summary["lost_total"] > 0:
             code = EXIT_FAILED
         return code
+
+    def _materialise_motion(self):
+        """Resolve the motion once (all motion options), save it as RUN_DIR/motion.csv, point the config at it.
+
+        Every node and the integrated solution then read the same file, and the run
+        directory records the exact ground motion of the test.
+        """
+        from rtdsst.config import replace_in
+        from rtdsst.motion import motion_from_args, write_motion
+
+        spec = self.config.motion
+        args = argparse.Namespace(**vars(self.args))
+        if getattr(args, "level", None) is None and not spec.pga:
+            args.level = spec.level or None
+        args.pga = spec.pga or None
+        motion = motion_from_args(args, spec=spec.source)
+        path = write_motion(motion, self.run_dir / "motion.csv")
+        config = replace_in(self.config, "motion.source", str(path.resolve()), source="rtdsst-up")
+        config = replace_in(config, "motion.pga", "", source="rtdsst-up")
+        return replace_in(config, "motion.level", "", source="rtdsst-up")
 
     def _on_signal(self, signum, frame) -> None:
         self.interrupted = signal.Signals(signum).name

@@ -23,7 +23,8 @@ def resolve_ground_motion(config):
     from rtdsst.motion import resolve_motion
 
     spec = config.motion
-    motion = resolve_motion(spec.source, pga=spec.pga or None, level=spec.level or None)
+    # motion.pga overrides motion.level (schema); resolve_motion takes one of them
+    motion = resolve_motion(spec.source, pga=spec.pga or None, level=None if spec.pga else (spec.level or None))
     return np.asarray(motion.acceleration, dtype=float), float(motion.dt)
 
 

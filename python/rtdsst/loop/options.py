@@ -28,14 +28,16 @@ def write_config_json(config, path: Path) -> Path:
     return path
 
 
-def add_override_arguments(parser) -> None:
-    """--mode, --rate, --duration, --motion, --pga, --clock, --run-id, --zenoh."""
+def add_override_arguments(parser, motion: bool = True) -> None:
+    """--mode, --rate, --duration, --clock, --run-id, --zenoh, and --motion, --pga unless ``motion`` is False
+    (the caller then adds :func:`rtdsst.motion.add_motion_arguments`)."""
     g = parser.add_argument_group("test overrides (replace the config file's values)")
     g.add_argument("--mode", choices=("realtime", "lockstep"), help="loop.mode")
     g.add_argument("--rate", type=float, help="loop.rate [Hz]")
     g.add_argument("--duration", type=float, help="motion.duration [s] (0: whole record)")
-    g.add_argument("--motion", help="motion.source: a file, a built-in name or synth:...")
-    g.add_argument("--pga", help="motion.pga: m/s^2, or with suffix g or gal")
+    if motion:
+        g.add_argument("--motion", help="motion.source: a file, a built-in name or synth:...")
+        g.add_argument("--pga", help="motion.pga: m/s^2, or with suffix g or gal")
     g.add_argument("--clock", choices=("sample", "wall"), help="emulator.clock")
     g.add_argument("--run-id", help="zenoh.run_id: the <run> part of the key expressions")
     g.add_argument("--zenoh", help="zenoh.profile: local, multihost or a JSON5 file")
@@ -45,7 +47,8 @@ def apply_overrides(config, args):
     """``config`` with the overrides given on the command line."""
     pairs = (
         ("loop.mode", args.mode), ("loop.rate", args.rate), ("motion.duration", args.duration),
-        ("motion.source", args.motion), ("motion.pga", args.pga), ("emulator.clock", args.clock),
+        ("motion.source", getattr(args, "motion", None)), ("motion.pga", getattr(args, "pga", None)),
+        ("motion.level", getattr(args, "level", None)), ("emulator.clock", args.clock),
         ("zenoh.run_id", args.run_id), ("zenoh.profile", args.zenoh),
     )
     for dotted, value in pairs:

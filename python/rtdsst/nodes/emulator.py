@@ -75,13 +75,13 @@ def _run_sample(runtime, block, rows, t0, step_ns, realtime) -> None:
         runtime.tick(k + 1)
 
 
-def _run_wall(runtime, block, rows, t0, step_ns, wait) -> None:
+def _run_wall(runtime, block, rows, t0, step_ns, wait, sleep=sleep_until) -> None:
     drive, drive_step, run = 0.0, -1, 0
     counts = runtime.counts
     offset = int(WALL_PHASE * step_ns)
     wait = "spin" if wait == "spin" else "sleep"
     for k in range(rows.shape[0]):
-        sleep_until(t0 + k * step_ns + offset, wait)
+        sleep(t0 + k * step_ns + offset, wait)
         msg = runtime.latest("command", k)
         if msg is not None and msg.step > drive_step:
             drive, drive_step = msg.values[0], msg.step
@@ -90,7 +90,10 @@ def _run_wall(runtime, block, rows, t0, step_ns, wait) -> None:
             counts["late"] += 1
             run += 1
             if run > HOLD_LIMIT:
-                raise NodeFailure(f"no new command for {run} samples (hold limit {HOLD_LIMIT}) at step {k}")
+                raise NodeFailure(
+                    f"command k missing at its sample for {run} consecutive samples (hold limit {HOLD_LIMIT}) "
+                    f"at step {k}; newest command received: step {drive_step}"
+                )
         else:
             run = 0
         row = rows[k]

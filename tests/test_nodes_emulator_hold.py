@@ -1,0 +1,71 @@
+"""The wall-clock emulator's hold rule, on a scripted command stream (no clock, no Zenoh)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rtdsst.bridge import wire
+from rtdsst.nodes import emulator
+from rtdsst.nodes.base import NodeFailure
+
+
+class ScriptedRuntime:
+    """``latest(channel, k)`` returns what 'arrived' before sample k, per a script."""
+
+    def __init__(self, arrivals):
+        self.arrivals = arrivals  # sample k -> list of command steps that arrived just before it
+        self.counts = dict(steps=0, late=0, lost=0, held=0, overruns=0)
+        self.published = []
+        self.queue = []
+
+    def latest(self, channel, max_step):
+        self.queue.extend(self.arrivals.get(len(self.published), []))
+        ready = [s for s in self.queue if s <= max_step]
+        self.queue = [s for s in self.queue if s > max_step]
+        if not ready:
+            return None
+        s = max(ready)
+        return wire.Message(wire.MessageType.COMMAND, s, 0, 0, (10.0 * s, 0.0, 0.0, 0.0))
+
+    def publish(self, channel, step, t_ns, row):
+        self.published.append(step)
+
+    def tick(self, steps):
+        self.counts["steps"] = steps
+
+
+class EchoBlock:
+    """Writes the drive it is given and the command step into the row."""
+
+    def step(self, k, drive, row, command_step):
+        row[0] = drive
+        row[-1] = command_step
+
+
+def _run(arrivals, n):
+    rt = ScriptedRuntime(arrivals)
+    rows = np.zeros((n, 16))
+    emulator._run_wall(rt, EchoBlock(), rows, 0, 1000, "sleep", sleep=lambda deadline, wait: None)
+    return rt, rows
+
+
+def test_on_time_commands_are_applied_at_their_sample():
+    rt, rows = _run({k: [k] for k in range(5)}, 5)
+    assert list(rows[:, 0]) == [0.0, 10.0, 20.0, 30.0, 40.0]
+    assert rt.counts["held"] == rt.counts["late"] == 0
+
+
+def test_a_missing_command_holds_the_previous_drive_and_a_late_one_is_never_applied_out_of_order():
+    # command 2 arrives only before sample 4, with command 3: sample 2 and 3 hold
+    arrivals = {0: [0], 1: [1], 4: [2, 3, 4]}
+    rt, rows = _run(arrivals, 5)
+    assert list(rows[:, 0]) == [0.0, 10.0, 10.0, 10.0, 40.0]  # 20 and 30 never applied
+    assert list(rows[:, -1]) == [0, 1, 1, 1, 4]
+    assert rt.counts["held"] == 2 and rt.counts["late"] == 2
+
+
+def test_the_hold_is_limited():
+    arrivals = {0: [0]}
+    with pytest.raises(NodeFailure, match="hold limit"):
+        _run(arrivals, emulator.HOLD_LIMIT + 5)
