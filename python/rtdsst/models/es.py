@@ -179,7 +179,7 @@ class ESModel:
         B = np.concatenate([np.zeros(n), -np.ones(n)])[:, None]
         # absolute acceleration = q_ddot + a_base = -M^-1 (K q + C q_dot)
         Cabs = np.hstack([-Minv[:, None] * self.K, -Minv[:, None] * self.C])
-        Cout = np.vstack([np.hstack([np.eye(n), np.zeros((n, n))]), np.hstack([np.zeros((n, n)), np.eye(n)]), Cabs, self.masses @ Cabs])
+        Cout = np.vstack([np.eye(2 * n), Cabs, self.masses @ Cabs])
         return A, B, Cout, np.zeros((Cout.shape[0], 1))
 
 
@@ -234,7 +234,8 @@ class ESStepper:
         if self.nonlinear:
             from rtdsst.sim.newmark import NewmarkNewton  # sim builds on models, not the reverse
 
-            self._nm = NewmarkNewton(model.M, model.C, np.zeros((n, n)), model.T, model.springs(), self.dt / self.n_substeps)
+            h = self.dt / self.n_substeps
+            self._nm = NewmarkNewton(model.M, model.C, np.zeros((n, n)), model.T, model.springs(), h)
             self._load = np.zeros(n)
         else:
             A, B, Cout, _ = model.state_space()
@@ -248,7 +249,8 @@ class ESStepper:
 
     def reset(self) -> None:
         """At rest, springs unloaded."""
-        for a in (self.displacement, self.velocity, self.relative_acceleration, self.absolute_acceleration, self.base_shear):
+        outputs = (self.displacement, self.velocity, self.relative_acceleration, self.absolute_acceleration)
+        for a in (*outputs, self.base_shear):
             a.fill(0.0)
         if self.nonlinear:
             self._nm.reset()
