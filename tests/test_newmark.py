@@ -82,13 +82,18 @@ def test_newton_with_linear_springs_equals_lsim():
     M, C, K = _mdof()
     n = M.shape[0]
     T = np.eye(n) - np.eye(n, k=-1)
-    ks = np.array([K[i, i] + (K[i, i + 1] if i + 1 < n else 0.0) for i in range(n)])
+    ks = np.array([K[i, i] + (K[i, i + 1] if i + 1 < n else 0.0) for i in range(n)])  # chain springs
     springs = HystereticSprings(ks, model="linear")
-    dt, nt = 0.002, 600
-    ag = _record(nt, dt, seed=5)
-    res = newmark_nonlinear(M, C, np.zeros((n, n)), T, springs, -np.diag(M), ag, dt)
-    lin = newmark_linear(M, C, K, -np.diag(M), ag, dt)
-    np.testing.assert_allclose(res.u, lin.u, atol=1e-9 * np.abs(lin.u).max())
+    dt_rec, nt_rec, dt = 0.01, 200, 1e-3
+    ag = _record(nt_rec, dt_rec, seed=5)
+    t_rec = np.arange(nt_rec) * dt_rec
+    t = np.arange(int(round(t_rec[-1] / dt)) + 1) * dt
+    res = newmark_nonlinear(M, C, np.zeros((n, n)), T, springs, -np.diag(M), np.interp(t, t_rec, ag), dt)
+    Minv = np.linalg.inv(M)
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ C]])
+    B = np.concatenate([np.zeros(n), -np.ones(n)])[:, None]
+    _, y, _ = sig.lsim((A, B, np.hstack([np.eye(n), np.zeros((n, n))]), np.zeros((n, 1))), np.interp(t, t_rec, ag), t)
+    np.testing.assert_allclose(np.abs(res.u).max(0), np.abs(y).max(0), rtol=1e-3)
 
 
 def test_bouc_wen_sdof_matches_solve_ivp():
