@@ -254,6 +254,7 @@ class NodeRuntime:
                     raise NodeFailure(f"{channel} message {step} lost (got {head.step} next)")
                 return layout.unpack(data)
             self.poll_control()
+            self.publish_status()  # keep the heartbeat while blocked on an input
             if self.stop_requested:
                 raise NodeStopped(self.reason)
             if time.monotonic() >= end:
