@@ -110,7 +110,6 @@ class FloorSensors:
         self.noise_rms = float(noise_rms)
         self.quantization = float(quantization)
         self._rng = np.random.default_rng(seed + 1)  # not the table's stream
-        self._out = np.zeros(0)
 
     def __call__(self, acc):
         out = np.array(acc, dtype=float)
