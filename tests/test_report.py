@@ -229,3 +229,16 @@ def test_corrupt_summary_is_exit_2(tmp_path, run_dir, capsys):
     (copy / "summary.json").write_text("{not json")
     code, err = _run_cli(["report", str(copy), "--quiet"], capsys)
     assert code == 2 and len(err) == 1 and "summary.json" in err[0]
+
+
+def test_full_soil_section(run_dir, cache, tmp_path):
+    folder, _, _ = run_dir
+    code = main(["report", str(folder), "--out", str(tmp_path), "--full-soil", "--full-soil-duration", "0.5",
+                 "--cache-dir", str(cache), "--quiet"])
+    assert code == 0
+    text = (tmp_path / "report.md").read_text()
+    rows = _table_after(text, "## 2. Reduced against full soil")
+    assert len(rows) == 1 and rows[0][0] == "foundation centre, absolute"
+    assert float(rows[0][1]) > 0 and float(rows[0][2]) > 0
+    assert "first 0.50 s" in text
+    assert (tmp_path / "report-figures" / "fig6_reduced_vs_full.png").read_bytes()[:8] == PNG_SIGNATURE

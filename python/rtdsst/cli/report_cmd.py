@@ -17,7 +17,10 @@ def register(subparsers) -> None:
     p.add_argument("run_dir", metavar="RUN_DIR", help="run directory written by rtdsst-up")
     p.add_argument("--out", metavar="DIR", help="write the report here (default: RUN_DIR)")
     p.add_argument("--full-soil", action="store_true",
-                   help="also simulate the unreduced soil for the reduced-vs-full comparison (minutes)")
+                   help="also simulate the unreduced soil for the reduced-vs-full comparison (slow: about 0.3 s "
+                   "per 5 ms step for the paper's mesh)")
+    p.add_argument("--full-soil-duration", type=float, default=None, metavar="S",
+                   help="compare the first S seconds only (default 10; 0: the whole run)")
     p.add_argument("--cache-dir", metavar="DIR", help="model cache folder")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run_report)
@@ -54,10 +57,15 @@ def _progress(quiet: bool):
 
 
 def run_report(args) -> int:
+    from rtdsst.errors import ConfigError
     from rtdsst.report import write_run_report
+    from rtdsst.report.run_report import FULL_SOIL_DURATION
 
-    result = write_run_report(args.run_dir, args.out, full_soil=args.full_soil, cache_dir=args.cache_dir,
-                              progress=_progress(args.quiet))
+    duration = FULL_SOIL_DURATION if args.full_soil_duration is None else args.full_soil_duration
+    if not duration >= 0:
+        raise ConfigError(f"--full-soil-duration {args.full_soil_duration}: expected seconds >= 0 (0: the whole run)")
+    result = write_run_report(args.run_dir, args.out, full_soil=args.full_soil, full_soil_duration=duration,
+                              cache_dir=args.cache_dir, progress=_progress(args.quiet))
     print(f"report written to {result.path} ({len(result.figures)} figures)")
     return 0
 

@@ -188,11 +188,16 @@ def _discussion(result: CampaignResult) -> list[str]:
                f"{st.get('first_ritz_frequency_hz', float('nan')):.2f} Hz (first Ritz vector), near the ES's first "
                f"mode ({st.get('es_first_frequency_hz', float('nan')):.2f} Hz), so a bedrock-driven ESS meets a "
                "stronger motion, concentrated near its own first mode, than the ES on the rigid table.")
+    sf = [c.surface_reductions_pct[q_eq] for c in result.cells]
+    sf_st = [c.surface_reductions_pct[q_st] for c in result.cells]
     out.append(f"* Interaction alone: against the ES driven by the surface motion (ES-surface), the ESS is lower in "
-               f"{lower_sf} of {n} cells for the equipment top; this is the comparison closest to the paper's "
-               "mechanism (period lengthening and radiation/soil damping lower the response). The paper does "
-               "not say where its input motion was applied, nor the scale factor of its soil model, so which of "
-               "the two ES references it used cannot be told from the text.")
+               f"{lower_sf} of {n} cells for the equipment top; the interaction changes the equipment-top peak by "
+               f"{-max(sf):+.1f} to {-min(sf):+.1f} % and the structure-top peak by {-max(sf_st):+.1f} to "
+               f"{-min(sf_st):+.1f} % (negative = lower), where the paper found reductions of 3.7-18.3 % and "
+               "10.9-23.6 %. The paper does not say where its input motion was applied nor how its soil model "
+               "was scaled to the specimen, so which ES reference its Tables 3-4 correspond to cannot be told "
+               "from its text; neither of ours reproduces its consistent reductions with the published soil "
+               "parameters and our assumed Poisson's ratio, 5 % Rayleigh damping and viscoelastic boundaries.")
     by_stage = {}
     for c in result.cells:
         by_stage.setdefault(c.stage, []).append(c.surface_reductions_pct[q_eq])

@@ -33,6 +33,9 @@ REPORT_NAME = "report.md"
 FIGURE_DIR = "report-figures"
 #: Step of the unreduced-soil simulation [s] (as ``rtdsst simulate --system full``).
 FULL_SOIL_DT = 0.005
+#: Default length of the full-soil comparison [s]: each step is a sparse solve of the
+#: whole soil (about 0.3 s a step for the paper's 23k-DOF mesh on a busy 2-core machine).
+FULL_SOIL_DURATION = 10.0
 
 
 @dataclass(frozen=True)
@@ -44,8 +47,8 @@ class ReportResult:
     tables: dict  # section -> list of rows (as written), for callers and tests
 
 
-def write_run_report(run_dir, out_dir=None, *, full_soil: bool = False, cache_dir=None,
-                     progress: Progress | None = None) -> ReportResult:
+def write_run_report(run_dir, out_dir=None, *, full_soil: bool = False, full_soil_duration: float = FULL_SOIL_DURATION,
+                     cache_dir=None, progress: Progress | None = None) -> ReportResult:
     """Write ``report.md`` (and ``report-figures/*.png``) for ``run_dir``.
 
     Parameters
@@ -56,6 +59,8 @@ def write_run_report(run_dir, out_dir=None, *, full_soil: bool = False, cache_di
         Where to write (default: the run directory).
     full_soil : bool
         Also simulate the unreduced soil for the reduced-vs-full comparison.
+    full_soil_duration : float
+        Compare only the first seconds of the run [s] (0: all of it).
     cache_dir : path, optional
         Model cache (see :mod:`rtdsst.models.pipeline`).
     progress : callable(stage, fraction), optional
@@ -76,7 +81,7 @@ def write_run_report(run_dir, out_dir=None, *, full_soil: bool = False, cache_di
     report("RT test vs integrated", 0.5)
     builder.rt_vs_integrated()
     report("reduced vs full soil", 0.55)
-    builder.reduced_vs_full(full_soil, cache_dir, progress)
+    builder.reduced_vs_full(full_soil, full_soil_duration, cache_dir, progress)
     report("tracking", 0.8)
     builder.tracking()
     report("ES vs ESS", 0.85)
@@ -197,12 +202,13 @@ class _Report:
                                         self._title("RT test vs integrated numerical (Fig. 10)"), panels),
                      "RT test vs integrated")
 
-    def reduced_vs_full(self, full_soil: bool, cache_dir, progress) -> None:
+    def reduced_vs_full(self, full_soil: bool, duration: float, cache_dir, progress) -> None:
         self.lines += ["## 2. Reduced against full soil: foundation-centre acceleration (paper Fig. 6)", ""]
         if not full_soil:
             self.lines += ["Not computed: the unreduced soil model is a sparse solve of the whole soil at every "
-                           "step (minutes for a full record). Run `rtdsst report RUN_DIR --full-soil` to add it "
-                           "(the soil model is cached after its first build).", ""]
+                           "step (about 0.3 s a step for the paper's mesh). Run `rtdsst report RUN_DIR --full-soil` to add it "
+                           f"(first {FULL_SOIL_DURATION:g} s by default, `--full-soil-duration S`; the soil model is "
+                           "cached after its first build).", ""]
             self.tables["reduced_vs_full"] = []
             return
         from rtdsst.analysis.metrics import nrms_error, peak_difference
@@ -211,6 +217,8 @@ class _Report:
         from rtdsst.sim.integrated import simulate
 
         ug = self.run.trace.column("reference", "ug")
+        if duration and duration > 0:
+            ug = ug[: int(np.floor(duration / self.run.dt + 1e-9)) + 1]
         full_block = SoilBlock.full(load_soil_model(self.run.config, cache_dir=cache_dir, progress=progress))
         full = simulate("full", self.model.es, ug, self.run.dt, soil=full_block, dt=FULL_SOIL_DT)
         reduced = simulate("ess", self.model.es, ug, self.run.dt, soil=self.model.soil_block, dt=FULL_SOIL_DT)
@@ -220,7 +228,8 @@ class _Report:
         self.tables["reduced_vs_full"] = rows
         self.lines += [table(["response", f"peak reduced ({self.model.soil_block.n} Ritz) [m/s^2]",
                               f"peak full ({self.model.soil_dofs} DOF) [m/s^2]", "reduced vs full [%]", "NRMS [%]"], rows),
-                       "", f"Both on a {FULL_SOIL_DT * 1e3:g} ms step. The paper found the reduced model higher by "
+                       "", f"Both on a {FULL_SOIL_DT * 1e3:g} ms step, over the first {(ug.size - 1) * self.run.dt:.2f} s "
+                       "of the run. The paper found the reduced model higher by "
                        "2.4 % (minor), 3.7 % (medium) and 11.5 % (major) against its nonlinear full model; "
                        "ours is linear in both, so only the reduction error is seen.", ""]
         panels = [fig.Panel("foundation centre [m/s^2]", (
