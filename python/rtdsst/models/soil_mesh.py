@@ -145,15 +145,21 @@ def build_grid(soil, foundation, *, foundation_divisions: int = 4, growth: float
     # z segments from the surface down: foundation, rest of layer 1, the other layers.
     fh = foundation.height
     dz_found = uniform_sizes(fh, min(h_layers[0], h_plan))
-    below = graded_sizes(soil.layers[0].thickness - fh, dz_found[-1], h_layers[0], growth)
-    dz_top_down = [dz_found, below] + [uniform_sizes(l.thickness, h) for l, h in zip(soil.layers[1:], h_layers[1:])]
-    dz = np.concatenate(dz_top_down)
-    # The thinnest element height limits the plan size (max aspect ratio, paper §3.2).
+
+    def vertical_sizes(cap: float) -> np.ndarray:
+        below = graded_sizes(soil.layers[0].thickness - fh, dz_found[-1], min(h_layers[0], cap), growth)
+        rest = [uniform_sizes(l.thickness, min(h, cap)) for l, h in zip(soil.layers[1:], h_layers[1:])]
+        return np.concatenate([dz_found, below] + rest)
+
+    dz = vertical_sizes(np.inf)
+    # The thinnest element height limits the plan size (max aspect ratio, paper §3.2) ...
     h_plan = min(h_plan, aspect * float(dz.min()))
     n_fx = max(foundation_divisions, math.ceil(foundation.length_x / h_plan - 1e-9))
     n_fy = max(foundation_divisions, math.ceil(foundation.width_y / h_plan - 1e-9))
     x, ix0, ix1 = _axis_lines(soil.length_x, foundation.length_x, n_fx, h_plan, growth)
     y, iy0, iy1 = _axis_lines(soil.width_y, foundation.width_y, n_fy, h_plan, growth)
+    # ... and the smallest plan size limits the element heights.
+    dz = vertical_sizes(aspect * min(np.diff(x).min(), np.diff(y).min()))
     depth = soil.depth
     z = np.concatenate([[0.0], -np.cumsum(dz)])[::-1].copy()
     z[0] = -depth

@@ -1,0 +1,138 @@
+"""Soil model build and Ritz reduction: time and peak memory, against a full eigen solution.
+
+Each case runs in its own subprocess so its peak resident memory (ru_maxrss, which also
+counts SuperLU's C allocations that tracemalloc misses) is its own.
+
+    python bench/model_build.py            # default mesh and a 1.5x finer one (see FINER)
+    python bench/model_build.py --quick    # a coarse mesh only: smoke run
+
+Prints a table and writes bench/results/model_build.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "python"))
+
+from rtdsst.config.schema import FoundationSpec, MeshSpec, SoilSpec  # noqa: E402
+
+# Halving the element size (8x the nodes, ~200k DOFs) would need a factorisation with
+# ~16x the fill of the default one and eigsh with ~hundreds of solves of it: well over
+# 10 minutes on 2 shared cores, so the finer case is 1.5x finer (max_frequency 15 Hz).
+CASES = {
+    "coarse": MeshSpec(max_frequency=5.0, max_element_size=3.0),
+    "default": MeshSpec(),
+    "finer-1.5x": MeshSpec(max_frequency=15.0, max_element_size=1.0),
+}
+N_VECTORS = 60
+
+
+def run_case(name: str, transfer: bool, n_freq: int) -> dict:
+    from rtdsst.models.frequency_response import full_transfer, reduced_transfer, transfer_error
+    from rtdsst.models.ritz import exact_modes, format_ritz_table, load_dependent_ritz, ritz_table
+    from rtdsst.models.soil_fe import build_soil_model
+
+    soil = dataclasses.replace(SoilSpec(), mesh=CASES[name])
+    t0 = time.perf_counter()
+    model = build_soil_model(soil, FoundationSpec())
+    t_build = time.perf_counter() - t0
+    rss_build = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    ritz = load_dependent_ritz(model, N_VECTORS)
+    classic = load_dependent_ritz(model, N_VECTORS, damping_vectors=False)
+    rss_ritz = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    modes = exact_modes(model, N_VECTORS)
+    rss_eig = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    meta = model.metadata
+    out = {
+        "case": name, "n_dofs": model.n_dofs, "n_elements": meta["n_elements"], "n_nodes": meta["n_nodes"],
+        "grid_shape": meta["grid_shape"], "claimed_frequency_hz": meta["claimed_frequency_hz"],
+        "distinct_element_matrices": meta["n_distinct_element_matrices"],
+        "build_s": t_build, "ritz_s": ritz.generation_time_s, "ritz_classic_s": classic.generation_time_s,
+        "eigsh_s": modes.solve_time_s, "eigsh_over_ritz": modes.solve_time_s / ritz.generation_time_s,
+        "peak_rss_mb_after_build": rss_build, "peak_rss_mb_after_ritz": rss_ritz,
+        "peak_rss_mb_after_eigsh": rss_eig,
+        "ritz_participation_sum": ritz.participation_sum,
+        "ritz_classic_participation_sum": classic.participation_sum,
+        "modes_participation_sum": float(modes.participation.sum()),
+        "first_ritz_hz": float(ritz.frequencies_hz[0]), "first_mode_hz": float(modes.frequencies_hz[0]),
+        "first_x_mode_hz": float(modes.frequencies_hz[np.argmax(modes.participation > 1e-3)]),
+        "first_mode_participation": float(modes.participation[np.argmax(modes.participation > 1e-3)]),
+        "ritz_frequencies_hz": [float(f) for f in ritz.frequencies_hz],
+        "ritz_participation": [float(p) for p in ritz.participation],
+        "ritz_table": format_ritz_table(ritz_table(classic, modes), min_participation=5e-3),
+    }
+    if transfer:
+        freqs = np.linspace(0.5, 15.0, n_freq)
+        t = time.perf_counter()
+        h_full = full_transfer(model, freqs)
+        out["full_transfer_s"] = time.perf_counter() - t
+        for label, Phi in (("ritz", ritz.Phi), ("ritz_classic", classic.Phi), ("modes", modes.shapes)):
+            h = reduced_transfer(model, Phi, freqs)
+            err = transfer_error(h_full, h)
+            band = freqs <= 10.0
+            err10 = transfer_error(h_full[band], h[band])
+            out[f"transfer_{label}"] = {"0.5-15Hz": err, "0.5-10Hz": err10}
+        out["transfer_full_abs"] = [float(abs(v)) for v in h_full]
+        out["transfer_frequencies_hz"] = [float(f) for f in freqs]
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="coarse mesh only (smoke run)")
+    parser.add_argument("--case", help=argparse.SUPPRESS)
+    parser.add_argument("--transfer", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--n-freq", type=int, default=30, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.case:
+        print(json.dumps(run_case(args.case, args.transfer, args.n_freq)))
+        return 0
+    plan = [("coarse", True, 15)] if args.quick else [("coarse", True, 30), ("default", False, 0),
+                                                       ("finer-1.5x", False, 0)]
+    results = []
+    for name, transfer, n_freq in plan:
+        cmd = [sys.executable, __file__, "--case", name, "--n-freq", str(n_freq)] + (["--transfer"] if transfer else [])
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            print(proc.stderr, file=sys.stderr)
+            return 1
+        results.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    head = (f"{'case':11} {'DOFs':>7} {'f_mesh':>6} {'build s':>8} {'Ritz60 s':>8} {'eigsh60 s':>9} "
+            f"{'ratio':>6} {'RSS MB':>7} {'sum p':>6} {'f1 Hz':>6}")
+    print(head)
+    for r in results:
+        print(f"{r['case']:11} {r['n_dofs']:7d} {r['claimed_frequency_hz']:6.1f} {r['build_s']:8.2f} "
+              f"{r['ritz_s']:8.2f} {r['eigsh_s']:9.2f} {r['eigsh_over_ritz']:6.1f} "
+              f"{r['peak_rss_mb_after_eigsh']:7.0f} {r['ritz_participation_sum']:6.3f} {r['first_ritz_hz']:6.3f}")
+    for r in results:
+        if "transfer_ritz" in r:
+            print(f"\ntransfer a_g -> a_h ({r['case']} mesh, {len(r['transfer_frequencies_hz'])} frequencies, "
+                  f"max |H_r - H| / max |H|):")
+            for label in ("ritz", "ritz_classic", "modes"):
+                e = r[f"transfer_{label}"]
+                print(f"  60 {label:13s} 0.5-10 Hz {e['0.5-10Hz']['max_abs_rel_to_peak']:.4f}   "
+                      f"0.5-15 Hz {e['0.5-15Hz']['max_abs_rel_to_peak']:.4f}")
+    for r in results:
+        if r["case"] == "default" or args.quick:
+            print(f"\nRitz table ({r['case']} mesh, classic WYD vectors vs 60 exact modes; rows with p >= 0.005):")
+            print(r["ritz_table"])
+    out = ROOT / "bench" / "results" / "model_build.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"quick": args.quick, "results": results}, indent=2))
+    print(f"\nwritten {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
