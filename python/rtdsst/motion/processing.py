@@ -40,9 +40,10 @@ def baseline_correct(motion: GroundMotion, order: int = 1, displacement_order: i
         (0 = mean, 1 = linear trend, ...). Negative skips this part.
     displacement_order : int, optional
         If given (>= 2), the displacement integrated from the corrected acceleration is
-        fitted with a polynomial of this degree and the polynomial's second derivative
-        is subtracted from the acceleration, which removes the drift of the
-        displacement (its constant and linear terms need no acceleration).
+        fitted by least squares with c2 t^2 + ... + cn t^n (no constant or linear term,
+        which the record's start from rest excludes) and the polynomial's second
+        derivative is subtracted from the acceleration, which removes that drift from
+        the displacement exactly.
     """
     if displacement_order is not None and displacement_order < 2:
         raise ConfigError(f"baseline displacement_order {displacement_order}: expected >= 2 (or none)")
@@ -54,9 +55,13 @@ def baseline_correct(motion: GroundMotion, order: int = 1, displacement_order: i
         acc = acc - np.polynomial.polynomial.polyval(x, np.polynomial.polynomial.polyfit(x, acc, order))
     if displacement_order is not None:
         _, disp = integrate(acc, motion.dt)
-        coef = np.polynomial.polynomial.polyfit(x, disp, displacement_order)
-        second = np.polynomial.polynomial.polyder(coef, 2) / max(t[-1], motion.dt) ** 2
-        acc = acc - np.polynomial.polynomial.polyval(x, second)
+        # Only t^2 ... t^n: the correction then starts from rest (zero displacement and
+        # velocity at t = 0), so subtracting its second derivative from the acceleration
+        # subtracts exactly the fitted polynomial from the displacement.
+        basis = np.stack([x**k for k in range(2, displacement_order + 1)], axis=1)
+        coef, *_ = np.linalg.lstsq(basis, disp, rcond=None)
+        second = sum(c * k * (k - 1) * x ** (k - 2) for c, k in zip(coef, range(2, displacement_order + 1)))
+        acc = acc - second / max(t[-1], motion.dt) ** 2
     step = {"step": "baseline", "acceleration_order": order, "displacement_order": displacement_order}
     return motion.with_step(acc, step)
 

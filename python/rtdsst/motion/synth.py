@@ -5,22 +5,27 @@ Method
 1. A stationary Gaussian process whose power spectral density follows from the target
    pseudo-acceleration spectrum by the Vanmarcke / Kaul relation
    ``G(w) = 2 z / (pi w) * Sa(w)^2 / r(w)^2`` (r: peak factor of an oscillator response
-   over the strong-motion duration), made by shaping seeded white noise (numpy
-   Generator) in the frequency domain.
+   over the strong-motion duration; high-passed at 1/6 Hz, below the code's range),
+   made by shaping seeded white noise (numpy Generator) in the frequency domain.
 2. Times an envelope: quadratic rise to ``rise * duration``, constant to
    ``strong_end * duration``, exponential decay to 5 % at the end.
 3. Iterative frequency-domain matching: the Fourier amplitudes of the record are
    multiplied by the ratio target / computed 5 %-damped spectrum (interpolated in log
-   period) over the whole code spectrum range (0.04-6 s), the displacement drift is
-   removed (cubic polynomial), and the PGA is held at the preset: peaks above it are
-   clipped, a record below it is scaled up. The iterate closest to the target over the
-   check range (default 0.1-3 s) is kept; the loop stops once it is within half the
-   tolerance.
+   period) over the whole code range (0.04-6 s). After every change the displacement
+   drift is removed (t^2..t^5 least-squares fit, constrained so the record ends at
+   rest), the first and last second are faded, and the PGA is held at the preset:
+   peaks above it are clipped, a weaker record is scaled up.
+4. When that stalls (it does at several per cent: a 20 s record's long-period
+   response hangs on a few Fourier bins), time-domain refinement with reverse
+   impulse-response wavelets (Lilhanand & Tseng 1988) moves each oscillator's peak.
+5. The iterate closest to the target over the check range (default 0.1-3 s, checked
+   on a dense grid) is kept; up to ``ATTEMPTS`` draws from the same Generator are
+   tried until one is within 90 % of the tolerance.
 
 PGA and spectrum are consistent by construction of the code: the code spectrum starts
 at 0.45 alpha_max g at T = 0, which is the Table 5.1.2-2 PGA to 1 % (8-frequent:
-0.45 x 0.16 g = 0.706 m/s^2 against 0.70), so the matched record is at alpha_max g on
-the plateau and has exactly the preset PGA.
+0.45 x 0.16 g = 0.706 m/s^2 against 0.70), so the record is matched to alpha_max g on
+the plateau and has exactly the preset PGA; no rescaling after matching is needed.
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ import numpy as np
 
 from rtdsst.errors import ConfigError
 from rtdsst.motion.gb50011 import SPECTRUM_MAX_PERIOD, DesignSpectrum
-from rtdsst.motion.processing import baseline_correct
+from rtdsst.motion.processing import integrate
 from rtdsst.motion.record import GroundMotion
 from rtdsst.motion.spectrum import peak_responses, sdof_history
 
@@ -227,6 +232,10 @@ def target_psd(freq: np.ndarray, spectrum: DesignSpectrum, strong_duration: floa
     cycles = np.maximum(w * strong_duration / (2 * np.pi), 1.5)
     r2 = 2.0 * np.log(2.0 * cycles)  # squared peak factor
     psd[ok] = 2.0 * spectrum.damping / (np.pi * w) * sa**2 / r2
+    # The relation grows as 1/w below the code's range (T > 6 s), where the code asks
+    # for nothing: a 4th-order high-pass at 1/6 Hz keeps the record free of drift.
+    x = (freq[ok] * SPECTRUM_MAX_PERIOD) ** 4
+    psd[ok] *= x / (1.0 + x)
     return psd
 
 
@@ -323,7 +332,8 @@ def synthesize(spec: SynthSpec, progress: ProgressCallback | None = None) -> tup
             "spec": spec.text(),
             "attempt": attempt,
             "method": "Gaussian process (Vanmarcke PSD) x envelope; iterative Fourier-amplitude matching "
-            "over 0.04-6 s, then reverse impulse-response wavelets; cubic displacement detrend; "
+            "over 0.04-6 s, then reverse impulse-response wavelets; displacement detrend t^2..t^5 ending at "
+            "rest; ends faded over 1 s; "
             "PGA held at the target (peaks clipped)",
             "match": report.as_dict(),
             "history": ({"step": "synth", "spec": spec.text()},),
@@ -379,6 +389,7 @@ def _match(spec, grid, rng, pga, history, progress):
             break  # no progress for a while: hand over to the time-domain stage
         gain = np.interp(log_period, np.log(periods), ratio**-RELAXATION)
         gain[~corrected] = 1.0
+        gain[0] = 0.0  # no net velocity change over the record
         acc = np.fft.irfft(np.fft.rfft(acc, npad) * gain, npad)[:n]
         acc = _finish(acc, spec.dt, pga)
     if best[0] > 0.5 * spec.tolerance:
@@ -487,9 +498,25 @@ def _finish(acc: np.ndarray, dt: float, pga: float) -> np.ndarray:
 
 
 def _detrend(acc: np.ndarray, dt: float) -> np.ndarray:
-    """Remove the displacement drift (cubic fit of the displacement)."""
-    motion = GroundMotion(dt=dt, acceleration=acc)
-    return np.array(baseline_correct(motion, order=-1, displacement_order=3).acceleration)
+    """Remove the displacement drift and end at rest.
+
+    The displacement is fitted with p(t) = c2 t^2 + ... + c5 t^5 (zero displacement and
+    velocity at the start) by least squares, constrained to the record's displacement
+    and velocity at the end; subtracting p'' leaves a record that starts and ends at
+    rest with no polynomial drift.
+    """
+    vel, disp = integrate(acc, dt)
+    x = np.linspace(0.0, 1.0, acc.size)
+    duration = (acc.size - 1) * dt
+    powers = np.arange(2, 6)
+    basis = x[:, None] ** powers
+    # End conditions in scaled time: p(1) = d_end, p'(1) = v_end * duration.
+    ends = np.stack([np.ones(powers.size), powers.astype(float)])
+    rhs = np.array([disp[-1], vel[-1] * duration])
+    kkt = np.block([[basis.T @ basis, ends.T], [ends, np.zeros((2, 2))]])
+    coef = np.linalg.solve(kkt, np.concatenate([basis.T @ disp, rhs]))[: powers.size]
+    second = (x[:, None] ** (powers - 2)) @ (coef * powers * (powers - 1))
+    return acc - second / duration**2
 
 
 def _hold_pga(acc: np.ndarray, pga: float) -> np.ndarray:
