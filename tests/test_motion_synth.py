@@ -69,7 +69,7 @@ def test_wave_has_no_drift_and_an_envelope(paper_wave):
 
 
 def test_same_seed_same_record_other_seed_other_record():
-    text = "synth:site=II,group=2,intensity=7,level=frequent,seed=5,duration=8,max_iterations=3"
+    text = "synth:site=II,group=2,intensity=7,level=frequent,seed=5,duration=8,max_iterations=3,tolerance=0.5"
     first, again = resolve_motion(text), resolve_motion(text)
     np.testing.assert_array_equal(first.acceleration, again.acceleration)
     other = resolve_motion(text.replace("seed=5", "seed=6"))
@@ -78,7 +78,7 @@ def test_same_seed_same_record_other_seed_other_record():
 
 
 def test_rare_level_uses_larger_tg_and_pga():
-    spec = SynthSpec(site="III", group=1, intensity="8", level="major", seed=3, duration=12.0, max_iterations=5)
+    spec = SynthSpec(site="III", group=1, intensity="8", level="major", seed=3, duration=12.0, max_iterations=5, tolerance=0.5)
     assert spec.spectrum.tg == pytest.approx(0.50)
     motion, _ = synthesize(spec)
     assert motion.pga == pytest.approx(4.00)

@@ -424,7 +424,7 @@ def _refine(best, spec, grid, pga, history, progress):
     t_sel = periods[chosen]
     sd_target = grid.sa_target[chosen] / (2 * np.pi / t_sel) ** 2
     acc = best[2]
-    for _ in range(REFINE_ITERATIONS):
+    for _ in range(min(REFINE_ITERATIONS, spec.max_iterations)):
         u, _ = sdof_history(acc, spec.dt, t_sel, spec.damping)
         peak_index = np.argmax(np.abs(u), axis=0)
         peak = u[peak_index, np.arange(t_sel.size)]
