@@ -237,3 +237,21 @@ def test_run_together_fortran_fields(tmp_path):
     motion = read_motion(path)
     np.testing.assert_allclose(motion.acceleration / STANDARD_GRAVITY, [-1.12345, -10.23456, 0.5])
     assert math.isclose(motion.dt, 0.01)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    text=st.one_of(
+        st.text(alphabet=st.sampled_from(list("0123456789.,-+eE \n\t#=:;()NPTSDTunitsgacl/^")), max_size=300),
+        st.binary(max_size=200).map(lambda b: b.decode("latin-1")),
+    )
+)
+def test_arbitrary_text_reads_or_raises_motion_file_error(text):
+    # Whatever the content: a motion, or MotionFileError - never another exception.
+    path = _write(text)
+    try:
+        motion = read_motion(path, units="g", dt=0.01)
+    except MotionFileError as exc:
+        assert str(path) in str(exc)
+    else:
+        assert motion.npts >= 2 and np.all(np.isfinite(motion.acceleration))

@@ -72,7 +72,7 @@ def plot_spectrum(
     secondary.set_ylabel("$S_a$ [g]")
     ax_s.set_title(f"Response spectrum of {motion.name} ({spectrum.damping:.0%} damping)")
     ax_s.grid(True, which="both", alpha=0.3)
-    ax_s.legend(loc="upper right", fontsize=8)
+    ax_s.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
     try:
         fig.savefig(path, dpi=120)

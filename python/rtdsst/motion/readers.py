@@ -130,6 +130,8 @@ def read_motion(
     except ConfigError:
         raise MotionFileError(f"{path}: unknown acceleration unit {unit!r}; expected one of {', '.join(KNOWN_UNITS)}") from None
     meta.update(format=chosen, file=str(path), units=normalise_unit(unit), unit_source=unit_source)
+    if acc_raw.size < 2:
+        raise MotionFileError(f"{path}: holds {acc_raw.size} acceleration value(s); expected at least 2")
     return GroundMotion(
         dt=step,
         acceleration=acc_raw * factor,
