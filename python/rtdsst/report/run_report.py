@@ -351,6 +351,10 @@ class _Report:
         if s:
             rows += [["late messages (all nodes, summary.json)", s.get("late_total", "-"), "messages"],
                      ["lost messages (all nodes, summary.json)", s.get("lost_total", "-"), "messages"]]
+            lat_s = s.get("cycle_latency_us") or {}
+            if all(k in lat_s for k in ("p50", "p99", "max")):
+                rows.append(["soil's cycle latency (reference sent -> measurement received, summary.json) "
+                             "p50 / p99 / max", f"{lat_s['p50']:.0f} / {lat_s['p99']:.0f} / {lat_s['max']:.0f}", "us"])
             if "wall_time_s" in s:
                 rows.append(["wall time", fmt(float(s["wall_time_s"]), 2), "s"])
         self.tables["timing"] = rows
