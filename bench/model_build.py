@@ -80,9 +80,9 @@ def run_case(name: str, transfer: bool, n_freq: int) -> dict:
         for label, Phi in (("ritz", ritz.Phi), ("ritz_classic", classic.Phi), ("modes", modes.shapes)):
             h = reduced_transfer(model, Phi, freqs)
             err = transfer_error(h_full, h)
-            band = freqs <= 10.0
-            err10 = transfer_error(h_full[band], h[band])
-            out[f"transfer_{label}"] = {"0.5-15Hz": err, "0.5-10Hz": err10}
+            bands = {f"0.5-{top:g}Hz": transfer_error(h_full[freqs <= top], h[freqs <= top]) for top in (3, 5, 10)}
+            out[f"transfer_{label}"] = {"0.5-15Hz": err, **bands,
+                                        "per_frequency": [float(v) for v in np.abs(h - h_full) / np.abs(h_full)]}
         out["transfer_full_abs"] = [float(abs(v)) for v in h_full]
         out["transfer_frequencies_hz"] = [float(f) for f in freqs]
     return out
@@ -121,8 +121,8 @@ def main(argv=None) -> int:
                   f"max |H_r - H| / max |H|):")
             for label in ("ritz", "ritz_classic", "modes"):
                 e = r[f"transfer_{label}"]
-                print(f"  60 {label:13s} 0.5-10 Hz {e['0.5-10Hz']['max_abs_rel_to_peak']:.4f}   "
-                      f"0.5-15 Hz {e['0.5-15Hz']['max_abs_rel_to_peak']:.4f}")
+                print(f"  60 {label:13s}" + "".join(
+                    f"  0.5-{top} Hz {e[f'0.5-{top}Hz']['max_abs_rel_to_peak']:.4f}" for top in (3, 5, 10, 15)))
     for r in results:
         if r["case"] == "default" or args.quick:
             print(f"\nRitz table ({r['case']} mesh, classic WYD vectors vs 60 exact modes; rows with p >= 0.005):")
