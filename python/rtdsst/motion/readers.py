@@ -191,6 +191,8 @@ class _Reader:
         try:
             value = float(token.replace("D", "E").replace("d", "e"))
         except ValueError:
+            if re.search(r"nan|inf", token, re.IGNORECASE):
+                raise self.fail(f"value {token!r} is not finite; expected {expected}", line) from None
             raise self.fail(f"cannot read {token!r}; expected {expected}", line) from None
         if not math.isfinite(value):
             raise self.fail(f"value {token!r} is not finite; expected {expected}", line)

@@ -32,7 +32,7 @@ def thaw(value: Any) -> Any:
     return value
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays: identity equality, no ambiguous ==
 class GroundMotion:
     """A ground acceleration record sampled at a constant time step.
 

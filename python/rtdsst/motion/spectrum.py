@@ -19,7 +19,7 @@ from rtdsst.motion.record import GroundMotion
 DEFAULT_PERIODS = np.geomspace(0.02, 6.0, 120)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ResponseSpectrum:
     """Peak responses of SDOF oscillators to one motion.
 
@@ -42,6 +42,12 @@ class ResponseSpectrum:
     sd: np.ndarray
     psa: np.ndarray
     sa: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("periods", "sd", "psa", "sa"):
+            array = np.array(getattr(self, name), dtype=float)
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
 
     @property
     def psv(self) -> np.ndarray:

@@ -41,6 +41,7 @@ from rtdsst.motion.gb50011 import SPECTRUM_MAX_PERIOD, DesignSpectrum
 from rtdsst.motion.processing import integrate
 from rtdsst.motion.record import GroundMotion
 from rtdsst.motion.spectrum import peak_responses, sdof_history
+from rtdsst.motion.units import parse_acceleration
 
 #: Shortest period whose spectral value is corrected [s]; below it the record is free.
 CORRECTION_MIN_PERIOD = 0.04
@@ -156,7 +157,7 @@ class SynthSpec:
         return "synth:" + ",".join(parts)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MatchReport:
     """How well a synthetic record matches its target spectrum over the check range.
 
@@ -170,6 +171,12 @@ class MatchReport:
     pga: float
     target_pga: float
     history: tuple[tuple[float, float], ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        for name in ("periods", "ratio"):
+            array = np.array(getattr(self, name), dtype=float)
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
 
     @property
     def min_ratio(self) -> float:
@@ -245,8 +252,6 @@ def parse_synth_spec(text: str) -> SynthSpec:
     Keys: the fields of :class:`SynthSpec` (``period_range`` as ``0.1-3``); ``pga``
     accepts unit suffixes (``0.3g``).
     """
-    from rtdsst.motion.units import parse_acceleration  # local: avoid a cycle in docs
-
     body = text.split(":", 1)[1] if ":" in text else ""
     known = {f.name: f for f in fields(SynthSpec)}
     values: dict = {}
