@@ -172,3 +172,16 @@ def test_open_channels_work_for_every_identity(pki, router):
         sub.undeclare()
         supervisor.close()
     assert KEYS.status("intruder") in got
+
+
+def test_shipped_templates_match_the_helpers():
+    """bridge/zenoh/secure-*.json5 load in Zenoh and carry the same ACL as access_control()."""
+    from rtdsst.bridge.zenoh_config import profile_path
+
+    router = zenoh.Config.from_file(str(profile_path("local").with_name("secure-router.json5")))
+    helper = security.to_zenoh_config({"access_control": security.access_control()})
+    assert json.loads(router.get_json("access_control")) == json.loads(helper.get_json("access_control"))
+    assert json.loads(router.get_json("transport/link/tls/enable_mtls")) is True
+    client = zenoh.Config.from_file(str(profile_path("local").with_name("secure-client.json5")))
+    assert json.loads(client.get_json("mode")) == "client"
+    assert json.loads(client.get_json("connect/endpoints"))[0].startswith("tls/")
