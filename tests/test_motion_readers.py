@@ -92,9 +92,14 @@ values_st = st.lists(st.floats(-20.0, 20.0, allow_nan=False, allow_infinity=Fals
 dt_st = st.sampled_from([0.001, 0.002, 0.005, 0.01, 0.02, 0.025])
 
 
+# Hypothesis examples cannot use the function-scoped tmp_path; one folder for the module,
+# removed at exit, with a new file name per example.
+_TMP = tempfile.TemporaryDirectory(prefix="rtdsst-motion-")
+_COUNTER = iter(range(10**9))
+
+
 def _write(text: str, suffix: str = ".txt") -> Path:
-    folder = Path(tempfile.mkdtemp(prefix="rtdsst-motion-"))
-    path = folder / f"record{suffix}"
+    path = Path(_TMP.name) / f"record{next(_COUNTER)}{suffix}"
     path.write_text(text, encoding="utf-8", newline="")
     return path
 
@@ -118,7 +123,7 @@ def test_round_trip_each_format(values, dt, fmt, unit):
 def test_package_writer_reads_back(values, dt, fmt):
     path = _write(_single(values, dt, "m/s^2"))
     motion = read_motion(path)
-    out = Path(tempfile.mkdtemp(prefix="rtdsst-motion-")) / "out.txt"
+    out = Path(_TMP.name) / f"out{next(_COUNTER)}.txt"
     back = read_motion(write_motion(motion, out, fmt))
     assert back.npts == motion.npts
     assert back.dt == pytest.approx(motion.dt, rel=1e-9)

@@ -141,7 +141,8 @@ def parse_level(text: str, default_intensity: str = "8") -> tuple[str, str]:
 
 def preset_pga(intensity: str | float, level: str) -> float:
     """Peak acceleration for time-history analysis [m/s^2] (Table 5.1.2-2)."""
-    return _PGA_GAL[normalise_level(level)][normalise_intensity(intensity)] * GAL
+    # Divide by 1/GAL (= 100 exactly) so 70 gal reads 0.7, not 0.7000000000000001.
+    return _PGA_GAL[normalise_level(level)][normalise_intensity(intensity)] / (1.0 / GAL)
 
 
 def alpha_max(intensity: str | float, level: str) -> float:
