@@ -42,7 +42,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     info.set_defaults(func=run_info)
 
     spec = sub.add_parser("spectrum", help="response spectrum, optionally against the GB 50011 design spectrum")
-    add_motion_arguments(spec, positional=True, level=False)
+    add_motion_arguments(spec, positional=True, level=False, resampling=False)
     spec.add_argument("--damping", type=float, default=0.05, help="damping ratio (default 0.05)")
     spec.add_argument("--periods", metavar="TMIN,TMAX,N", default="0.02,6,120",
                       help="log-spaced periods [s] (default 0.02,6,120)")
@@ -84,7 +84,8 @@ def _add_code_arguments(parser: argparse.ArgumentParser, *, required: bool) -> N
     group.add_argument("--group", type=int, choices=(1, 2, 3), default=1, help="design earthquake group (default 1)")
     group.add_argument("--intensity", choices=INTENSITIES, default="8", help="seismic intensity (default 8)")
     group.add_argument("--level", type=str.lower, choices=levels, default="frequent" if required else None,
-                       help="frequent/design/rare (= minor/medium/major)")
+                       metavar="LEVEL", help="frequent, design or rare (aliases minor, medium, major)"
+                       + (" (default frequent)" if required else ""))
 
 
 def _design_spectrum(args: argparse.Namespace, damping: float) -> DesignSpectrum | None:
