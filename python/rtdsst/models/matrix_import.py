@@ -205,9 +205,46 @@ def load_soil_model(matrices: Mapping[str, str | Path] | str | Path | None, dof_
         C = a0 * M + a1 * K
         meta["rayleigh"] = {"a0": a0, "a1": a1, "damping_ratio": float(ratio), "frequencies_hz": tuple(freqs)}
     try:
-        return SoilModel(K=K, M=M, C=C, iota=iota, dof_h=dof_h, dof_phi=dof_phi, metadata=meta)
+        model = SoilModel(K=K, M=M, C=C, iota=iota, dof_h=dof_h, dof_phi=dof_phi, metadata=meta)
+        # Files from another code are not SPD by construction: check it once, here.
+        _check_definite("M", model.M, semi=False)
+        _check_definite("K", model.K, semi=False)
+        _check_definite("C", model.C, semi=True)
     except ModelError as exc:
         raise ModelError(f"{exc} (files {sources}, DOF map {where})") from exc
+    return model
+
+
+#: Up to this many DOFs definiteness is checked with dense eigenvalues; above, with an LDL^T factor.
+DENSE_CHECK_LIMIT = 2000
+
+
+def _check_definite(name: str, A: sp.csr_matrix, *, semi: bool) -> None:
+    """Raise ModelError unless the symmetric ``A`` is positive definite (``semi``: semidefinite).
+
+    Large semidefinite matrices (C) are not checked: their factor is singular by nature.
+    """
+    n = A.shape[0]
+    what = "positive semidefinite" if semi else "positive definite"
+    if n <= DENSE_CHECK_LIMIT:
+        w = np.linalg.eigvalsh(A.toarray())
+        tol = 1e-12 * max(float(np.abs(w).max()), np.finfo(float).tiny)
+        if (w.min() < -tol) if semi else (w.min() <= tol):
+            raise ModelError(f"soil model: {name} is not {what} (smallest eigenvalue {w.min():.6g}, largest "
+                             f"{w.max():.6g}); expected a symmetric {what} {name} matrix")
+        return
+    if semi:
+        return
+    from scipy.sparse.linalg import splu
+
+    try:  # no pivoting: the signs of the pivots are the signs of the eigenvalues (Sylvester)
+        lu = splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        pivots = lu.U.diagonal()
+    except RuntimeError:  # exactly singular
+        pivots = np.zeros(1)
+    if not np.all(pivots > 0.0):
+        raise ModelError(f"soil model: {name} is not {what} ({int(np.sum(~(pivots > 0.0)))} non-positive "
+                         f"pivots of its LDL^T factor); expected a symmetric {what} {name} matrix")
 
 
 class _nullcontext:

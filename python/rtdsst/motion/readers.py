@@ -243,7 +243,8 @@ class _Reader:
 
     def check_npts(self, expected: int | None, values: np.ndarray, where: str, line: int | None) -> None:
         if expected is not None and expected != values.size:
-            raise self.fail(f"{where} says NPTS = {expected} but the file holds {values.size} values", line)
+            raise self.fail(f"{where} says NPTS = {expected} but the file holds {values.size} values; "
+                            f"expected {expected} values (is the record truncated, or the header wrong?)", line)
 
     # --- format detection -----------------------------------------------------------
     def detect(self) -> str:
@@ -296,7 +297,7 @@ class _Reader:
             values.extend(self.numbers(text, line_no))
         acc = np.asarray(values, dtype=float)
         if acc.size == 0:
-            raise self.fail(f"the header announces NPTS = {npts} but no values follow")
+            raise self.fail(f"the header announces NPTS = {npts} but no values follow; expected {npts} values after it")
         self.check_npts(npts, acc, "the AT2 header", header_end + 1)
         step = self.resolve_dt(dt_file, "AT2 header")
         header = [line.strip() for line in self.lines[:header_end + 1]]
