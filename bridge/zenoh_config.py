@@ -5,16 +5,22 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import socket
 from importlib import resources
 from pathlib import Path
 
+from rtdsst.errors import ConfigError
+
 PROFILES = ("local", "multihost")
 
 
-class ZenohProfileError(ValueError):
-    """A Zenoh profile that does not exist or cannot be read."""
+class ZenohProfileError(ConfigError):
+    """A Zenoh profile that does not exist or cannot be read, or an endpoint that cannot be used.
+
+    A :class:`~rtdsst.errors.ConfigError` (so also a ``ValueError``): commands print one line, exit 2.
+    """
 
 
 def profile_path(profile: str) -> Path:
@@ -48,10 +54,49 @@ def load_zenoh_config(profile: str = "local", *, listen=None, connect=None):
     except Exception as exc:  # zenoh raises its own ZError
         raise ZenohProfileError(f"zenoh profile {path}: cannot be loaded ({exc})") from None
     if listen is not None:
+        for endpoint in listen:
+            check_listen_endpoint(endpoint)
         config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if connect is not None:
         config.insert_json5("connect/endpoints", json.dumps(list(connect)))
     return config
+
+
+def check_listen_endpoint(endpoint: str) -> None:
+    """Refuse a ``tcp/`` or ``tls/`` listen endpoint whose fixed port is already taken.
+
+    Zenoh would fail later inside ``zenoh.open`` with a low-level error; this names the
+    endpoint and what to do. Port 0 (any free port) and other protocols are not checked.
+    """
+    text = str(endpoint)
+    proto, _, rest = text.partition("/")
+    if proto not in ("tcp", "tls") or not rest:
+        return
+    host, sep, port_text = rest.split("#")[0].rpartition(":")
+    if not sep or not port_text.isdigit():
+        raise ZenohProfileError(f"zenoh endpoint {text!r}: expected PROTOCOL/HOST:PORT, e.g. tcp/127.0.0.1:7447")
+    port = int(port_text)
+    if port == 0:
+        return
+    host = host.strip("[]")
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    try:
+        with socket.socket(family, socket.SOCK_STREAM) as sock:
+            # As Zenoh does: a port in TIME_WAIT is free, one with a listener is not (Linux).
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind((host, port))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise ZenohProfileError(
+                f"zenoh endpoint {text}: port {port} is already in use (another rtdsst-up or Zenoh router?); "
+                "expected a free port, or no endpoint option so that a free one is picked"
+            ) from None
+        if exc.errno in (errno.EADDRNOTAVAIL, errno.EACCES):
+            raise ZenohProfileError(
+                f"zenoh endpoint {text}: cannot listen there ({exc.strerror}); expected an address of this "
+                "machine and a port you may open"
+            ) from None
+    # socket.gaierror (a host name) and the rest: left to Zenoh.
 
 
 def free_loopback_endpoint() -> str:

@@ -588,6 +588,10 @@ def test_up_run_directory_that_cannot_be_created(tmp_path):
     assert done.returncode == 2
 
 
+def _leftovers(run_dir: Path) -> list[str]:
+    return sorted(str(p.relative_to(run_dir)) for p in run_dir.rglob("*")) if run_dir.exists() else []
+
+
 @pytest.mark.slow
 def test_zenoh_endpoint_already_in_use(tmp_path):
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as busy:
@@ -595,21 +599,32 @@ def test_zenoh_endpoint_already_in_use(tmp_path):
         busy.listen()
         port = busy.getsockname()[1]
         run_dir = tmp_path / "run"
-        argv = RTDSST_UP + ["--endpoint", f"tcp/127.0.0.1:{port}", "--duration", "0.2", "--out", str(run_dir),
-                            "--quiet", "--start-timeout", "60"]
-        COUNTS["rtdsst-up --endpoint"]["cases"] += 1
-        done = subprocess.run(argv, capture_output=True, text=True, timeout=180)
-    if "Traceback" in done.stderr or done.returncode != 2:
-        COUNTS["rtdsst-up --endpoint"]["traceback" if "Traceback" in done.stderr else "unclear"] += 1
-        last = done.stderr.strip().splitlines()[-1:] or ["(no output)"]
-        FAILURES.append(f"rtdsst-up --endpoint in use: exit {done.returncode}: {last[0]}")
-        pytest.xfail(f"rtdsst-up (cli/up.py, not this file's to fix) on a busy endpoint: exit {done.returncode}, "
-                     f"last stderr line {last[0]!r}")
-    COUNTS["rtdsst-up --endpoint"]["clear"] += 1
-    assert str(port) in done.stderr
+        done = record_cli("rtdsst-up --endpoint", RTDSST_UP + [
+            "--endpoint", f"tcp/127.0.0.1:{port}", "--duration", "0.2", "--out", str(run_dir), "--quiet"],
+            where=f"tcp/127.0.0.1:{port}", timeout=180)
+    assert done.returncode == 2 and "already in use" in done.stderr
+    left = _leftovers(run_dir)
+    if left:  # cli/up.py creates the run directory before it opens the session (not this file's to fix)
+        FAILURES.append(f"rtdsst-up busy endpoint left {left} in the run directory")
+        pytest.xfail(f"rtdsst-up refused the busy endpoint cleanly but left {left} in {run_dir} (cli/up.py)")
+
+
+@pytest.mark.slow
+def test_up_with_a_missing_motion_file_leaves_no_run_directory(tmp_path):
+    run_dir = tmp_path / "run"
+    missing = tmp_path / "no-such-motion.AT2"
+    done = record_cli("rtdsst-up --motion", RTDSST_UP + ["--motion", str(missing), "--duration", "0.2",
+                                                         "--out", str(run_dir), "--quiet"],
+                      where=str(missing), timeout=180)
+    assert done.returncode == 2
+    left = _leftovers(run_dir)
+    if left:
+        FAILURES.append(f"rtdsst-up missing motion left {left} in the run directory")
+        pytest.xfail(f"rtdsst-up refused the motion cleanly but left {left} in {run_dir} (cli/up.py)")
 
 
 def test_no_tracebacks_anywhere():
     """Runs last in this module: every case above ended in success or a clear error."""
     tracebacks = sum(c["traceback"] for c in COUNTS.values())
-    assert tracebacks == 0 or all("--endpoint" in f for f in FAILURES), FAILURES
+    unclear = sum(c["unclear"] for c in COUNTS.values())
+    assert (tracebacks, unclear) == (0, 0), FAILURES
