@@ -75,14 +75,20 @@ def modal_model(n, seed):
             rng.standard_normal((N_OUTPUTS, N_INPUTS)))
 
 
-def best_per_step(function, n_steps, repeats):
-    """Best wall time of ``repeats`` calls of function(), per step [s]."""
-    best = float("inf")
+def best_per_step(functions, n_steps, repeats):
+    """Best wall time per step [s] of each function over ``repeats`` rounds.
+
+    The functions take turns within each round, so that a change of machine load
+    hits them all alike; the best of short rounds drops the rounds that another
+    process interrupted (the machine may be shared).
+    """
+    best = {name: float("inf") for name in functions}
     for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        best = min(best, time.perf_counter() - start)
-    return best / n_steps
+        for name, function in functions.items():
+            start = time.perf_counter()
+            function()
+            best[name] = min(best[name], time.perf_counter() - start)
+    return {name: best[name] / n_steps[name] for name in functions}
 
 
 def time_model(matrices, options, n_steps, n_steps_slow, repeats):
@@ -110,13 +116,15 @@ def time_model(matrices, options, n_steps, n_steps_slow, repeats):
 
     system = (Ad, Bd, Cd, Dd, DT)
     U_slow = U[:n_steps_slow]
-    times = {
-        "step": best_per_step(python_step, n_steps, repeats),
-        "step_into": best_per_step(python_step_into, n_steps, repeats),
-        "run": best_per_step(lambda: kernel.run(U), n_steps, repeats),
-        "numpy": best_per_step(numpy_loop, n_steps, repeats),
-        "dlsim": best_per_step(lambda: signal.dlsim(system, U_slow), n_steps_slow, repeats),
+    functions = {
+        "step": python_step,
+        "step_into": python_step_into,
+        "run": lambda: kernel.run(U),
+        "numpy": numpy_loop,
+        "dlsim": lambda: signal.dlsim(system, U_slow),
     }
+    counts = {name: n_steps for name in functions} | {"dlsim": n_steps_slow}
+    times = best_per_step(functions, counts, repeats)
     ratios = {f"numpy/{name}": times["numpy"] / times[name] for name in ("step", "step_into", "run")}
     ratios["dlsim/run"] = times["dlsim"] / times["run"]
     path = "diag" if kernel.diagonalized else ("modal" if kernel.modal else "dense")
@@ -128,7 +136,7 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="short smoke run (few steps, 1 repeat)")
     parser.add_argument("--json", type=Path, default=DEFAULT_JSON, help=f"output file (default {DEFAULT_JSON})")
     args = parser.parse_args(argv)
-    n_steps, n_steps_slow, repeats = (500, 200, 1) if args.quick else (20000, 5000, 5)
+    n_steps, n_steps_slow, repeats = (300, 100, 2) if args.quick else (2000, 1000, 25)
 
     results = []
     header = (f"{'model':6} {'n':>4} {'path':6} {'step':>9} {'step_into':>9} {'run':>9} {'numpy':>9} "
@@ -159,7 +167,7 @@ def main(argv=None):
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({
         "benchmark": "kernel_step", "quick": args.quick, "dt": DT, "method": "zoh",
-        "n_steps": n_steps, "n_steps_dlsim": n_steps_slow, "repeats": repeats, "timing": "best of repeats",
+        "n_steps": n_steps, "n_steps_dlsim": n_steps_slow, "repeats": repeats, "timing": "best of repeats, methods interleaved",
         "machine": {"python": platform.python_version(), "numpy": np.__version__,
                     "processor": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
                     "load_average_1min": os.getloadavg()[0],

@@ -99,7 +99,11 @@ class StateSpaceKernel {
   // The discrete model as built (reported by Ad() ... Dd()).
   Eigen::MatrixXd Ad_, Bd_, Cd_, Dd_;
   // Input and output matrices used by step(): Bd_/Cd_, or T^-1 Bd / Cd T.
-  Eigen::MatrixXd step_B_, step_C_;
+  // C is row-major: with few outputs, C x is then a few dot products of
+  // contiguous rows, which vectorise better than n column updates (measured).
+  using RowMajorMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  Eigen::MatrixXd step_B_;
+  RowMajorMatrix step_C_;
   // Modal coordinates: x = to_original_ z, z = to_modal_ x.
   Eigen::MatrixXd to_original_, to_modal_;
   bool diagonalized_ = false;
