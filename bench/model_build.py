@@ -31,9 +31,11 @@ from rtdsst.config.schema import FoundationSpec, MeshSpec, SoilSpec  # noqa: E40
 # ~16x the fill of the default one and eigsh with ~hundreds of solves of it: well over
 # 10 minutes on 2 shared cores, so the finer case is 1.5x finer (max_frequency 15 Hz).
 CASES = {
-    "coarse": MeshSpec(max_frequency=5.0, max_element_size=3.0),
-    "default": MeshSpec(),
-    "finer-1.5x": MeshSpec(max_frequency=15.0, max_element_size=1.0),
+    # a coarse mesh (2 elements across the foundation) for the frequency-domain comparison,
+    # where the full model needs one sparse factorisation per frequency
+    "coarse": (MeshSpec(max_frequency=4.0, max_element_size=3.0), {"foundation_divisions": 2}),
+    "default": (MeshSpec(), {}),
+    "finer-1.5x": (MeshSpec(max_frequency=15.0, max_element_size=1.0), {}),
 }
 N_VECTORS = 60
 
@@ -43,9 +45,10 @@ def run_case(name: str, transfer: bool, n_freq: int) -> dict:
     from rtdsst.models.ritz import exact_modes, format_ritz_table, load_dependent_ritz, ritz_table
     from rtdsst.models.soil_fe import build_soil_model
 
-    soil = dataclasses.replace(SoilSpec(), mesh=CASES[name])
+    mesh, options = CASES[name]
+    soil = dataclasses.replace(SoilSpec(), mesh=mesh)
     t0 = time.perf_counter()
-    model = build_soil_model(soil, FoundationSpec())
+    model = build_soil_model(soil, FoundationSpec(), **options)
     t_build = time.perf_counter() - t0
     rss_build = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     ritz = load_dependent_ritz(model, N_VECTORS)
@@ -98,9 +101,11 @@ def main(argv=None) -> int:
     if args.case:
         print(json.dumps(run_case(args.case, args.transfer, args.n_freq)))
         return 0
-    plan = [("coarse", True, 15)] if args.quick else [("coarse", True, 30), ("default", False, 0),
+    plan = [("coarse", True, 10)] if args.quick else [("default", False, 0), ("coarse", True, 30),
                                                        ("finer-1.5x", False, 0)]
     results = []
+    out = ROOT / "bench" / "results" / "model_build.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
     for name, transfer, n_freq in plan:
         cmd = [sys.executable, __file__, "--case", name, "--n-freq", str(n_freq)] + (["--transfer"] if transfer else [])
         proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -108,6 +113,7 @@ def main(argv=None) -> int:
             print(proc.stderr, file=sys.stderr)
             return 1
         results.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+        out.write_text(json.dumps({"quick": args.quick, "results": results}, indent=2))  # keep partial results
     head = (f"{'case':11} {'DOFs':>7} {'f_mesh':>6} {'build s':>8} {'Ritz60 s':>8} {'eigsh60 s':>9} "
             f"{'ratio':>6} {'RSS MB':>7} {'sum p':>6} {'f1 Hz':>6}")
     print(head)
@@ -127,9 +133,6 @@ def main(argv=None) -> int:
         if r["case"] == "default" or args.quick:
             print(f"\nRitz table ({r['case']} mesh, classic WYD vectors vs 60 exact modes; rows with p >= 0.005):")
             print(r["ritz_table"])
-    out = ROOT / "bench" / "results" / "model_build.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"quick": args.quick, "results": results}, indent=2))
     print(f"\nwritten {out}")
     return 0
 
