@@ -17,7 +17,20 @@ key expression                              layout        publisher             
 ``rtdsst/<run>/table/measurement``          measurement   emulator (or the lab)      every step
 ``rtdsst/<run>/node/<name>/status``         status        every node                 ~10 Hz
 ``rtdsst/<run>/control``                    control       ``rtdsst-up``              on demand
+``rtdsst/<run>/abort``                      abort         any process                on a fault
+``rtdsst/<run>/table/ramp``                 measurement   emulator                   safe ramp-down
+``rtdsst/<run>/node/<name>/event``          UTF-8 JSON    any process                on demand
 ==========================================  ============  =========================  ==========
+
+Faults (``rtdsst.safety``): the first process that sees a fault (a limit with
+``on_limit = "abort"``, a diverged value, a lost peer, a signal) publishes one
+``abort`` message (cause, node, step) and a JSON event ``{"message", "level",
+"step"}`` naming it; every node then goes to its safe state. The emulator ramps
+the table to rest and publishes the ramp samples on ``table/ramp`` (measurement
+layout, steps continuing from the fault); the status ``state`` becomes FAILED
+(or STOPPED for a signal/STOP). The status messages are the heartbeat: a node
+that hears nothing from a peer for ``safety.watchdog_periods`` heartbeat
+periods treats the peer as lost.
 
 Message layout
 --------------
@@ -86,6 +99,7 @@ class MessageType(enum.IntEnum):
     STATUS = 4
     CONTROL = 5
     PROBE = 6
+    ABORT = 7
 
 
 class NodeState(enum.IntEnum):
@@ -105,6 +119,20 @@ class ControlCode(enum.IntEnum):
 
     START = 1
     STOP = 2
+
+
+class AbortCause(enum.IntEnum):
+    """Value of the abort field ``cause``."""
+
+    UNKNOWN = 0
+    PROCESS_DIED = 1  # a process exited or was killed (rtdsst-up saw it)
+    PEER_LOST = 2  # a heartbeat or input stopped for the watchdog time
+    LIMIT = 3  # a table limit with limits.on_limit = "abort"
+    DIVERGENCE = 4  # a non-finite or out-of-bound state or response
+    SIGNAL = 5  # SIGINT/SIGTERM (Ctrl-C) or a control STOP before the end
+    SEQUENCE = 6  # a lost input message (gap in step numbers)
+    ERROR = 7  # any other error of a process
+    HOLD = 8  # the wall-clock emulator held a command for too long
 
 
 @dataclass(frozen=True)
@@ -339,9 +367,22 @@ CONTROL = Layout(
 
 PROBE = Layout("probe", MessageType.PROBE, (), "handshake probe sent on a data key before START")
 
-#: Every layout, by name.
+ABORT = Layout(
+    "abort",
+    MessageType.ABORT,
+    (
+        Field("cause", "", "AbortCause code"),
+        Field("node", "", "index in wire.NODES of the failed or reporting process; -1: rtdsst-up"),
+        Field("fault_step", "", "control step at which the fault was seen (-1: unknown)"),
+    ),
+    "a fault: every node goes to its safe state (the emulator ramps the table down)",
+)
+
+#: The layouts of the loop and its control, by name (version-1 set, pinned by the tests).
 LAYOUTS: dict[str, Layout] = {lay.name: lay for lay in (REFERENCE, COMMAND, MEASUREMENT, STATUS, CONTROL, PROBE)}
-_BY_TYPE = {int(lay.type_id): lay for lay in LAYOUTS.values()}
+#: Every layout including the fault messages (``abort``), by name.
+ALL_LAYOUTS: dict[str, Layout] = dict(LAYOUTS, abort=ABORT)
+_BY_TYPE = {int(lay.type_id): lay for lay in ALL_LAYOUTS.values()}
 
 
 def layout_for_type(type_id: int) -> Layout:
@@ -389,7 +430,19 @@ CHANNELS: dict[str, Channel] = {
     "measurement": Channel("measurement", "{prefix}/{run}/table/measurement", MEASUREMENT, "emulator"),
     "status": Channel("status", "{prefix}/{run}/node/{name}/status", STATUS, "each node"),
     "control": Channel("control", "{prefix}/{run}/control", CONTROL, "rtdsst-up"),
+    "abort": Channel("abort", "{prefix}/{run}/abort", ABORT, "any process"),
+    "ramp": Channel("ramp", "{prefix}/{run}/table/ramp", MEASUREMENT, "emulator"),
 }
+
+
+def node_index(name: str) -> int:
+    """Index of a process name in :data:`NODES` (-1 for rtdsst-up or an unknown name)."""
+    return NODES.index(name) if name in NODES else -1
+
+
+def node_name(index: int) -> str:
+    """Inverse of :func:`node_index`."""
+    return NODES[index] if 0 <= index < len(NODES) else "rtdsst-up"
 
 #: The data channels each node subscribes to and publishes (probes go on the outputs).
 NODE_INPUTS = {
@@ -438,6 +491,18 @@ class Keys:
     def control(self) -> str:
         return CHANNELS["control"].key(self.run)
 
+    @property
+    def abort(self) -> str:
+        return CHANNELS["abort"].key(self.run)
+
+    @property
+    def ramp(self) -> str:
+        return CHANNELS["ramp"].key(self.run)
+
+    def event(self, name: str) -> str:
+        """Key of the text events of process ``name`` (UTF-8 JSON, recorded as events)."""
+        return f"{PREFIX}/{self.run}/node/{name}/event"
+
     def status(self, name: str = "*") -> str:
         """Status key of node ``name`` (``*``: every node)."""
         return CHANNELS["status"].key(self.run, name)
@@ -464,6 +529,10 @@ def channel_for_key(key: str) -> Channel:
             return CHANNELS["measurement"]
         if tail == "control":
             return CHANNELS["control"]
+        if tail == "abort":
+            return CHANNELS["abort"]
+        if tail == "table/ramp":
+            return CHANNELS["ramp"]
         if len(parts) == 5 and parts[2] == "node" and parts[4] == "status":
             return CHANNELS["status"]
     raise WireError(f"key {key!r} is not an rtdsst key expression")

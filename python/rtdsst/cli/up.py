@@ -12,6 +12,15 @@ NAME``, wait until each reports READY (its subscribers heard a probe on every in
 no message lost at start), send START with t0, show progress on stderr, and stop
 everything at the end, on Ctrl-C/SIGTERM, or as soon as any process dies (exit
 code 1, naming it and why).
+
+Safe stop (the same path for every cause: a process that dies, a fault a node
+announces on ``abort``, SIGINT/SIGTERM): rtdsst-up sees a death at once (a pidfd per
+child, no heartbeat timeout), publishes ``abort`` (cause, failed process), waits for
+the loop nodes to reach their safe state (the emulator ramps the table to rest
+and exits), then STOPs the recorder so ``run.mcap`` holds everything up to the
+fault and the ramp, writes ``summary.json`` with a ``fault`` record, and exits 1
+(130 for a signal) naming the process. Anything still running after its grace
+period gets SIGTERM, then SIGKILL.
 """
 
 from __future__ import annotations
@@ -21,6 +30,7 @@ import ctypes
 import json
 import os
 import queue
+import select
 import signal
 import subprocess
 import sys
@@ -41,11 +51,28 @@ LOOP_NODES = ("soil", "compensator", "emulator")
 DEFAULT_BLOCKS = "rtdsst.loop.build"
 START_DELAY_NS = 300_000_000  # t0 lies this far after START: every node gets it first
 PROGRESS_PERIOD_S = 0.5
+SAFE_STOP_GRACE_S = 3.0  # beyond the ramp, for the loop nodes to reach their safe state
+RECORDER_CLOSE_S = 10.0  # for the recorder to close run.mcap after STOP
 EXIT_FAILED, EXIT_INTERRUPTED = 1, 130
 
 
 class UpFailure(RuntimeError):
     """A process died or the test could not start: the message names it and why."""
+
+
+class UpFault:
+    """What stopped a running test: the failed process, the cause, a message, when it was seen."""
+
+    def __init__(self, process: str, cause: wire.AbortCause, message: str, step: int = -1):
+        self.process = process
+        self.cause = wire.AbortCause(cause)
+        self.message = message
+        self.step = int(step)
+        self.detected_ns = time.time_ns()
+
+    def record(self) -> dict:
+        return dict(process=self.process, cause=self.cause.name.lower(), message=self.message, step=self.step,
+                    detected_ns=self.detected_ns)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -79,13 +106,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return Up(args).run()
+        code = Up(args).run()
     except RtdsstError as exc:
         print(f"rtdsst-up: error: {exc}", file=sys.stderr)
-        return 2
+        code = 2
     except UpFailure as exc:
         print(f"rtdsst-up: failed: {exc}", file=sys.stderr)
-        return EXIT_FAILED
+        code = EXIT_FAILED
+    if argv is None and os.path.basename(sys.argv[0]) == "rtdsst-up":
+        _exit_now(code)
+    return code
+
+
+def _exit_now(code: int) -> None:
+    """Exit without the interpreter's shutdown (Zenoh's threads: up to ~0.9 s measured here).
+
+    Every process is stopped and every file written by then; only used when this is
+    the rtdsst-up process itself, never when :func:`main` is called from Python.
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def _default_run_dir() -> Path:
@@ -114,6 +155,10 @@ class Up:
         self.keys = wire.Keys(self.config.zenoh.run_id)
         self.session = None
         self.tty = sys.stderr.isatty()
+        self.fault: UpFault | None = None
+        self.pidfds: dict[str, int] = {}
+        self.events: dict[str, str] = {}
+        self._next_heartbeat = 0.0
 
     # --- main sequence ----------------------------------------------------------------
     def run(self) -> int:
@@ -133,9 +178,15 @@ class Up:
             self._start_nodes(config_path)
             self._wait_ready()
             self._start(n_steps)
-            self._monitor(n_steps)
-            self._stop_recorder()
-            code = 0
+            if self.interrupted:
+                self.fault = UpFault("rtdsst-up", wire.AbortCause.SIGNAL, f"interrupted ({self.interrupted})")
+            else:
+                self.fault = self._monitor(n_steps)
+            if self.fault is None:
+                self._stop_recorder()
+                code = 0
+            else:
+                code = self._safe_stop(self.fault)
         except UpFailure as exc:
             print(f"rtdsst-up: failed: {exc}", file=sys.stderr)
             code = EXIT_FAILED
@@ -146,6 +197,9 @@ class Up:
         if self.interrupted and code == 0:
             print(f"rtdsst-up: interrupted ({self.interrupted}); processes stopped", file=sys.stderr)
             code = EXIT_INTERRUPTED
+        if self.fault is not None:
+            self._fault_summary(n_steps, time.monotonic() - t_start, code)
+            return code
         summary = self._summary(n_steps, module, time.monotonic() - t_start, code)
         self._print_summary(summary)
         if code == 0 and summary["lost_total"] > 0:
@@ -187,9 +241,34 @@ class Up:
         self._sub = self.session.declare_subscriber(
             self.keys.status("*"), lambda s: self.status_queue.put((str(s.key_expr), s.payload.to_bytes()))
         )
-        self.control = self.session.declare_publisher(
-            self.keys.control, express=True, congestion_control=zenoh.CongestionControl.BLOCK
-        )
+        pub = dict(express=True, congestion_control=zenoh.CongestionControl.BLOCK)
+        self.control = self.session.declare_publisher(self.keys.control, **pub)
+        self.abort_pub = self.session.declare_publisher(self.keys.abort, **pub)
+        self.heartbeat_pub = self.session.declare_publisher(self.keys.status("up"), **pub)
+        self._heartbeat_buf = bytearray(wire.STATUS.size)
+        self.abort_queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._abort_sub = self.session.declare_subscriber(
+            self.keys.abort, lambda s: self.abort_queue.put(s.payload.to_bytes()))
+        self._event_sub = self.session.declare_subscriber(self.keys.event("*"), self._on_event)
+
+    def _on_event(self, sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 2)[-2]
+        try:
+            self.events[name] = json.loads(sample.payload.to_bytes()).get("message", "")
+        except (ValueError, AttributeError):
+            pass
+
+    def _heartbeat(self, state: int = wire.NodeState.RUNNING) -> None:
+        """rtdsst-up's own heartbeat (the nodes watch it like any peer's)."""
+        now = time.monotonic()
+        if now < self._next_heartbeat or self.session is None:
+            return
+        self._next_heartbeat = now + self.config.safety.heartbeat_period
+        wire.STATUS.pack_into(self._heartbeat_buf, 0, 0, time.time_ns(), (float(state), 0, 0, 0, 0, 0, 0.0, 0.0))
+        try:
+            self.heartbeat_pub.put(bytes(self._heartbeat_buf))
+        except Exception:
+            pass
 
     def _start_nodes(self, config_path: Path) -> None:
         for name in self.names:
@@ -205,9 +284,14 @@ class Up:
                 preexec_fn=_die_with_parent,
             )
             log.close()
+            try:  # readable the moment the process ends: death is seen at once
+                self.pidfds[name] = os.pidfd_open(self.procs[name].pid)
+            except (AttributeError, OSError):
+                pass
 
     # --- status -----------------------------------------------------------------------
     def _read_status(self, timeout: float) -> None:
+        self._heartbeat()
         try:
             key, data = self.status_queue.get(timeout=timeout)
         except queue.Empty:
@@ -275,14 +359,61 @@ class Up:
                 raise UpFailure("START not acknowledged within 10 s by "
                                 + ", ".join(n for n in self.names if self._state(n) < wire.NodeState.RUNNING))
 
-    def _monitor(self, n_steps: int) -> None:
+    def _wait_events(self, timeout: float) -> None:
+        """Sleep until a child ends or ``timeout`` [s] passes (pidfds; a plain sleep without them)."""
+        fds = [fd for name, fd in self.pidfds.items() if self.procs[name].returncode is None]
+        if fds:
+            try:
+                select.select(fds, [], [], timeout)
+            except InterruptedError:
+                pass
+        else:
+            time.sleep(timeout)
+
+    def _exited(self) -> UpFault | None:
+        """The failed process if one ended badly (killed by a signal first, then its own error, then a safe stop)."""
+        bad = []
+        for name, proc in self.procs.items():
+            code = proc.poll()
+            if code is None or (code == 0 and name in LOOP_NODES):
+                continue
+            rank = 0 if code < 0 else (2 if code == 3 else 1)
+            bad.append((rank, name, proc, code))
+        if not bad:
+            return None
+        _rank, name, proc, code = min(bad, key=lambda b: b[0])
+        cause = wire.AbortCause.PROCESS_DIED
+        return UpFault(name, cause, f"process {name} (pid {proc.pid}) {self._exit_text(code)}: {self._last_log_line(name)}")
+
+    def _abort_seen(self) -> UpFault | None:
+        """A fault a node announced on the ``abort`` key."""
+        try:
+            data = self.abort_queue.get_nowait()
+        except queue.Empty:
+            return None
+        try:
+            msg = wire.ABORT.unpack(data)
+        except wire.WireError:
+            return None
+        cause = int(msg.values[0])
+        cause = wire.AbortCause(cause) if cause in wire.AbortCause._value2member_map_ else wire.AbortCause.UNKNOWN
+        name = wire.node_name(int(msg.values[1]))
+        time.sleep(0.005)  # the JSON event that says it in words follows the abort message
+        text = next((t for t in self.events.values() if t), "") or cause.name.lower()
+        return UpFault(name, cause, f"process {name} reported {cause.name.lower().replace('_', ' ')}: {text}",
+                       int(msg.values[2]))
+
+    def _monitor(self, n_steps: int) -> UpFault | None:
         next_progress = 0.0
         dt = 1.0 / self.config.loop.rate
         while True:
-            self._read_status(0.05)
-            self._check_processes(allow_exit=LOOP_NODES)
+            self._wait_events(0.02)
+            self._read_status(0.0)
+            fault = self._exited() or self._abort_seen()
+            if fault is not None:
+                return fault
             if self.interrupted:
-                return
+                return UpFault("rtdsst-up", wire.AbortCause.SIGNAL, f"interrupted ({self.interrupted})")
             if all(self.procs[n].poll() == 0 for n in LOOP_NODES):
                 break
             now = time.monotonic()
@@ -295,6 +426,71 @@ class Up:
         if not self.args.quiet:
             print(f"\rrtdsst-up: step {n_steps}/{n_steps}  t = {n_steps * dt:7.3f} s  done" + " " * 12,
                   file=sys.stderr, flush=True)
+        return None
+
+    def _safe_stop(self, fault: UpFault) -> int:
+        """The one safe path: abort on the bus, loop nodes to their safe state, recorder closed; exit code."""
+        if not self.args.quiet:
+            print(file=sys.stderr)
+        print(f"rtdsst-up: fault: {fault.message}; stopping the test safely", file=sys.stderr, flush=True)
+        abort = wire.ABORT.pack(max(fault.step, 0), 0, time.time_ns(),
+                                (int(fault.cause), wire.node_index(fault.process), fault.step))
+        try:
+            self.abort_pub.put(abort)
+        except Exception:
+            pass
+        # the emulator ramps the table down first: in real time with the wall clock
+        ramp = self.config.limits.ramp_down if self.config.emulator.clock == "wall" else 0.0
+        end = time.monotonic() + ramp + SAFE_STOP_GRACE_S
+        loop = [self.procs[n] for n in LOOP_NODES if n in self.procs]
+        while any(p.poll() is None for p in loop) and time.monotonic() < end:
+            self._wait_events(0.02)
+            self._heartbeat(wire.NodeState.STOPPED)
+        self.safe_ns = time.time_ns()
+        slow = [n for n in LOOP_NODES if self.procs[n].poll() is None]
+        if slow:
+            print(f"rtdsst-up: {', '.join(slow)} did not reach a safe state within "
+                  f"{ramp + SAFE_STOP_GRACE_S:g} s; terminating", file=sys.stderr)
+        rec = self.procs.get("recorder")
+        if rec is not None and rec.poll() is None:
+            try:
+                self.control.put(wire.CONTROL.pack(0, 0, time.time_ns(), (wire.ControlCode.STOP, 0)))
+            except Exception:
+                pass
+            try:
+                rec.wait(timeout=RECORDER_CLOSE_S)
+            except subprocess.TimeoutExpired:
+                print(f"rtdsst-up: the recorder did not close run.mcap within {RECORDER_CLOSE_S:g} s", file=sys.stderr)
+        if fault.cause == wire.AbortCause.SIGNAL:
+            print(f"rtdsst-up: interrupted ({self.interrupted or 'signal'}); table ramped down, processes stopped",
+                  file=sys.stderr, flush=True)
+            return EXIT_INTERRUPTED
+        print(f"rtdsst-up: failed: {fault.message}", file=sys.stderr, flush=True)
+        return EXIT_FAILED
+
+    def _fault_summary(self, n_steps: int, wall_s: float, code: int) -> None:
+        """``summary.json`` after a fault: the fault, every process's end, counters (no comparison: fast)."""
+        nodes = {}
+        for name in self.names:
+            path = self.run_dir / f"{name}.json"
+            try:
+                nodes[name] = json.loads(path.read_text())
+            except (OSError, ValueError):
+                nodes[name] = {}
+        rec = self.run_dir / "recorder.json"
+        summary = dict(
+            exit_code=code, n_steps=n_steps, steps=int(nodes.get("emulator", {}).get("steps", 0) or 0),
+            interrupted=self.interrupted, wall_time_s=wall_s, fault=self.fault.record(),
+            safe_ns=getattr(self, "safe_ns", None), exit_ns=time.time_ns(),
+            ramp=nodes.get("emulator", {}).get("ramp"), nodes=nodes,
+            processes={n: {"pid": p.pid, "exit_code": p.returncode} for n, p in self.procs.items()},
+            recorder=json.loads(rec.read_text()) if rec.exists() else None,
+        )
+        try:
+            (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+        except OSError as exc:
+            print(f"rtdsst-up: {self.run_dir / 'summary.json'}: cannot be written ({exc})", file=sys.stderr)
+        print(f"rtdsst-up: wrote {self.run_dir / 'summary.json'}", file=sys.stderr)
 
     def _stop_recorder(self) -> None:
         if "recorder" not in self.procs or self.interrupted:
@@ -334,6 +530,12 @@ class Up:
                     p.wait(timeout=max(0.0, end - time.monotonic()))
                 except subprocess.TimeoutExpired:
                     pass
+        for fd in self.pidfds.values():
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self.pidfds = {}
         if self.session is not None:
             try:
                 self.session.close()
@@ -385,4 +587,4 @@ def _json_default(value):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    _exit_now(main())

@@ -248,8 +248,21 @@ class LimitsSpec:
     velocity: float = param(1.0, unit="m/s", gt=0.0)
     acceleration: float = param(40.0, unit="m/s^2", gt=0.0)
     force: float = param(2.0e5, unit="N", gt=0.0)
-    on_limit: str = param("saturate", choices=("saturate", "abort"))
-    ramp_down: float = param(0.5, unit="s", gt=0.0)
+    on_limit: str = param("saturate", choices=("saturate", "abort"),
+                          doc="a command beyond a limit: saturate (counted) or abort the test (after saturating)")
+    ramp_down: float = param(0.5, unit="s", gt=0.0, doc="an abort brings the table to rest within this time")
+
+
+@dataclass(frozen=True)
+class SafetySpec:
+    """Fail-safe behaviour of the split test: heartbeats, watchdogs, divergence bounds, ramp-down."""
+
+    heartbeat_period: float = param(0.05, unit="s", gt=0.0, le=1.0, doc="status (heartbeat) period of every process")
+    watchdog_periods: int = param(20, ge=2, doc="a peer silent for this many heartbeat periods is lost")
+    max_acceleration: float = param(1.0e3, unit="m/s^2", gt=0.0,
+                                    doc="any acceleration beyond this (or non-finite) is a divergence")
+    max_displacement: float = param(10.0, unit="m", gt=0.0,
+                                    doc="any displacement beyond this (or non-finite) is a divergence")
 
 
 # ---------------------------------------------------------------------------
@@ -302,6 +315,7 @@ class TestConfig:
     emulator: EmulatorSpec = param(default_factory=EmulatorSpec)
     compensator: CompensatorSpec = param(default_factory=CompensatorSpec)
     limits: LimitsSpec = param(default_factory=LimitsSpec)
+    safety: SafetySpec = param(default_factory=SafetySpec)
     zenoh: ZenohSpec = param(default_factory=ZenohSpec)
     realtime: RealtimeSpec = param(default_factory=RealtimeSpec)
     recorder: RecorderSpec = param(default_factory=RecorderSpec)

@@ -8,12 +8,18 @@ A node is a read -> update -> write loop around one block of :mod:`rtdsst.loop`.
   :class:`Inbox` (a FIFO queue; Zenoh's own ``recv()`` has no timeout);
 * the start handshake (probes until every input is heard, READY, wait for START);
 * :meth:`receive` of step k of a channel, counting lost messages (gaps in steps);
-* the status heartbeat (~10 Hz, published from the loop: no extra thread);
-* a stop request from ``control`` STOP, SIGINT or SIGTERM.
+* the status heartbeat (every ``safety.heartbeat_period``, published from the loop:
+  no extra thread) and the watchdog on the peers' heartbeats (:mod:`rtdsst.safety`);
+* sequence checks of every input: gaps (lost), duplicates and out-of-order steps are
+  counted; an old step is never used;
+* a stop request from ``control`` STOP, SIGINT or SIGTERM, and the ``abort`` key:
+  a fault seen anywhere raises :class:`rtdsst.safety.Fault` in every node, which then
+  goes to its safe state (:meth:`NodeRuntime.publish_abort` announces one).
 """
 
 from __future__ import annotations
 
+import json
 import queue
 import signal
 import sys
@@ -23,9 +29,16 @@ from pathlib import Path
 
 from rtdsst.bridge import wire
 from rtdsst.bridge.zenoh_config import load_zenoh_config
+from rtdsst.safety.faults import Fault
+from rtdsst.safety.sequence import Arrival, SequenceCounter
+from rtdsst.safety.watchdog import PeerWatchdog
 
 PROBE_PERIOD_S = 0.02
-STATUS_PERIOD_NS = 100_000_000
+STATUS_PERIOD_NS = 100_000_000  # default heartbeat period (safety.heartbeat_period overrides)
+#: Empty payload pushed into the inboxes to wake a blocked wait (an abort arrived).
+WAKE = b""
+#: Name of rtdsst-up on the status keys (its heartbeat).
+UP_NAME = "up"
 
 
 class NodeStopped(Exception):
@@ -81,6 +94,10 @@ class Inbox:
     def callback(self, sample) -> None:
         self._q.put(sample.payload.to_bytes())
 
+    def wake(self) -> None:
+        """Make a blocked :meth:`get` return at once (with :data:`WAKE`)."""
+        self._q.put(WAKE)
+
     def get(self, timeout: float):
         """Next payload, or ``None`` after ``timeout`` seconds."""
         if self.wait == "block":
@@ -108,7 +125,7 @@ class Inbox:
 class NodeRuntime:
     """Session, keys, inboxes and counters of one node; use as a context manager."""
 
-    def __init__(self, options: NodeOptions, inputs=None, outputs=None, extra_inputs=()):
+    def __init__(self, options: NodeOptions, inputs=None, outputs=None, extra_inputs=(), extra_outputs=()):
         import zenoh
 
         self.options = options
@@ -123,7 +140,14 @@ class NodeRuntime:
         self.cycle_max = 0.0
         self.stop_requested = False
         self.reason = ""
-        self._expected = {ch: 0 for ch in self.inputs}
+        self.sequence = {ch: SequenceCounter() for ch in self.inputs}
+        self.abort_received: wire.Message | None = None
+        self.abort_sent = False
+        safety = getattr(self.config, "safety", None)
+        period = safety.heartbeat_period if safety is not None else STATUS_PERIOD_NS * 1e-9
+        self.status_period_ns = int(round(period * 1e9))
+        limit = (safety.watchdog_periods if safety is not None else 20) * period
+        self.watchdog = PeerWatchdog([n for n in wire.NODES + (UP_NAME,) if n != self.name], limit)
         self._next_status_ns = 0
         self._status_buf = bytearray(wire.STATUS.size)
         self._buffers = {ch: bytearray(wire.CHANNELS[ch].layout.size) for ch in self.outputs}
@@ -140,16 +164,39 @@ class NodeRuntime:
             self._subscribers.append(self.session.declare_subscriber(self.keys.data(ch), inbox.callback))
         self.control = Inbox("block")
         self._subscribers.append(self.session.declare_subscriber(self.keys.control, self.control.callback))
+        self._subscribers.append(self.session.declare_subscriber(self.keys.status("*"), self._on_status))
+        self._subscribers.append(self.session.declare_subscriber(self.keys.abort, self._on_abort))
         pub = dict(express=True, congestion_control=zenoh.CongestionControl.BLOCK)
-        self.publishers = {ch: self.session.declare_publisher(self.keys.data(ch), **pub) for ch in self.outputs}
+        self.publishers = {ch: self.session.declare_publisher(self.keys.data(ch), **pub)
+                           for ch in self.outputs + tuple(extra_outputs)}
+        self._buffers.update({ch: bytearray(wire.CHANNELS[ch].layout.size) for ch in extra_outputs})
         self.status_publisher = self.session.declare_publisher(self.keys.status(self.name), **pub)
+        self.abort_publisher = self.session.declare_publisher(self.keys.abort, **pub)
+        self.event_publisher = self.session.declare_publisher(self.keys.event(self.name), **pub)
         self.state = wire.NodeState.WAITING
+
+    # --- heartbeats and aborts (Zenoh's threads: store only) ----------------------------
+    def _on_status(self, sample) -> None:
+        self.watchdog.heard(str(sample.key_expr).rsplit("/", 2)[-2])
+
+    def _on_abort(self, sample) -> None:
+        try:
+            msg = wire.ABORT.unpack(sample.payload.to_bytes())
+        except wire.WireError:
+            return
+        if self.abort_received is None and not self.abort_sent:
+            self.abort_received = msg
+            for inbox in self.inboxes.values():
+                inbox.wake()
+            self.control.wake()
 
     # --- lifecycle --------------------------------------------------------------------
     def _install_signals(self) -> None:
         def handler(signum, frame):
             self.stop_requested = True
             self.reason = f"signal {signal.Signals(signum).name}"
+            for inbox in getattr(self, "inboxes", {}).values():
+                inbox.wake()
 
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
@@ -190,17 +237,20 @@ class NodeRuntime:
                 pub.put(probe)
             for ch, inbox in self.inboxes.items():
                 while (data := inbox.get_nowait()) is not None:
-                    if wire.unpack_header(data).type_id == wire.MessageType.PROBE:
+                    if data and wire.unpack_header(data).type_id == wire.MessageType.PROBE:
                         heard[ch] = True
             if all(heard.values()):
                 self.state = wire.NodeState.READY
             self.publish_status(force=True)
             data = self.control.get(PROBE_PERIOD_S)
-            if data is not None:
+            if self.abort_received is not None:
+                raise NodeStopped(f"abort before START ({self._abort_text(self.abort_received)})")
+            if data:
                 msg = wire.CONTROL.unpack(data)
                 if msg.values[0] == wire.ControlCode.START and self.state == wire.NodeState.READY:
                     self.state = wire.NodeState.RUNNING
                     self._drain_probes()
+                    self.watchdog.arm()
                     return msg.sample_time_ns, int(msg.values[1])
                 if msg.values[0] == wire.ControlCode.STOP:
                     raise NodeStopped("control STOP during the handshake")
@@ -218,7 +268,7 @@ class NodeRuntime:
         for inbox in self.inboxes.values():
             pending = []
             while (data := inbox.get_nowait()) is not None:
-                if wire.unpack_header(data).type_id != wire.MessageType.PROBE:
+                if data and wire.unpack_header(data).type_id != wire.MessageType.PROBE:
                     pending.append(data)
             for data in pending:
                 inbox._q.put(data)
@@ -235,30 +285,39 @@ class NodeRuntime:
     def receive(self, channel: str, step: int, timeout: float | None = None) -> wire.Message:
         """The message of ``step`` on ``channel``, waiting at most ``timeout`` [s].
 
-        Older messages are dropped (never used as stale data); a newer one means the
-        expected message was lost: counted, and the node fails (the loop cannot be
-        completed correctly without it).
+        Older messages (duplicates, out of order) are counted and dropped, never used
+        as stale data; a newer one means the expected message was lost: counted, and
+        the node fails with a SEQUENCE fault (the loop cannot be completed correctly
+        without it). While it waits it keeps its heartbeat and watches its peers'.
         """
         timeout = self.options.timeout if timeout is None else timeout
         layout = wire.CHANNELS[channel].layout
         inbox = self.inboxes[channel]
+        seq = self.sequence[channel]
+        slice_s = min(0.1, self.status_period_ns * 1e-9)
         end = time.monotonic() + timeout
         while True:
-            data = inbox.get(min(0.1, max(0.0, end - time.monotonic())))
-            if data is not None:
+            data = inbox.get(min(slice_s, max(0.0, end - time.monotonic())))
+            if data:
                 head = wire.unpack_header(data)
-                if head.type_id == wire.MessageType.PROBE or head.step < step:
+                if head.type_id == wire.MessageType.PROBE:
+                    continue
+                kind = seq.classify(head.step)
+                if head.step < step or kind is Arrival.DUPLICATE or kind is Arrival.OLD:
                     continue
                 if head.step > step:
                     self.counts["lost"] += head.step - step
-                    raise NodeFailure(f"{channel} message {step} lost (got {head.step} next)")
+                    raise Fault(wire.AbortCause.SEQUENCE, f"{self.name}: {channel} message {step} lost "
+                                f"(got {head.step} next)", step)
                 return layout.unpack(data)
             self.poll_control()
             self.publish_status()  # keep the heartbeat while blocked on an input
+            self.check_safety()
             if self.stop_requested:
                 raise NodeStopped(self.reason)
             if time.monotonic() >= end:
-                raise NodeFailure(f"no {channel} message {step} within {timeout:g} s")
+                raise Fault(wire.AbortCause.PEER_LOST, f"{self.name}: no {channel} message {step} within {timeout:g} s",
+                            step)
 
     def latest(self, channel: str, max_step: int):
         """Newest message with step <= ``max_step`` already received, or ``None`` (no wait).
@@ -270,9 +329,15 @@ class NodeRuntime:
         layout = wire.CHANNELS[channel].layout
         best = None
         keep = []
+        seq = self.sequence[channel]
         while (data := inbox.get_nowait()) is not None:
+            if not data:
+                continue
             head = wire.unpack_header(data)
             if head.type_id == wire.MessageType.PROBE:
+                continue
+            kind = seq.classify(head.step)
+            if kind is Arrival.DUPLICATE or kind is Arrival.OLD:
                 continue
             if head.step <= max_step:
                 best = layout.unpack(data)
@@ -286,26 +351,71 @@ class NodeRuntime:
     def poll_control(self) -> None:
         """Note a control STOP (no wait)."""
         while (data := self.control.get_nowait()) is not None:
+            if not data:
+                continue
             msg = wire.CONTROL.unpack(data)
             if msg.values[0] == wire.ControlCode.STOP:
                 self.stop_requested = True
                 self.reason = "control STOP"
 
     def tick(self, steps: int) -> None:
-        """Per-step bookkeeping: steps done, STOP requests, heartbeat when due."""
+        """Per-step bookkeeping: steps done, STOP requests, aborts, heartbeat and watchdog when due."""
         self.counts["steps"] = steps
+        if self.abort_received is not None:
+            self.check_safety()
         now = time.time_ns()
         if now >= self._next_status_ns:
             self.poll_control()
             self.publish_status(now=now)
+            self.check_safety()
         if self.stop_requested:
             raise NodeStopped(self.reason)
+
+    # --- faults -------------------------------------------------------------------------
+    @staticmethod
+    def _abort_text(msg: wire.Message) -> str:
+        cause = wire.AbortCause(int(msg.values[0])) if int(msg.values[0]) in wire.AbortCause._value2member_map_ \
+            else wire.AbortCause.UNKNOWN
+        return f"{cause.name.lower().replace('_', ' ')} in {wire.node_name(int(msg.values[1]))}"
+
+    def check_safety(self) -> None:
+        """Raise :class:`Fault` if an abort arrived or a watched peer went silent."""
+        msg = self.abort_received
+        if msg is not None:
+            fault = Fault(wire.AbortCause(int(msg.values[0])) if int(msg.values[0]) in wire.AbortCause._value2member_map_
+                          else wire.AbortCause.UNKNOWN,
+                          f"abort received: {self._abort_text(msg)}", int(msg.values[2]),
+                          node=wire.node_name(int(msg.values[1])))
+            fault.external = True
+            raise fault
+        lost = self.watchdog.silent()
+        if lost is not None:
+            name, silence = lost
+            raise Fault(wire.AbortCause.PEER_LOST, f"{self.name}: no heartbeat from {name} for {silence:.2f} s "
+                        f"(watchdog {self.watchdog.limit_s:g} s)", self.counts["steps"], node=name)
+
+    def publish_abort(self, fault: Fault) -> None:
+        """Announce a fault this node saw: the ``abort`` message and a JSON event (once)."""
+        if self.abort_sent or self.abort_received is not None or getattr(fault, "external", False):
+            return
+        self.abort_sent = True
+        node = fault.node or self.name
+        try:
+            self.abort_publisher.put(wire.ABORT.pack(max(fault.step, 0), 0, time.time_ns(),
+                                                     (int(fault.cause), wire.node_index(node), fault.step)))
+            self.event(f"{self.name}: {fault.describe()}", "error", fault.step)
+        except Exception:  # a closed session must not hide the fault itself
+            pass
+
+    def event(self, message: str, level: str = "info", step: int = -1) -> None:
+        """A text event (recorded in the MCAP's events channel)."""
+        self.event_publisher.put(json.dumps({"message": message, "level": level, "step": int(step)}).encode())
 
     def publish_status(self, force: bool = False, now: int | None = None) -> None:
         now = time.time_ns() if now is None else now
         if not force and now < self._next_status_ns:
             return
-        self._next_status_ns = now + STATUS_PERIOD_NS
+        self._next_status_ns = now + self.status_period_ns
         c = self.counts
         wire.STATUS.pack_into(
             self._status_buf, c["steps"], 0, now,
@@ -316,8 +426,11 @@ class NodeRuntime:
 
     def stats(self) -> dict:
         """Counters for the run summary."""
+        sequence = {ch: seq.counts() for ch, seq in self.sequence.items()}
         return dict(self.counts, state=wire.NodeState(self.state).name.lower(), reason=self.reason,
-                    cycle_max_s=self.cycle_max)
+                    cycle_max_s=self.cycle_max, sequence=sequence,
+                    duplicates=sum(c["duplicates"] for c in sequence.values()),
+                    out_of_order=sum(c["out_of_order"] for c in sequence.values()))
 
 
 def fail(runtime: NodeRuntime | None, name: str, exc: BaseException) -> int:
@@ -327,3 +440,54 @@ def fail(runtime: NodeRuntime | None, name: str, exc: BaseException) -> int:
         runtime.state = wire.NodeState.FAILED
         runtime.reason = str(exc)
     return 1
+
+
+def as_fault(exc: BaseException, name: str, step: int) -> Fault:
+    """Any way a node's loop can end early, as a :class:`Fault` (cause, message, step)."""
+    from rtdsst.loop.blocks import LimitExceeded
+
+    if isinstance(exc, Fault):
+        return exc
+    if isinstance(exc, NodeStopped):
+        return Fault(wire.AbortCause.SIGNAL, f"{name} stopped: {exc}", step)
+    if isinstance(exc, LimitExceeded):
+        return Fault(wire.AbortCause.LIMIT, f"{name}: {exc}", step)
+    return Fault(wire.AbortCause.ERROR, f"{name}: {type(exc).__name__}: {exc}", step)
+
+
+def end_with(runtime: NodeRuntime | None, name: str, exc: BaseException) -> tuple[int, Fault]:
+    """Final state, announcement and exit code of a node whose loop ended with ``exc``.
+
+    Returns
+    -------
+    (code, fault) : tuple
+        Exit code (1: this node's own fault; 3: stopped by a signal, STOP or another
+        node's abort, i.e. it only went to its safe state) and the fault.
+    """
+    step = runtime.counts["steps"] if runtime is not None else -1
+    fault = as_fault(exc, name, step)
+    follower = getattr(fault, "external", False) or fault.cause == wire.AbortCause.SIGNAL
+    print(f"rtdsst node {name}: {'safe stop' if follower else 'error'}: {fault.describe()}", file=sys.stderr, flush=True)
+    if runtime is not None:
+        runtime.state = wire.NodeState.STOPPED if follower else wire.NodeState.FAILED
+        runtime.reason = fault.describe()
+        runtime.publish_abort(fault)
+    return (3 if follower else 1), fault
+
+
+def leave(code: int) -> int:
+    """Return ``code``; in a node process (``python -m rtdsst.cli.node_cmd``) exit at once with it.
+
+    Files are written and the session closed by then; the interpreter's own shutdown
+    (Zenoh's threads) was measured at up to ~0.9 s here, which would delay every
+    process's safe state and rtdsst-up's exit after a fault.
+    """
+    main = sys.modules.get("__main__")
+    spec = getattr(main, "__spec__", None)
+    if spec is not None and spec.name == "rtdsst.cli.node_cmd":
+        import os
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code

@@ -3,6 +3,13 @@
 Event driven: it waits for reference k, then for measurement k-1 (never reuses an
 older one). In realtime mode a measurement k-1 that was not yet there when
 reference k arrived is counted *late* (the compensator had to wait for it).
+
+Safety: the command path enforces the table's limits
+(:class:`rtdsst.safety.CommandLimiter`: stroke, velocity and acceleration of the
+commanded motion; saturated and counted, abort with ``limits.on_limit = "abort"``);
+a non-finite or out-of-bound reference, measurement or drive is a divergence and is
+never sent. Any early end stops it without sending more commands (the emulator,
+the table's driver, ramps the table down).
 """
 
 from __future__ import annotations
@@ -11,8 +18,10 @@ import numpy as np
 
 from rtdsst.bridge import wire
 from rtdsst.loop.blocks import N_COMMAND
-from rtdsst.nodes.base import NodeOptions, NodeRuntime, NodeStopped, fail
-from rtdsst.nodes.common import blocks_module, write_node_files
+from rtdsst.nodes.base import leave, NodeOptions, NodeRuntime, NodeStopped, end_with, fail
+from rtdsst.nodes.common import blocks_module, dt_ns, write_node_files
+from rtdsst.safety.divergence import check_values, row_bounds
+from rtdsst.safety.kinematics import CommandLimiter
 
 
 def run_node(options: NodeOptions) -> int:
@@ -21,10 +30,16 @@ def run_node(options: NodeOptions) -> int:
     runtime = None
     rows = np.zeros((0, N_COMMAND))
     code = 0
+    limiter = CommandLimiter(config.limits, dt_ns(config) * 1e-9)
+    bounds = row_bounds(wire.COMMAND, config.safety)
+    names = wire.COMMAND.field_names
+    amax = config.safety.max_acceleration
     try:
         runtime = NodeRuntime(options)
         _t0, n = runtime.handshake()
         rows = np.zeros((n, N_COMMAND))
+        if hasattr(block, "compensator"):  # see the raw drive, before the block clips it
+            block.compensator = CheckedCompensator(block.compensator, amax, runtime.counts)
         block.reset()
         realtime = config.loop.mode == "realtime"
         a_table = 0.0
@@ -35,19 +50,48 @@ def run_node(options: NodeOptions) -> int:
                 if realtime and meas._q.empty():
                     runtime.counts["late"] += 1
                 a_table = runtime.receive("measurement", k - 1).values[0]
+            check_values((ref.values[0], a_table), ("reference", "measured a_table"), (amax, amax),
+                         "compensator input", k)
             row = rows[k]
             block.step(k, ref.values[0], a_table, row)
+            check_values(row, names, bounds, "compensator command", k)
+            limiter.apply(k, row)
             runtime.publish("command", k, ref.sample_time_ns, row)
             runtime.tick(k + 1)
         runtime.state = wire.NodeState.DONE
     except NodeStopped as exc:
-        runtime.state = wire.NodeState.STOPPED
-        runtime.reason = str(exc)
-        code = 3
+        if runtime.state == wire.NodeState.RUNNING:
+            code, _fault = end_with(runtime, "compensator", exc)
+        else:
+            runtime.state = wire.NodeState.STOPPED
+            runtime.reason = str(exc)
+            code = 3
     except Exception as exc:
-        code = fail(runtime, "compensator", exc)
+        code = end_with(runtime, "compensator", exc)[0] \
+            if runtime is not None and runtime.state == wire.NodeState.RUNNING else fail(runtime, "compensator", exc)
     finally:
         if runtime is not None:
             runtime.close()
-            write_node_files(options.out_dir, "compensator", runtime.stats(), command=rows[: runtime.counts["steps"]])
-    return code
+            stats = dict(runtime.stats(), **limiter.counts())
+            write_node_files(options.out_dir, "compensator", stats, command=rows[: runtime.counts["steps"]])
+    return leave(code)
+
+
+class CheckedCompensator:
+    """A compensator whose raw drive is checked: non-finite or beyond ``bound`` [m/s^2] is a divergence."""
+
+    def __init__(self, inner, bound: float, counts: dict):
+        self.inner = inner
+        self.bound = float(bound)
+        self.counts = counts
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def step(self, reference: float, measured: float) -> float:
+        drive = self.inner.step(reference, measured)
+        check_values((float(drive),), ("drive",), (self.bound,), "compensator output", self.counts["steps"])
+        return drive
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)

@@ -50,6 +50,11 @@ HANDSHAKE_STATUS_PERIOD_S = 0.02
 STATUS_PERIOD_S = 0.1
 IDLE_SLEEP_S = 0.002
 STOP_LINGER_S = 0.2
+#: Linger after STOP once a fault was announced: rtdsst-up sends STOP only after the
+#: loop nodes reached their safe state and exited, so their messages are already here.
+ABORT_LINGER_S = 0.05
+#: ``rtdsst node recorder`` writes a chunk at least this often: a SIGKILL loses at most this much.
+NODE_FLUSH_INTERVAL_S = 0.1
 
 _PREFIX = struct.Struct("<HH")  # version, type_id
 _STEP = struct.Struct("<Q")
@@ -119,6 +124,7 @@ class _Recorder:
         self.n_steps = 0
         self.last_data_step = -1
         self.stop_at: float | None = None
+        self.aborted = False
         self.last_data_at = time.monotonic()
         self.status_prefix = f"{wire.PREFIX}/{self.keys.run}/node/"
         self.status_buffer = bytearray(wire.STATUS.size)
@@ -172,6 +178,8 @@ class _Recorder:
                 self.last_data_step = max(self.last_data_step, step)
         elif key == self.keys.control and type_id == wire.MessageType.CONTROL:
             self._control(data, t_ns)
+        elif key == self.keys.abort and type_id == wire.MessageType.ABORT:
+            self.aborted = True
 
     def _control(self, data: bytes, t_ns: int) -> None:
         message = wire.CONTROL.unpack(data)
@@ -185,7 +193,7 @@ class _Recorder:
             self.writer.log_event(f"control START: {self.n_steps} steps, t0 = {message.sample_time_ns} ns", time_ns=t_ns)
         elif code == wire.ControlCode.STOP:
             self.writer.log_event("control STOP", time_ns=t_ns)
-            self.request_stop("control STOP", linger=STOP_LINGER_S)
+            self.request_stop("control STOP", linger=ABORT_LINGER_S if self.aborted else STOP_LINGER_S)
 
     def _event(self, key: str, data: bytes, t_ns: int) -> None:
         source = key[len(self.status_prefix) :].split("/")[0]
@@ -413,10 +421,13 @@ def run_node(options) -> int:
         connect=list(options.connect) if options.connect else None,
         timeout=options.timeout,
         start_timeout=getattr(options, "start_timeout", 300.0),
+        flush_interval=NODE_FLUSH_INTERVAL_S,
         off_critical=True,
     )
     print(report.summary_text(), file=sys.stderr, flush=True)
-    return 0 if report.state in ("done", "stopped") else 1
+    from rtdsst.nodes.base import leave
+
+    return leave(0 if report.state in ("done", "stopped") else 1)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,6 +6,12 @@ It never uses stale data: it always waits for measurement k-1 (at most the node
 timeout). If that measurement arrives after the deadline of step k, the step is
 *late* (counted) and runs at once; a step a full period or more behind its deadline
 is also an *overrun*.
+
+Safety: a non-finite or out-of-bound reference (``safety.max_acceleration``) is a
+divergence: it is never sent; the node announces the fault (``abort``) and stops.
+Any early end (a fault, another process's abort, a lost peer, a signal) stops it
+without sending more references (its safe state: the table is ramped down by the
+emulator).
 """
 
 from __future__ import annotations
@@ -17,8 +23,9 @@ import numpy as np
 from rtdsst.bridge import wire
 from rtdsst.loop.blocks import N_REFERENCE
 from rtdsst.loop.realtime import sleep_until
-from rtdsst.nodes.base import NodeOptions, NodeRuntime, NodeStopped, fail
+from rtdsst.nodes.base import leave, NodeOptions, NodeRuntime, NodeStopped, end_with, fail
 from rtdsst.nodes.common import blocks_module, dt_ns, write_node_files
+from rtdsst.safety.divergence import check_values, row_bounds
 
 
 def run_node(options: NodeOptions) -> int:
@@ -42,6 +49,8 @@ def run_node(options: NodeOptions) -> int:
         block.reset()
         V = M = 0.0
         counts = runtime.counts
+        bounds = row_bounds(wire.REFERENCE, config.safety)
+        names = wire.REFERENCE.field_names
         for k in range(n):
             if k > 0:
                 msg = runtime.receive("measurement", k - 1)
@@ -58,6 +67,7 @@ def run_node(options: NodeOptions) -> int:
                     sleep_until(deadline, wait)
             row = rows[k]
             block.step(k, V, M, row)
+            check_values(row, names, bounds, "soil reference", k)
             sent[k] = runtime.publish("reference", k, k * step_ns, row)
             runtime.tick(k + 1)
         if n:
@@ -67,11 +77,15 @@ def run_node(options: NodeOptions) -> int:
         runtime.state = wire.NodeState.DONE
         elapsed = (time.time_ns() - t0) * 1e-9
     except NodeStopped as exc:
-        runtime.state = wire.NodeState.STOPPED
-        runtime.reason = str(exc)
-        code = 3
-    except Exception as exc:  # reported, then the process exits non-zero
-        code = fail(runtime, "soil", exc)
+        if runtime.state == wire.NodeState.RUNNING:
+            code, _fault = end_with(runtime, "soil", exc)
+        else:
+            runtime.state = wire.NodeState.STOPPED
+            runtime.reason = str(exc)
+            code = 3
+    except Exception as exc:  # reported and announced, then the process exits non-zero
+        code = end_with(runtime, "soil", exc)[0] if runtime is not None and runtime.state == wire.NodeState.RUNNING \
+            else fail(runtime, "soil", exc)
     finally:
         if runtime is not None:
             runtime.close()
@@ -81,7 +95,7 @@ def run_node(options: NodeOptions) -> int:
                 stats.update(elapsed_s=elapsed, simulated_s=done * step_ns * 1e-9)
             write_node_files(options.out_dir, "soil", stats, reference=rows[:done],
                              sent_ns=sent[:done], received_ns=recv[:done])
-    return code
+    return leave(code)
 
 
 def _cycle(runtime: NodeRuntime, latency_ns: int) -> None:

@@ -1,0 +1,84 @@
+"""The commanded table state and the limiter on the command path (compensator output).
+
+The drive is an acceleration held over each sample; its double integral is the
+*commanded* velocity and displacement, the state a ramp-down starts from.
+"""
+
+from __future__ import annotations
+
+from rtdsst.bridge.wire import AbortCause
+from rtdsst.safety.faults import Fault
+
+
+class CommandedState:
+    """(x [m], v [m/s], a [m/s^2]) of the commanded motion, integrated as the table governor does."""
+
+    def __init__(self, dt: float):
+        self.dt = float(dt)
+        self.reset()
+
+    def reset(self) -> None:
+        self.x = self.v = self.a = 0.0
+
+    def advance(self, u: float) -> None:
+        """Apply the held acceleration ``u`` over one sample."""
+        dt = self.dt
+        self.x += self.v * dt + 0.5 * u * dt * dt
+        self.v += u * dt
+        self.a = u
+
+    def state(self) -> tuple[float, float, float]:
+        return self.x, self.v, self.a
+
+
+def table_governor(block):
+    """The :class:`rtdsst.table.limits.CommandGovernor` inside an emulator block, if it has one."""
+    table = getattr(getattr(block, "table", None), "table", None)
+    return getattr(table, "governor", None), table
+
+
+class CommandLimiter:
+    """Stroke, velocity and acceleration limits on the drive (the compensator's output).
+
+    Parameters
+    ----------
+    limits : LimitsSpec
+        ``stroke`` [m], ``velocity`` [m/s], ``acceleration`` [m/s^2], ``on_limit``.
+    dt : float
+        Sample time [s].
+
+    Notes
+    -----
+    Uses the table's own viability governor (:class:`rtdsst.table.limits.CommandGovernor`):
+    a drive that would take the commanded motion beyond the stroke or the velocity
+    limit (or that cannot brake in time) is saturated. Every changed sample is counted
+    in ``n_limited``; with ``on_limit = "abort"`` the first one raises a LIMIT fault
+    (after saturating, so the value sent is inside the limits).
+    """
+
+    def __init__(self, limits, dt: float):
+        from rtdsst.table.limits import CommandGovernor
+
+        self.limits = limits
+        self.governor = CommandGovernor(limits.stroke, limits.velocity, limits.acceleration, dt)
+        self.state = CommandedState(dt)
+        self.n_limited = 0
+
+    def apply(self, k: int, row) -> None:
+        """Limit the command row (drive, reference, measured, limited) of step ``k`` in place."""
+        drive = row[0]
+        u = self.governor.step(drive)
+        limited = self.governor.last_limited or row[3] != 0.0
+        if limited:
+            row[0], row[3] = u, 1.0
+            self.n_limited += 1
+        self.state.advance(row[0])
+        if limited and self.limits.on_limit == "abort":
+            raise Fault(AbortCause.LIMIT, f"compensator: drive {drive:.4g} m/s^2 at step {k} beyond the table's "
+                        f"limits (stroke {self.limits.stroke:g} m, velocity {self.limits.velocity:g} m/s, "
+                        f"acceleration {self.limits.acceleration:g} m/s^2)", k)
+
+    def counts(self) -> dict:
+        g = self.governor
+        return dict(limited=self.n_limited, limited_stroke=g.n_limited_stroke, limited_velocity=g.n_limited_velocity,
+                    limited_acceleration=g.n_limited_acceleration, invalid=g.n_invalid)
