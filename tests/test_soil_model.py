@@ -170,3 +170,12 @@ def test_soil_model_rejects_bad_input(over, message):
 def test_soil_model_accepts_tiny_model():
     m = SoilModel(**_tiny())
     assert m.n_dofs == 3 and m.total_x_mass == pytest.approx(2.0)
+
+
+def test_nested_dissection_order_is_a_permutation_with_separator_last():
+    from rtdsst.models.ordering import grid_nested_dissection
+    order = grid_nested_dissection(9, 5, 4, leaf=8)
+    assert np.array_equal(np.sort(order), np.arange(9 * 5 * 4))
+    # the first separator is the middle x plane (i = 4): its nodes come last
+    last = order[-5 * 4:]
+    assert np.all(last % 9 == 4)

@@ -12,6 +12,8 @@ import numpy as np
 
 def grid_nested_dissection(nodes_x: int, nodes_y: int, nodes_z: int, *, leaf: int = 64) -> np.ndarray:
     """Node numbers ``i + nx * (j + ny * k)`` of a structured grid in nested-dissection order."""
+    if min(nodes_x, nodes_y, nodes_z) < 1:
+        return np.zeros(0, dtype=np.int64)
     order: list[np.ndarray] = []
     stack = [((0, nodes_x), (0, nodes_y), (0, nodes_z), False)]
     # Iterative post-order: a box is emitted after its two halves, so the separator comes last.
@@ -26,7 +28,6 @@ def grid_nested_dissection(nodes_x: int, nodes_y: int, nodes_z: int, *, leaf: in
             order.append((I + nodes_x * (J + nodes_y * K)).ravel())
             continue
         axis = int(np.argmax(sizes))
-        lo, hi = [list(r) for r in ((i0, i1), (j0, j1), (k0, k1))], None
         bounds = [(i0, i1), (j0, j1), (k0, k1)]
         mid = (bounds[axis][0] + bounds[axis][1]) // 2
         left, sep, right = list(bounds), list(bounds), list(bounds)

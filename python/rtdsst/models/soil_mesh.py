@@ -69,7 +69,8 @@ class SoilGrid:
     ----------
     x, y, z : grid line coordinates [m], increasing (z from -depth to 0).
     material : (nz, ny, nx) int, element material ids (FOUNDATION_ID or layer index + 1).
-    foundation_nodes : (3, 2) int, first/last grid index of the foundation in x, y, z.
+    foundation_index : ((i0, i1), (j0, j1), (k0, k1)): the foundation occupies the elements
+        i0 <= i < i1, j0 <= j < j1, k0 <= k < k1 (also its first/last grid line indices).
     h_plan, h_layers : element-size caps used [m].
     """
 
