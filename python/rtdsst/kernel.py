@@ -15,6 +15,12 @@ For the real-time loop use :meth:`StateSpaceKernel.step_into` with preallocated
 float64 arrays (no allocation per step); for offline runs use
 :meth:`StateSpaceKernel.run`, which releases the GIL.
 
+Step cost: a model whose A is block-diagonal with 1x1/2x2 blocks (modal
+coordinates, e.g. proportional damping) is detected and stepped in O(n). A coupled
+model (e.g. boundary dashpots: non-proportional damping) is stepped densely in
+O(n^2), or in O(n) with ``diagonalize=True`` (real modal coordinates; outputs equal
+to round-off, ``state`` still in the original coordinates).
+
 Examples
 --------
 >>> import numpy as np
