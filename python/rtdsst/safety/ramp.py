@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 #: Share of ``ramp_down`` used by the command; the rest lets the platen settle.
-COMMAND_FRACTION = 0.8
+COMMAND_FRACTION = 0.6
 #: Shortening factor tried when a ramp would leave the limits.
 SHORTEN = 0.8
 

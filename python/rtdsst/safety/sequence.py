@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from enum import Enum
 
+#: Most skipped steps remembered to tell a late one from a duplicate (beyond: counted as duplicates).
+MAX_MISSING = 100_000
+
 
 class Arrival(Enum):
     """What a received step is, relative to the expected one."""
@@ -24,7 +27,7 @@ class SequenceCounter:
     def __init__(self) -> None:
         self.expected = 0  # next step the consumer wants
         self.newest = -1  # newest step seen
-        self._seen_below_newest: set[int] = set()
+        self._missing: set[int] = set()  # steps skipped by gaps (bounded: see MAX_MISSING)
         self.duplicates = 0
         self.out_of_order = 0
         self.lost = 0
@@ -35,15 +38,17 @@ class SequenceCounter:
             kind = Arrival.EXPECTED if step == self.newest + 1 else Arrival.GAP
             if kind is Arrival.GAP:
                 self.lost += step - self.newest - 1
+                if len(self._missing) + step - self.newest <= MAX_MISSING:
+                    self._missing.update(range(self.newest + 1, step))
             self.newest = step
             return kind
-        if step == self.newest or step in self._seen_below_newest:
-            self.duplicates += 1
-            return Arrival.DUPLICATE
-        # older than the newest and never seen: it was counted lost, it is now late and out of order
-        self._seen_below_newest.add(step)
-        self.out_of_order += 1
-        return Arrival.OLD
+        if step in self._missing:
+            # skipped by a gap and counted lost: it arrives late, out of order (still never used)
+            self._missing.discard(step)
+            self.out_of_order += 1
+            return Arrival.OLD
+        self.duplicates += 1
+        return Arrival.DUPLICATE
 
     def counts(self) -> dict:
         return dict(duplicates=self.duplicates, out_of_order=self.out_of_order, lost=self.lost)

@@ -1,0 +1,127 @@
+"""Sequence counting, the heartbeat watchdog, divergence checks and the command-path limits."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rtdsst.bridge import wire
+from rtdsst.config import TestConfig
+from rtdsst.config.schema import LimitsSpec
+from rtdsst.safety import CommandLimiter, Fault, PeerWatchdog, SequenceCounter, check_values
+from rtdsst.safety.sequence import Arrival
+
+
+def test_gaps_duplicates_and_out_of_order_steps_are_told_apart_and_counted():
+    seq = SequenceCounter()
+    kinds = [seq.classify(s) for s in (0, 1, 1, 4, 2, 2, 3, 5, 0)]
+    assert kinds == [Arrival.EXPECTED, Arrival.EXPECTED, Arrival.DUPLICATE, Arrival.GAP, Arrival.OLD,
+                     Arrival.DUPLICATE, Arrival.OLD, Arrival.EXPECTED, Arrival.DUPLICATE]
+    # 4 after 1 skipped 2 and 3; both came later, out of order; 1, 2 and 0 came twice
+    assert seq.counts() == {"lost": 2, "out_of_order": 2, "duplicates": 3}
+
+
+def test_the_watchdog_names_the_first_silent_peer_after_its_limit():
+    now = [0.0]
+    dog = PeerWatchdog(["soil", "emulator", "recorder"], limit_s=1.0, clock=lambda: now[0])
+    dog.heard("soil")
+    dog.heard("emulator")
+    assert dog.silent() is None  # not armed before START
+    now[0] = 0.5
+    dog.arm()  # the recorder was never heard: it is watched from now on
+    now[0] = 1.2
+    dog.heard("soil")
+    dog.heard("recorder")
+    name, silence = dog.silent()
+    assert name == "emulator" and silence == pytest.approx(1.2)
+    dog.heard("emulator")
+    assert dog.silent() is None
+    now[0] = 2.3
+    assert dog.silent()[0] == "soil"
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 2e3])
+def test_a_non_finite_or_out_of_bound_value_is_a_divergence_naming_the_field(bad):
+    with pytest.raises(Fault, match="u_eq") as info:
+        check_values((bad, 0.0), ("u_eq", "ug"), (1e3, 1e3), "soil reference", 17)
+    assert info.value.cause == wire.AbortCause.DIVERGENCE and info.value.step == 17
+    check_values((999.0, -999.0), ("u_eq", "ug"), (1e3, 1e3), "soil reference", 17)  # inside: no fault
+
+
+def _ramp_command(n, peak, dt):
+    t = np.arange(n) * dt
+    return peak * np.sin(2 * np.pi * 1.0 * t)
+
+
+def test_the_command_limiter_keeps_the_commanded_motion_inside_stroke_and_velocity():
+    dt = 1e-3
+    limits = LimitsSpec(stroke=0.05, velocity=0.2, acceleration=40.0)
+    limiter = CommandLimiter(limits, dt)
+    x = v = 0.0
+    for k, u in enumerate(_ramp_command(3000, 5.0, dt)):  # 1 Hz, 5 m/s^2: 0.8 m/s, 0.13 m unlimited
+        row = np.array([u, u, 0.0, 0.0])
+        limiter.apply(k, row)
+        x += v * dt + 0.5 * row[0] * dt * dt  # independent double integration of what is sent
+        v += row[0] * dt
+        assert abs(x) <= limits.stroke + 1e-12 and abs(v) <= limits.velocity + 1e-12
+        assert abs(row[0]) <= limits.acceleration
+    counts = limiter.counts()
+    assert counts["limited"] > 0 and counts["limited_stroke"] + counts["limited_velocity"] > 0
+
+
+def test_a_command_within_the_limits_passes_unchanged():
+    limiter = CommandLimiter(LimitsSpec(), 1e-3)
+    drive = _ramp_command(500, 0.5, 1e-3)
+    for k, u in enumerate(drive):
+        row = np.array([u, u, 0.0, 0.0])
+        limiter.apply(k, row)
+        assert row[0] == u and row[3] == 0.0
+    assert limiter.n_limited == 0
+
+
+def test_with_on_limit_abort_the_first_saturation_is_a_limit_fault_after_saturating():
+    limiter = CommandLimiter(LimitsSpec(stroke=0.01, velocity=0.1, on_limit="abort"), 1e-3)
+    with pytest.raises(Fault, match="beyond the table's limits") as info:
+        for k in range(5000):
+            row = np.array([3.0, 3.0, 0.0, 0.0])
+            limiter.apply(k, row)
+    assert info.value.cause == wire.AbortCause.LIMIT
+    assert abs(row[0]) < 3.0 and row[3] == 1.0  # the value left in the row is the saturated one
+
+
+def test_the_emulator_guard_counts_force_and_aborts_on_it_per_config():
+    from rtdsst.loop.blocks import I_BASE_SHEAR, N_MEASUREMENT
+    from rtdsst.nodes.emulator import EmulatorGuard
+
+    class NoTable:
+        pass
+
+    row = np.zeros(N_MEASUREMENT)
+    row[I_BASE_SHEAR] = 3.0e5
+    config = TestConfig()
+    guard = EmulatorGuard(NoTable(), config, 1e-3)
+    guard.after_step(0, 0.0, row)  # default: saturate -> counted only
+    assert guard.counts()["force_limited"] == 1
+    from dataclasses import replace
+
+    strict = replace(config, limits=replace(config.limits, on_limit="abort"))
+    with pytest.raises(Fault, match="force limit"):
+        EmulatorGuard(NoTable(), strict, 1e-3).after_step(0, 0.0, row)
+    row[I_BASE_SHEAR] = 0.0
+    row[3] = math.nan
+    with pytest.raises(Fault, match="a3") as info:
+        guard.after_step(1, 0.0, row)
+    assert info.value.cause == wire.AbortCause.DIVERGENCE
+
+
+def test_the_abort_layout_round_trips_and_names_nodes():
+    data = wire.ABORT.pack(12, 0, 5, (int(wire.AbortCause.DIVERGENCE), wire.node_index("soil"), 12))
+    layout, msg = wire.unpack(data)
+    assert layout is wire.ABORT and len(data) == 32 + 3 * 8
+    assert wire.AbortCause(int(msg.values[0])) == wire.AbortCause.DIVERGENCE
+    assert wire.node_name(int(msg.values[1])) == "soil" and wire.node_name(-1) == "rtdsst-up"
+    keys = wire.Keys("r1")
+    assert wire.channel_for_key(keys.abort).layout is wire.ABORT
+    assert wire.channel_for_key(keys.ramp).layout is wire.MEASUREMENT
