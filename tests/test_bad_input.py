@@ -335,6 +335,24 @@ def test_cli_up_on_a_corrupted_config(tmp_path_factory, text):
         assert not run_dir.exists(), "rtdsst-up refused the config but created its run directory"
 
 
+@pytest.mark.slow
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(text=corrupted_config_text())
+def test_cli_node_on_a_corrupted_config(tmp_path_factory, text):
+    """``rtdsst node NAME --config`` (how rtdsst-up starts a node); valid ones would wait for START."""
+    work = tmp_path_factory.mktemp("node")
+    path = work / "bad.toml"
+    path.write_text(text, encoding="utf-8")
+    try:
+        load_config(path)
+    except RtdsstError:
+        out = work / "run"
+        record_cli("rtdsst node", [sys.executable, "-m", "rtdsst.cli.node_cmd", "soil", "--config", str(path),
+                                   "--out", str(out), "--timeout", "5", "--start-timeout", "5"],
+                   where=str(path), timeout=120)
+        assert not out.exists()
+
+
 # ---------------------------------------------------------------------------
 # Ground-motion files
 # ---------------------------------------------------------------------------
@@ -621,6 +639,19 @@ def test_up_with_a_missing_motion_file_leaves_no_run_directory(tmp_path):
     if left:
         FAILURES.append(f"rtdsst-up missing motion left {left} in the run directory")
         pytest.xfail(f"rtdsst-up refused the motion cleanly but left {left} in {run_dir} (cli/up.py)")
+
+
+@pytest.mark.xfail(strict=True, reason="soil_mesh.build_grid has no size guard (soil_mesh.py is another author's): "
+                   "a valid-looking soil.length_x = 3000 m asks for ~1e6 DOFs and the build runs for a very long "
+                   "time or out of memory; expected a ModelError naming soil.length_x / soil.mesh")
+def test_a_soil_box_too_large_to_build_is_refused_before_the_build():
+    from rtdsst.config import replace_in
+    from rtdsst.errors import ModelError
+    from rtdsst.models.soil_mesh import build_grid
+
+    config = replace_in(load_config(), "soil.length_x", 3000.0)
+    with pytest.raises(ModelError, match="soil"):
+        build_grid(config.soil, config.foundation)  # cheap: coordinates and material ids only
 
 
 def test_no_tracebacks_anywhere():
