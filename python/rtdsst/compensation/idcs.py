@@ -16,7 +16,7 @@ unstable; state feedback leaves those zeros in T, where they are harmless.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.signal
@@ -25,6 +25,10 @@ from rtdsst.compensation.base import parse_params
 from rtdsst.compensation.feedback import FEEDBACK_ERRORS, ModelFeedbackCompensator
 from rtdsst.errors import ConfigError
 from rtdsst.table.model import TableModel
+
+
+#: bandwidth of the virtual loop when ``bandwidth_hz = 0`` [Hz]
+AUTO_BANDWIDTH_HZ = 200.0
 
 
 @dataclass(frozen=True)
@@ -36,8 +40,10 @@ class IdcsParams:
     bandwidth_hz
         Bandwidth of the virtual loop around the simulated table [Hz] (Butterworth pole
         pattern). Its low-frequency delay is about 2.6 / (2 pi bandwidth) for a 4th-order
-        table: 100 Hz -> 4.2 ms. Must be below a quarter of the loop rate (the default
-        suits every rate from 500 Hz up).
+        table: 100 Hz -> 4.2 ms, 200 Hz -> 2.1 ms. Must be below a quarter of the loop
+        rate. Default 0: 200 Hz, or a fifth of the loop rate below 1 kHz. The real-time loop
+        needs the higher bandwidth: with 100 Hz the equipment-top NRMS error of the
+        default test is 9.8 %, with 200 Hz 2.3 % (docs/fidelity.md).
     integral_gain
         Integral gain of the physical loop [1/s]. Default 0: with the table's lag an
         integral term degraded tracking on the perturbed tables of the study.
@@ -47,15 +53,15 @@ class IdcsParams:
         ``"model"`` (simulated minus measured, default) or ``"reference"``.
     """
 
-    bandwidth_hz: float = 100.0
+    bandwidth_hz: float = 0.0
     integral_gain: float = 0.0
     integral_limit: float = 5.0
     feedback_error: str = "model"
 
     def check(self):
         problems = []
-        if not self.bandwidth_hz > 0.0:
-            problems.append(("bandwidth_hz", "a positive frequency in Hz"))
+        if self.bandwidth_hz < 0.0:
+            problems.append(("bandwidth_hz", "a positive frequency in Hz (0: a fifth of the loop rate)"))
         if self.integral_gain < 0.0:
             problems.append(("integral_gain", "a gain >= 0 (1/s)"))
         if not self.integral_limit > 0.0:
@@ -71,6 +77,8 @@ class IdcsCompensator(ModelFeedbackCompensator):
     name = "idcs"
 
     def __init__(self, table_model: TableModel, dt: float, feedback_gain: float, params: IdcsParams) -> None:
+        if params.bandwidth_hz == 0.0:
+            params = replace(params, bandwidth_hz=min(AUTO_BANDWIDTH_HZ, 0.2 / dt))
         if params.bandwidth_hz >= 0.25 / dt:
             raise ConfigError(
                 f"compensator.params.bandwidth_hz: found {params.bandwidth_hz} Hz, expected below a quarter "

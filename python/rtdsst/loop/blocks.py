@@ -105,6 +105,50 @@ class SoilBlock:
         out[1], out[2], out[3], out[4], out[5] = ug, uh, uphi, V, M
 
 
+class PredictiveSoilBlock(SoilBlock):
+    """The soil block of the real-time test: FOH soil, absolute interface, predicted reference.
+
+    Same step protocol as :class:`SoilBlock`, but (see :mod:`rtdsst.loop.soil_foh` and
+    docs/fidelity.md):
+
+    * ``interface_load`` returns the *absolute* inertia forces of the ES,
+      V = sum m_i a_i and M = sum m_i h_i a_i (measured floor accelerations), and the
+      soil model is the exact rewrite of [10] for them. The relative load of the paper
+      contains -m a_table, which closes a fast loop (gain 0.63 above the ES's modes)
+      through the table's lag: with IDCS on the nominal table that loop amplifies the
+      reference to ~21 m/s^2 for a 0.7 m/s^2 test. The absolute load is the specimen's
+      restoring force, small above its modes, and the loop is well behaved.
+    * reference k is the equivalent acceleration [9] predicted at t_(k + lead) (ug is
+      known ahead, the load extrapolated linearly), so that the table, one sample plus
+      its residual compensation delay behind, realises it on time.
+
+    Parameters
+    ----------
+    stepper : rtdsst.loop.soil_foh.FohSoil
+        Built on the absolute-interface soil model with the test's ground motion.
+    ground_acceleration, masses, heights, hbar
+        As for :class:`SoilBlock`.
+    """
+
+    def __init__(self, stepper, ground_acceleration, masses, heights, hbar: float | None = None):
+        super().__init__(stepper, ground_acceleration, masses, heights, hbar)
+        self.lead = int(stepper.lead)
+        self._ug_ahead = np.concatenate([self.ground_acceleration, np.full(self.lead + 1, self.ground_acceleration[-1])])
+
+    def interface_load(self, measurement) -> tuple[float, float]:
+        """(V [N], M [N m]) = absolute inertia forces sum m_i a_i, sum m_i h_i a_i of a measurement row."""
+        acc = np.asarray(measurement[_A])
+        return float(self.masses @ acc), float(self._mh @ acc)
+
+    def step(self, k: int, V: float, M: float, out) -> None:
+        """Advance to t_(k+1); write the reference row predicted at t_(k + lead)."""
+        y = self.kernel.step(k, (V, M))
+        ug = self._ug_ahead[k + self.lead]
+        uh, uphi = float(y[0]), float(y[1])
+        out[0] = ug + uh + self.hbar * uphi
+        out[1], out[2], out[3], out[4], out[5] = ug, uh, uphi, V, M
+
+
 class CompensatorBlock:
     """Table compensation plus the acceleration limit on the command path.
 

@@ -55,12 +55,29 @@ def make_kernel(state_space, dt: float):
     return StateSpaceKernel(state_space.A, state_space.B, state_space.C, state_space.D, dt, method="zoh")
 
 
+#: Samples by which the soil's reference leads t_k (docs/fidelity.md): one for the
+#: sample the table needs to realise a held command, one more for the residual delay of
+#: a model-based compensation (IDCS at 200 Hz: ~2 ms; measured best of 1, 2, 3). With
+#: ``none`` the table lags by ~45 ms and only the loop's own sample is predicted.
+LEAD_SAMPLES = {"none": 1}
+DEFAULT_LEAD_SAMPLES = 2
+
+
+def soil_lead(config) -> int:
+    """Samples ahead at which the soil predicts the table reference."""
+    return LEAD_SAMPLES.get(config.compensator.method, DEFAULT_LEAD_SAMPLES)
+
+
 def build_soil_block(config, state_space=None, ground=None) -> SoilBlock:
-    """The soil block: reduced soil + ground motion at the loop rate."""
+    """The soil block: reduced soil (FOH, absolute interface, predicted reference) + ground motion."""
+    from rtdsst.loop.blocks import PredictiveSoilBlock
+    from rtdsst.loop.soil_foh import FohSoil, absolute_interface
+
     ss = soil_state_space(config) if state_space is None else state_space
     dt = loop_dt(config)
     ug = loop_ground_motion(config) if ground is None else np.asarray(ground, dtype=float)
-    return SoilBlock(make_kernel(ss, dt), ug, ss.masses, ss.heights, hbar=ss.h_bar)
+    stepper = FohSoil(*absolute_interface(ss), dt, ug, lead=soil_lead(config))
+    return PredictiveSoilBlock(stepper, ug, ss.masses, ss.heights, hbar=ss.h_bar)
 
 
 def build_compensator_block(config) -> CompensatorBlock:
