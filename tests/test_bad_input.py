@@ -641,6 +641,29 @@ def test_up_with_a_missing_motion_file_leaves_no_run_directory(tmp_path):
         pytest.xfail(f"rtdsst-up refused the motion cleanly but left {left} in {run_dir} (cli/up.py)")
 
 
+@pytest.mark.parametrize("key", ["masses", "stiffnesses"])
+def test_storey_values_spread_too_wide_are_refused(tmp_path, key):
+    """A schema-valid 1e-300 stiffness gave NaN frequencies silently (eigh round-off): now a ConfigError."""
+    import warnings
+
+    from rtdsst.config import replace_in
+    from rtdsst.config.schema import MAX_SPREAD
+    from rtdsst.models.es import ESModel
+
+    base = list(getattr(load_config().structure, key))
+    bad = [1e-300] + base[1:]
+    with pytest.raises(RtdsstError, match=rf"structure\.{key}.*factor"):
+        replace_in(load_config(), f"structure.{key}", bad)
+    # The widest spread still accepted gives a sound model: finite, positive frequencies.
+    edge = [min(base) * MAX_SPREAD * 0.99] + base[1:]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model = ESModel.from_spec(replace_in(load_config(), f"structure.{key}", edge).structure)
+        freqs = np.asarray(model.frequencies_hz() if callable(model.frequencies_hz) else model.frequencies_hz)
+    assert np.all(np.isfinite(freqs)) and np.all(freqs > 0)
+    COUNTS["targeted ES spread"].update(cases=2, clear=1, ok=1)
+
+
 @pytest.mark.xfail(strict=True, reason="soil_mesh.build_grid has no size guard (soil_mesh.py is another author's): "
                    "a valid-looking soil.length_x = 3000 m asks for ~1e6 DOFs and the build runs for a very long "
                    "time or out of memory; expected a ModelError naming soil.length_x / soil.mesh")

@@ -137,6 +137,10 @@ class NonlinearSpec:
     bouc_wen_gamma: float = param(0.5)
 
 
+#: Largest ratio between the biggest and smallest storey mass (or stiffness) of the ES model.
+MAX_SPREAD = 1.0e9
+
+
 @dataclass(frozen=True)
 class StructureSpec:
     """Equipment-structure shear model: storeys bottom-up, the equipment last (paper §3.2)."""
@@ -163,6 +167,11 @@ class StructureSpec:
         for name in ("labels", "stiffnesses", "dampings", "heights", "steel_yield_strains"):
             if len(getattr(self, name)) != n:
                 problems.append((name, f"{n} values, one per DOF as in 'masses'"))
+        for name in ("masses", "stiffnesses"):
+            values = getattr(self, name)
+            if values and max(values) > MAX_SPREAD * min(values):
+                problems.append((name, f"values within a factor {MAX_SPREAD:g} of each other (a wider spread "
+                                 "makes the model ill-conditioned: its frequencies lose all their digits)"))
         if any(b <= a for a, b in zip(self.heights, self.heights[1:])):
             problems.append(("heights", "strictly increasing heights, bottom DOF first"))
         ny = len(self.nonlinear.yield_displacements)
