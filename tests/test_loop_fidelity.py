@@ -90,3 +90,48 @@ def test_idcs_on_the_nominal_table_is_within_3_percent_peak_and_5_percent_nrms(w
     # no compensation: the table's ~45 ms lag and its amplitude loss; markedly worse
     assert none["equipment_top"][1] > 5 * nrms and abs(none["equipment_top"][0]) > 5 * max(abs(peak), 1.0), none
     assert none["structure_top"][1] > 5 * idcs["structure_top"][1], none
+
+
+def _least_damped(z, dt, f_max=16.0):
+    from rtdsst.loop.stability import modes
+
+    return min(modes(z, dt, f_max), key=lambda m: m[1])
+
+
+def test_linearised_loop_explains_the_amplification_and_the_fix():
+    """Closed-loop eigenvalues: the paper's relative load with a ZOH soil is unstable with
+    IDCS (100 Hz) on the nominal table; the shipped loop keeps the modes of ess-eq."""
+    import scipy.linalg  # noqa: F401  (used by the stability module)
+
+    from rtdsst.compensation.idcs import IdcsCompensator, IdcsParams
+    from rtdsst.loop import stability as st
+    from rtdsst.loop.soil_foh import FohSoil, absolute_interface
+    from rtdsst.table.model import TableModel
+    from rtdsst.table.nominal import NominalTable
+
+    config = load_config(None)
+    dt = 1.0 / config.loop.rate
+    reduced = build.build_reduced_model_cached(config)
+    ss = reduced.state_space
+    table_model = TableModel.from_spec(config.table)
+    block = NominalTable(config.table, dt).block
+    idcs100 = st.table_system(IdcsCompensator(table_model, dt, 0.5, IdcsParams(bandwidth_hz=100.0)), block)
+    idcs200 = st.table_system(IdcsCompensator(table_model, dt, 0.5, IdcsParams(bandwidth_hz=200.0)), block)
+
+    old = st.loop_eigenvalues(st.zoh_soil_system(ss, dt), idcs100, st.es_system(reduced.es, dt, "relative"))
+    assert np.max(np.abs(old)) > 1.0  # unstable: the growth to the drive limit is an instability
+    f_old, zeta_old = _least_damped(old, dt)
+    assert zeta_old < 0.0 and 10.0 < f_old < 16.0
+
+    soil = st.predictive_soil_system(FohSoil(*absolute_interface(ss), dt, np.zeros(8), lead=2), ss.h_bar)
+    new = st.loop_eigenvalues(soil, idcs200, st.es_system(reduced.es, dt, "absolute"))
+    assert np.max(np.abs(new)) < 1.0
+    # the equipment mode (5.12 Hz) and the structure's first mode keep the damping of the
+    # continuous ess-eq system (independent: eigenvalues of the monolithic M, C, K)
+    cont = st.continuous_ess_eq_poles(reduced)
+    cont_modes = sorted((p.imag / (2 * np.pi), -p.real / abs(p)) for p in cont if 0 < p.imag / (2 * np.pi) < 16)
+    loop_modes = st.modes(new, dt, 16.0)
+    for f_ref, zeta_ref in cont_modes:
+        if zeta_ref < 0.05:  # the lightly damped modes, where a delay does harm
+            f, zeta = min(loop_modes, key=lambda m: abs(m[0] - f_ref))
+            assert abs(f - f_ref) < 0.02 and abs(zeta - zeta_ref) < 0.001, (f_ref, zeta_ref, f, zeta)
