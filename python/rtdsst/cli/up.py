@@ -51,6 +51,7 @@ LOOP_NODES = ("soil", "compensator", "emulator")
 DEFAULT_BLOCKS = "rtdsst.loop.build"
 START_DELAY_NS = 300_000_000  # t0 lies this far after START: every node gets it first
 PROGRESS_PERIOD_S = 0.5
+EVENT_WAIT_S = 0.05  # for the words of an announced fault (its event follows the abort message)
 SAFE_STOP_GRACE_S = 3.0  # beyond the ramp, for the loop nodes to reach their safe state
 RECORDER_CLOSE_S = 10.0  # for the recorder to close run.mcap after STOP
 EXIT_FAILED, EXIT_INTERRUPTED = 1, 130
@@ -398,8 +399,10 @@ class Up:
         cause = int(msg.values[0])
         cause = wire.AbortCause(cause) if cause in wire.AbortCause._value2member_map_ else wire.AbortCause.UNKNOWN
         name = wire.node_name(int(msg.values[1]))
-        time.sleep(0.005)  # the JSON event that says it in words follows the abort message
-        text = next((t for t in self.events.values() if t), "") or cause.name.lower()
+        end = time.monotonic() + EVENT_WAIT_S  # the JSON event that says it in words follows the abort
+        while name not in self.events and time.monotonic() < end:
+            time.sleep(0.002)
+        text = self.events.get(name) or cause.name.lower()
         return UpFault(name, cause, f"process {name} reported {cause.name.lower().replace('_', ' ')}: {text}",
                        int(msg.values[2]))
 
@@ -409,7 +412,9 @@ class Up:
         while True:
             self._wait_events(0.02)
             self._read_status(0.0)
-            fault = self._exited() or self._abort_seen()
+            # a process killed by a signal is the cause; else a fault a node announced; else an exit
+            died = self._exited()
+            fault = died if died is not None and "killed by" in died.message else (self._abort_seen() or died)
             if fault is not None:
                 return fault
             if self.interrupted:

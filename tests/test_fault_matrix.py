@@ -1,0 +1,243 @@
+"""The fault matrix: kill each process mid-test, signal rtdsst-up, inject a divergence or a limit.
+
+For every case: the others reach their safe state (the emulator ramps the table to
+rest and says why), ``rtdsst-up`` exits non-zero naming the failed process, no
+process is left, and ``run.mcap`` is readable with every message up to the fault.
+Each case prints one row of the fault matrix (run pytest with ``-s`` to see it):
+time from the fault to the emulator's ramp start and end, to the safe state of the
+loop nodes and to rtdsst-up's exit, its exit code and the messages recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import test_loop_standin as standin
+
+pytestmark = pytest.mark.slow
+
+#: The issue's bound on rtdsst-up's exit after a killed process [s].
+EXIT_BOUND_S = 0.5
+DATA = ("reference", "command", "measurement")
+
+
+def _launch(out, *extra, blocks="test_loop_standin", env_extra=None, config=None):
+    cmd = standin.up_command(out, "--duration", "30", "--mode", "realtime", *extra)
+    cmd[cmd.index("--blocks") + 1] = blocks
+    if config is not None:
+        cmd.append(str(config))
+    env = standin.subprocess_env()
+    env.update(env_extra or {})
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lines: queue.Queue = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line) for line in proc.stderr], daemon=True).start()
+    return proc, lines
+
+
+def _wait_running(proc, lines, out, names, timeout=120.0):
+    end = time.monotonic() + timeout
+    seen = []
+    while time.monotonic() < end:
+        try:
+            line = lines.get(timeout=0.5)
+        except queue.Empty:
+            assert proc.poll() is None, "rtdsst-up ended early:\n" + "".join(seen)
+            continue
+        seen.append(line)
+        if line.startswith("rtdsst-up: step"):
+            pids = standin.node_pids(out)
+            assert set(pids) == set(names), pids
+            return pids, seen
+    pytest.fail("rtdsst-up did not start running in time:\n" + "".join(seen))
+
+
+def _finish(proc, lines, seen, timeout=60.0):
+    try:
+        proc.wait(timeout=timeout)
+        exit_ns = time.time_ns()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    time.sleep(0.2)
+    while not lines.empty():
+        seen.append(lines.get())
+    return exit_ns, "".join(seen)
+
+
+def _assert_all_gone(pids, timeout=5.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and any(standin.alive(p) for p in pids.values()):
+        time.sleep(0.05)
+    assert not [n for n, p in pids.items() if standin.alive(p)], "processes left behind"
+
+
+def _read_mcap(out):
+    from rtdsst.recording import read_run
+
+    return read_run(out / "run.mcap")
+
+
+def _topic(rec, run, channel):
+    key = f"rtdsst/{run}/" + {"reference": "soil/reference", "command": "table/command",
+                              "measurement": "table/measurement", "ramp": "table/ramp"}[channel]
+    return rec[key] if key in rec else None
+
+
+def _check_recording(out, killed):
+    """Every data message up to the fault: contiguous steps; all a survivor sent; all the killed one's used."""
+    rec = _read_mcap(out)
+    n = {}
+    for ch in DATA:
+        topic = _topic(rec, "default", ch)
+        steps = np.asarray(topic.steps) if topic is not None else np.zeros(0, dtype=np.uint64)
+        assert np.array_equal(steps, np.arange(steps.size)), f"{ch}: steps not contiguous from 0"
+        n[ch] = int(steps.size)
+    sent = {}
+    for name, (ch, key) in {"soil": ("reference", "reference"), "compensator": ("command", "command"),
+                            "emulator": ("measurement", "measurement")}.items():
+        path = out / f"{name}.npz"
+        if path.exists():
+            sent[ch] = int(np.load(path)[key].shape[0])
+    if killed != "recorder":
+        for ch, count in sent.items():
+            assert n[ch] == count, f"{ch}: {count} sent by a surviving process, {n[ch]} recorded"
+        # what the killed process sent and was used downstream is recorded too
+        assert n["reference"] >= n["command"] >= n["measurement"] - 1 >= 0
+    else:  # the recorder itself was killed: what reached the disk (chunks every 0.1 s) is readable
+        assert rec.truncated
+        for ch in DATA:
+            assert sent[ch] - n[ch] >= 0
+    return rec, n, sent
+
+
+def _check_ramp(out, summary, rec, run="default"):
+    """The emulator's ramp: started at the fault, smooth, at rest within limits.ramp_down, recorded."""
+    ramp = summary["ramp"]
+    assert ramp is not None, "no ramp-down"
+    meas = np.load(out / "emulator.npz")
+    rows = meas["ramp"]
+    dt = 1e-3
+    assert rows.shape[0] == ramp["samples"] == round(0.5 / dt)
+    last = meas["measurement"][-1] if meas["measurement"].size else np.zeros(rows.shape[1])
+    path = np.vstack([last[None, :], rows])
+    a_cmd, a, x, v = path[:, 14], path[:, 0], path[:, 11], path[:, 12]
+    scale = max(np.max(np.abs(a)), 1e-3)
+    assert np.max(np.abs(np.diff(a_cmd))) <= 0.05 * max(np.max(np.abs(a_cmd)), 1e-3) + 1e-9
+    assert np.max(np.abs(np.diff(a))) <= 0.1 * scale + 1e-6
+    assert np.max(np.abs(np.diff(v))) <= scale * dt * 1.5 + 1e-9
+    assert abs(v[-1]) < 1e-3 and abs(a_cmd[-1]) == 0.0
+    topic = _topic(rec, run, "ramp") if rec is not None else None
+    if topic is not None:
+        assert len(topic) == rows.shape[0]
+    if rec is not None:
+        texts = " | ".join(e.message for e in rec.events)
+        assert "ramp-down" in texts and "at rest" in texts, texts
+
+
+MATRIX = {}
+
+
+def _row(case, fault_ns, exit_ns, code, summary, n):
+    ramp = summary.get("ramp") or {}
+    ms = lambda t: None if not t else round((t - fault_ns) * 1e-6, 1)  # noqa: E731
+    MATRIX[case] = dict(exit_code=code, ramp_start_ms=ms(ramp.get("start_ns")), ramp_end_ms=ms(ramp.get("end_ns")),
+                        safe_ms=ms(summary.get("safe_ns")), exit_ms=ms(exit_ns), detected_ms=ms(summary["fault"]["detected_ns"]),
+                        recorded=n)
+    print(f"\nFAULT MATRIX {case}: {json.dumps(MATRIX[case])}", file=sys.stderr)
+
+
+@pytest.mark.parametrize("name", ["soil", "compensator", "emulator", "recorder"])
+def test_sigkill_of_one_process_stops_the_test_safely_and_names_it(tmp_path, name):
+    names = ("soil", "compensator", "emulator", "recorder")
+    proc, lines = _launch(tmp_path)
+    pids, seen = _wait_running(proc, lines, tmp_path, names)
+    time.sleep(1.0)  # mid-test, with data flowing
+    fault_ns = time.time_ns()
+    os.kill(pids[name], signal.SIGKILL)
+    exit_ns, text = _finish(proc, lines, seen)
+    assert proc.returncode == 1, text
+    assert f"process {name}" in text and "SIGKILL" in text, text
+    assert (exit_ns - fault_ns) * 1e-9 < EXIT_BOUND_S, f"rtdsst-up exited {(exit_ns - fault_ns) * 1e-9:.3f} s after the kill"
+    _assert_all_gone(pids)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["fault"]["process"] == name
+    rec, n, _sent = _check_recording(tmp_path, name)
+    if name != "emulator":
+        _check_ramp(tmp_path, summary, rec if name != "recorder" else None)
+    for survivor in set(names) - {name}:
+        code = summary["processes"][survivor]["exit_code"]
+        assert code in (0, 3), f"{survivor} exited with {code}"  # safe stop, not a crash
+    _row(f"SIGKILL {name}", fault_ns, exit_ns, proc.returncode, summary, n)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_and_sigterm_go_through_the_same_safe_path(tmp_path, sig):
+    names = ("soil", "compensator", "emulator", "recorder")
+    proc, lines = _launch(tmp_path)
+    pids, seen = _wait_running(proc, lines, tmp_path, names)
+    time.sleep(1.0)
+    fault_ns = time.time_ns()
+    proc.send_signal(sig)
+    exit_ns, text = _finish(proc, lines, seen)
+    assert proc.returncode == 130, text
+    assert f"interrupted ({sig.name})" in text and "ramped down" in text, text
+    _assert_all_gone(pids)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["fault"]["cause"] == "signal"
+    rec, n, _ = _check_recording(tmp_path, None)
+    _check_ramp(tmp_path, summary, rec)
+    assert summary["processes"]["recorder"]["exit_code"] == 0 and not rec.truncated
+    _row(sig.name, fault_ns, exit_ns, proc.returncode, summary, n)
+
+
+@pytest.mark.parametrize("block,kind", [("soil", "nan"), ("compensator", "big"), ("emulator", "nan")])
+def test_a_divergence_aborts_safely_and_is_named(tmp_path, block, kind):
+    names = ("soil", "compensator", "emulator", "recorder")
+    fault_step = 400
+    proc, lines = _launch(tmp_path, blocks="test_fault_blocks", env_extra={"RTDSST_TEST_FAULT": f"{block}:{kind}:{fault_step}"})
+    pids, seen = _wait_running(proc, lines, tmp_path, names)
+    exit_ns, text = _finish(proc, lines, seen)
+    assert proc.returncode == 1, text
+    assert f"process {block}" in text and "divergence" in text and f"step {fault_step}" in text, text
+    _assert_all_gone(pids)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["fault"]["process"] == block and summary["fault"]["cause"] == "divergence"
+    rec, n, _ = _check_recording(tmp_path, None)
+    # the diverged value never went out: every recorded data value is finite
+    for ch in DATA:
+        topic = _topic(rec, "default", ch)
+        assert all(np.all(np.isfinite(v)) for v in topic.fields.values())
+    assert n["measurement"] <= fault_step + 1
+    _check_ramp(tmp_path, summary, rec)
+    assert any("divergence" in e.message and e.source == block for e in rec.events)
+
+
+def test_a_limit_with_on_limit_abort_stops_the_test_at_the_compensator(tmp_path):
+    config = tmp_path / "limits.toml"
+    # the stand-in's windowed 0.7 m/s^2 sine (4 s) needs more than 0.3 m/s^2 of drive after ~1 s
+    config.write_text('[limits]\nacceleration = 0.3\non_limit = "abort"\n')
+    out = tmp_path / "run"
+    proc, lines = _launch(out, "--duration", "4", config=config)
+    pids, seen = _wait_running(proc, lines, out, ("soil", "compensator", "emulator", "recorder"))
+    exit_ns, text = _finish(proc, lines, seen)
+    assert proc.returncode == 1, text
+    assert "process compensator" in text and "limit" in text, text
+    _assert_all_gone(pids)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fault"]["cause"] == "limit"
+    rec, n, _ = _check_recording(out, None)
+    _check_ramp(out, summary, rec)
+    commands = _topic(rec, "default", "command")
+    assert np.max(np.abs(commands.fields["drive"])) <= 0.3  # nothing beyond the limit was sent
+    assert np.max(np.abs(np.load(out / "emulator.npz")["ramp"][:, 14])) <= 0.3  # nor by the ramp
