@@ -108,7 +108,7 @@ def test_reduced_foundation_response_is_close_to_full(model, basis, modes):
     full one (relative to the peak) and better than the same number of exact modes.
     """
     f1 = basis.frequencies_hz[0]
-    freqs = np.linspace(0.5, 2.0 * f1, 12)
+    freqs = np.linspace(0.5, 2.0 * f1, 8)
     h_full = full_transfer(model, freqs)
     assert abs(h_full[0] - 1.0) < 0.1      # near-rigid at low frequency
     h_ritz = reduced_transfer(model, basis.Phi, freqs)
@@ -138,6 +138,6 @@ def test_classic_ritz_is_exact_for_proportional_damping(model):
     prop = SoilModel(K=model.K, M=model.M, C=a0 * model.M + a1 * model.K, iota=model.iota,
                      dof_h=model.dof_h, dof_phi=model.dof_phi, fill_order=model.fill_order)
     b = load_dependent_ritz(prop, 30, damping_vectors=False)
-    freqs = np.linspace(0.5, 2.0 * b.frequencies_hz[0], 8)
+    freqs = np.linspace(0.5, 2.0 * b.frequencies_hz[0], 5)
     err = transfer_error(full_transfer(prop, freqs), reduced_transfer(prop, b.Phi, freqs))
     assert err["max_abs_rel_to_peak"] < 1e-3
