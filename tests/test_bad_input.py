@@ -223,8 +223,8 @@ def _get(data, path):
 
 
 @st.composite
-def corrupted_config_text(draw) -> str:
-    """The default TOML with one or two corruptions."""
+def corrupted_config_text(draw) -> bytes:
+    """The default TOML (UTF-8 bytes) with one or two corruptions."""
     import copy
 
     data = copy.deepcopy(DEFAULT_DATA)
@@ -234,17 +234,17 @@ def corrupted_config_text(draw) -> str:
         paths = [p for p, _ in _leaves(data)]
         if op in ("garbage", "truncate", "duplicate"):
             text = dump_toml(data)
-            if op == "garbage":
+            if op == "garbage":  # raw bytes: also invalid UTF-8
                 pos = draw(st.integers(0, len(text)))
-                junk = draw(st.binary(min_size=1, max_size=6)).decode("latin-1")
-                return text[:pos] + junk + text[pos:]
+                return text[:pos].encode() + draw(st.binary(min_size=1, max_size=6)) + text[pos:].encode()
             if op == "truncate":
-                return text[: draw(st.integers(0, len(text)))]
+                raw = text.encode()
+                return raw[: draw(st.integers(0, len(raw)))]
             lines = [i for i, line in enumerate(text.splitlines()) if "=" in line and not line.startswith("[")]
             i = draw(st.sampled_from(lines))
             parts = text.splitlines()
             parts.insert(i + 1, parts[i])  # the same key twice in one table
-            return "\n".join(parts) + "\n"
+            return ("\n".join(parts) + "\n").encode()
         path = draw(st.sampled_from(paths))
         parent, key = _get(data, path[:-1]), path[-1]
         value = parent[key]
@@ -264,7 +264,7 @@ def corrupted_config_text(draw) -> str:
             parent[key] = []
         else:
             parent[key] = draw(REPLACEMENTS)
-    return dump_toml(data)
+    return dump_toml(data).encode("utf-8", errors="surrogateescape")
 
 
 def test_toml_writer_round_trips_the_default():
@@ -280,7 +280,7 @@ def test_toml_writer_round_trips_the_default():
 @given(text=corrupted_config_text())
 def test_corrupted_config_loads_or_names_the_key(tmp_path, text):
     path = tmp_path / "bad.toml"
-    path.write_text(text, encoding="utf-8", errors="surrogateescape")
+    path.write_bytes(text)
     record_call("load_config", load_config, path, where=str(path))
 
 
@@ -290,7 +290,7 @@ def test_corrupted_config_loads_or_names_the_key(tmp_path, text):
 def test_cli_simulate_on_a_corrupted_config(tmp_path_factory, text):
     work = tmp_path_factory.mktemp("sim")
     path = work / "bad.toml"
-    path.write_text(text, encoding="utf-8")
+    path.write_bytes(text)
     out = work / "out" / "es.npz"
     out.parent.mkdir()
     done = record_cli("rtdsst simulate", RTDSST + ["simulate", str(path), "--system", "es", "--duration", "0.2",
@@ -309,7 +309,7 @@ def test_cli_model_build_on_a_corrupted_config(tmp_path_factory, text):
     """Only the corruptions the loader refuses run as a subprocess (a valid one rebuilds the soil: minutes)."""
     work = tmp_path_factory.mktemp("model")
     path = work / "bad.toml"
-    path.write_text(text, encoding="utf-8")
+    path.write_bytes(text)
     try:
         load_config(path)
     except RtdsstError:
@@ -325,7 +325,7 @@ def test_cli_model_build_on_a_corrupted_config(tmp_path_factory, text):
 def test_cli_up_on_a_corrupted_config(tmp_path_factory, text):
     work = tmp_path_factory.mktemp("up")
     path = work / "bad.toml"
-    path.write_text(text, encoding="utf-8")
+    path.write_bytes(text)
     try:
         load_config(path)
     except RtdsstError:
@@ -342,7 +342,7 @@ def test_cli_node_on_a_corrupted_config(tmp_path_factory, text):
     """``rtdsst node NAME --config`` (how rtdsst-up starts a node); valid ones would wait for START."""
     work = tmp_path_factory.mktemp("node")
     path = work / "bad.toml"
-    path.write_text(text, encoding="utf-8")
+    path.write_bytes(text)
     try:
         load_config(path)
     except RtdsstError:
@@ -403,9 +403,9 @@ def corrupted_motion(draw) -> tuple[str, str]:
         del lines[i]
     elif op == "dup-line":
         lines.insert(i, lines[i])
-    elif op == "garbage":
+    elif op == "garbage":  # raw bytes: also invalid UTF-8 and NUL
         pos = draw(st.integers(0, len(text)))
-        return fmt, text[:pos] + draw(st.binary(min_size=1, max_size=6)).decode("latin-1") + text[pos:]
+        return fmt, text[:pos].encode() + draw(st.binary(min_size=1, max_size=6)) + text[pos:].encode()
     elif op == "truncate":
         return fmt, text[: draw(st.integers(0, len(text)))]
     elif op == "empty":
@@ -430,7 +430,7 @@ def _check_motion(motion) -> None:
 def test_corrupted_motion_file_reads_or_names_the_file(tmp_path, case):
     fmt, text = case
     path = tmp_path / {"at2": "rec.AT2", "csv": "rec.csv"}.get(fmt, "rec.txt")
-    path.write_text(text, encoding="utf-8", errors="surrogateescape")
+    path.write_bytes(text if isinstance(text, bytes) else text.encode("utf-8", errors="surrogateescape"))
     motion = record_call("read_motion", read_motion, path, where=str(path))
     if motion is not None:
         _check_motion(motion)
@@ -445,7 +445,7 @@ def test_corrupted_motion_file_reads_or_names_the_file(tmp_path, case):
 def test_cli_motion_info_on_a_corrupted_file(tmp_path_factory, case):
     fmt, text = case
     path = tmp_path_factory.mktemp("motion") / {"at2": "rec.AT2", "csv": "rec.csv"}.get(fmt, "rec.txt")
-    path.write_text(text, encoding="utf-8", errors="surrogateescape")
+    path.write_bytes(text if isinstance(text, bytes) else text.encode("utf-8", errors="surrogateescape"))
     record_cli("rtdsst motion info", RTDSST + ["motion", "info", str(path)], where=str(path), timeout=60)
 
 
