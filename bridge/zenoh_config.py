@@ -53,6 +53,7 @@ def load_zenoh_config(profile: str = "local", *, listen=None, connect=None):
         config = zenoh.Config.from_file(str(path))
     except Exception as exc:  # zenoh raises its own ZError
         raise ZenohProfileError(f"zenoh profile {path}: cannot be loaded ({exc})") from None
+    _check_tls_files(config, path)
     if listen is not None:
         for endpoint in listen:
             check_listen_endpoint(endpoint)
@@ -60,6 +61,24 @@ def load_zenoh_config(profile: str = "local", *, listen=None, connect=None):
     if connect is not None:
         config.insert_json5("connect/endpoints", json.dumps(list(connect)))
     return config
+
+
+TLS_FILE_KEYS = ("root_ca_certificate", "listen_private_key", "listen_certificate",
+                 "connect_private_key", "connect_certificate")
+
+
+def _check_tls_files(config, path: Path) -> None:
+    """Name a missing certificate or key file now, not as a low-level error inside ``zenoh.open``."""
+    for key in TLS_FILE_KEYS:
+        try:
+            value = json.loads(config.get_json(f"transport/link/tls/{key}"))
+        except Exception:  # key unknown to this zenoh version
+            continue
+        if value and not Path(value).expanduser().is_file():
+            raise ZenohProfileError(
+                f"zenoh profile {path}: transport.link.tls.{key} = {value!r}: no such file; "
+                "expected the path of a PEM file (see docs/security.md)"
+            )
 
 
 def check_listen_endpoint(endpoint: str) -> None:

@@ -185,3 +185,15 @@ def test_shipped_templates_match_the_helpers():
     client = zenoh.Config.from_file(str(profile_path("local").with_name("secure-client.json5")))
     assert json.loads(client.get_json("mode")) == "client"
     assert json.loads(client.get_json("connect/endpoints"))[0].startswith("tls/")
+
+
+def test_profile_with_a_missing_certificate_names_the_key(tmp_path, pki):
+    from rtdsst.bridge.zenoh_config import load_zenoh_config
+
+    conf = security.client_config(pki["soil"], ["tls/127.0.0.1:7447"])
+    conf["transport"]["link"]["tls"]["connect_certificate"] = str(tmp_path / "gone.pem")
+    path = security.write_json5(conf, tmp_path / "soil.json5")
+    with pytest.raises(ConfigError, match=r"connect_certificate.*gone\.pem.*no such file"):
+        load_zenoh_config(str(path))
+    # the shipped local profile has no TLS section and still loads
+    assert json.loads(load_zenoh_config("local").get_json("mode")) == "peer"
