@@ -241,3 +241,31 @@ def test_a_limit_with_on_limit_abort_stops_the_test_at_the_compensator(tmp_path)
     commands = _topic(rec, "default", "command")
     assert np.max(np.abs(commands.fields["drive"])) <= 0.3  # nothing beyond the limit was sent
     assert np.max(np.abs(np.load(out / "emulator.npz")["ramp"][:, 14])) <= 0.3  # nor by the ramp
+
+
+def test_a_silent_process_is_caught_by_the_heartbeat_watchdog(tmp_path):
+    """SIGSTOP (alive, silent): the peers' watchdogs trip, the table ramps down, the silent one is named."""
+    names = ("soil", "compensator", "emulator", "recorder")
+    proc, lines = _launch(tmp_path)
+    pids, seen = _wait_running(proc, lines, tmp_path, names)
+    time.sleep(1.0)
+    fault_ns = time.time_ns()
+    os.kill(pids["compensator"], signal.SIGSTOP)
+    try:
+        exit_ns, text = _finish(proc, lines, seen)
+    finally:
+        if standin.alive(pids["compensator"]):
+            os.kill(pids["compensator"], signal.SIGKILL)
+    assert proc.returncode == 1, text
+    assert "compensator" in text and "heartbeat" in text, text
+    _assert_all_gone(pids)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["fault"]["process"] == "compensator" and summary["fault"]["cause"] == "peer_lost"
+    from rtdsst.config import TestConfig
+
+    safety = TestConfig().safety
+    ramp_after = (summary["ramp"]["start_ns"] - fault_ns) * 1e-9
+    assert ramp_after >= safety.watchdog_periods * safety.heartbeat_period  # not before the watchdog time
+    rec, n, _ = _check_recording(tmp_path, "compensator")
+    _check_ramp(tmp_path, summary, rec)
+    _row("SIGSTOP compensator (watchdog)", fault_ns, exit_ns, proc.returncode, summary, n)

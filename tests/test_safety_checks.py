@@ -30,16 +30,19 @@ def test_the_watchdog_names_the_first_silent_peer_after_its_limit():
     dog.heard("emulator")
     assert dog.silent() is None  # not armed before START
     now[0] = 0.5
-    dog.arm()  # the recorder was never heard: it is watched from now on
-    now[0] = 1.2
+    dog.arm()  # the recorder was never heard: not part of this run (--no-recorder), not watched
+    now[0] = 1.4
     dog.heard("soil")
-    dog.heard("recorder")
+    assert dog.silent() is None  # emulator silent for 0.9 s < 1 s
+    now[0] = 1.6
     name, silence = dog.silent()
-    assert name == "emulator" and silence == pytest.approx(1.2)
+    assert name == "emulator" and silence == pytest.approx(1.1)
     dog.heard("emulator")
     assert dog.silent() is None
-    now[0] = 2.3
+    now[0] = 2.5
     assert dog.silent()[0] == "soil"
+    dog.heard("recorder")  # ignored
+    assert "recorder" not in dog.last
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 2e3])

@@ -255,9 +255,11 @@ class Up:
     def _on_event(self, sample) -> None:
         name = str(sample.key_expr).rsplit("/", 2)[-2]
         try:
-            self.events[name] = json.loads(sample.payload.to_bytes()).get("message", "")
-        except (ValueError, AttributeError):
-            pass
+            record = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            return
+        if isinstance(record, dict) and record.get("level") == "error":  # a fault, in words
+            self.events[name] = str(record.get("message", ""))
 
     def _heartbeat(self, state: int = wire.NodeState.RUNNING) -> None:
         """rtdsst-up's own heartbeat (the nodes watch it like any peer's)."""
@@ -400,9 +402,10 @@ class Up:
         cause = wire.AbortCause(cause) if cause in wire.AbortCause._value2member_map_ else wire.AbortCause.UNKNOWN
         name = wire.node_name(int(msg.values[1]))
         end = time.monotonic() + EVENT_WAIT_S  # the JSON event that says it in words follows the abort
-        while name not in self.events and time.monotonic() < end:
+        while not self.events and time.monotonic() < end:
             time.sleep(0.002)
-        text = self.events.get(name) or cause.name.lower()
+        # the reporting node's words (a lost peer is reported by another node than the one named)
+        text = self.events.get(name) or next(iter(self.events.values()), "") or cause.name.lower()
         return UpFault(name, cause, f"process {name} reported {cause.name.lower().replace('_', ' ')}: {text}",
                        int(msg.values[2]))
 
@@ -519,7 +522,9 @@ class Up:
                 self.control.put(wire.CONTROL.pack(0, 0, time.time_ns(), (wire.ControlCode.STOP, 0)))
             except Exception:
                 pass
-        for sig, grace in ((None, 5.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+        # after a fault the safe stop already waited for the nodes: escalate sooner
+        graces = (0.2, 2.0, 5.0) if self.fault is not None else (5.0, 5.0, 5.0)
+        for sig, grace in zip((None, signal.SIGTERM, signal.SIGKILL), graces):
             alive = [p for p in self.procs.values() if p.poll() is None]
             if not alive:
                 break

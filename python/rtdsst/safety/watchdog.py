@@ -31,11 +31,9 @@ class PeerWatchdog:
             self.last[name] = self.clock()
 
     def arm(self) -> None:
-        """Start watching (at START): a peer never heard counts from now."""
+        """Start watching (at START) the peers heard so far; one never heard is not part of this run."""
         now = self.clock()
-        for p in self.peers:
-            if self.last[p] is None:
-                self.last[p] = now
+        self.last = {p: now for p, t in self.last.items() if t is not None}
         self.armed = True
 
     def silent(self) -> tuple[str, float] | None:
