@@ -476,6 +476,52 @@ def test_wrong_npts_and_non_uniform_steps_are_refused(tmp_path):
 
 
 # ---------------------------------------------------------------------------
+# Run files (MCAP) damaged on disk
+# ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def good_run_file(tmp_path_factory) -> Path:
+    from rtdsst.bridge import wire
+    from rtdsst.recording import RunWriter
+
+    path = tmp_path_factory.mktemp("run") / "run.mcap"
+    keys = wire.Keys("bad")
+    layout = wire.CHANNELS["command"].layout
+    with RunWriter(path, chunk_size=2048, events_topic="rtdsst/bad/events") as writer:
+        for k in range(300):
+            head = wire.HEADER.pack(wire.LAYOUT_VERSION, int(layout.type_id), len(layout.fields), 0, k, k, k)
+            writer.write_wire(keys.command, head + np.full(len(layout.fields), 0.5 * k, "<f8").tobytes(), k)
+    return path
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_damaged_run_file_reads_or_names_the_file(tmp_path, good_run_file, data):
+    from rtdsst.recording import read_run
+
+    raw = bytearray(good_run_file.read_bytes())
+    op = data.draw(st.sampled_from(["truncate", "flip", "garbage", "zero-block"]))
+    if op == "truncate":
+        raw = raw[: data.draw(st.integers(0, len(raw) - 1))]
+    elif op == "flip":
+        for _ in range(data.draw(st.integers(1, 8))):
+            raw[data.draw(st.integers(0, len(raw) - 1))] ^= 1 << data.draw(st.integers(0, 7))
+    elif op == "garbage":
+        pos = data.draw(st.integers(0, len(raw)))
+        raw[pos:pos] = data.draw(st.binary(min_size=1, max_size=64))
+    else:
+        pos = data.draw(st.integers(0, len(raw) - 1))
+        raw[pos:pos + 256] = bytes(len(raw[pos:pos + 256]))
+    path = tmp_path / "run.mcap"
+    path.write_bytes(bytes(raw))
+    run = record_call("read_run", read_run, path, where=str(path))
+    if run is not None:
+        for topic in run:
+            assert len(run[topic]) >= 0
+
+
+# ---------------------------------------------------------------------------
 # Matrices that are not symmetric positive (semi)definite (matrix import)
 # ---------------------------------------------------------------------------
 

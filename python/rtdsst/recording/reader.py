@@ -191,19 +191,32 @@ def read_run(path: str | Path, topics: Iterable[str] | None = None) -> Recording
         except (EndOfFile, struct.error):
             pass  # killed recorder: the last record is cut; keep every complete one before it
         except McapError as exc:
-            raise RecordingError(f"{path}: not a readable MCAP run file ({exc})") from None
+            raise RecordingError(f"{path}: not a readable MCAP run file ({exc}); expected the run.mcap of an rtdsst recorder") from None
+        except Exception as exc:  # noqa: BLE001 - damaged bytes surface as zstd/lz4, Unicode or MemoryError
+            raise RecordingError(
+                f"{path}: damaged near byte {stream.tell()} ({type(exc).__name__}: {exc}); "
+                "expected an intact MCAP run file"
+            ) from None
     decoded: dict[str, RecordedTopic] = {}
     events: list[Event] = []
     malformed: dict[str, list[bytes]] = {}
     for cid, channel in channels.items():
-        if channel.message_encoding == "cdr":
-            schema = schemas_by_id[channel.schema_id]
-            decoded[channel.topic] = _decode_topic(path, channel, schema, payloads[cid], log_times[cid])
-        elif channel.message_encoding == "json" and channel.schema_id in schemas_by_id:
-            if schemas_by_id[channel.schema_id].name == schemas.EVENT_SCHEMA_NAME:
-                events.extend(_decode_event(p) for p in payloads[cid])
-        elif channel.message_encoding == schemas.RAW_ENCODING:
-            malformed.setdefault(channel.topic, []).extend(payloads[cid])
+        try:
+            if channel.message_encoding == "cdr":
+                schema = schemas_by_id[channel.schema_id]
+                decoded[channel.topic] = _decode_topic(path, channel, schema, payloads[cid], log_times[cid])
+            elif channel.message_encoding == "json" and channel.schema_id in schemas_by_id:
+                if schemas_by_id[channel.schema_id].name == schemas.EVENT_SCHEMA_NAME:
+                    events.extend(_decode_event(p) for p in payloads[cid])
+            elif channel.message_encoding == schemas.RAW_ENCODING:
+                malformed.setdefault(channel.topic, []).extend(payloads[cid])
+        except RecordingError:
+            raise
+        except (KeyError, ValueError, TypeError, IndexError, AttributeError) as exc:  # damaged schema or metadata
+            raise RecordingError(
+                f"{path}: topic {channel.topic!r} cannot be decoded ({type(exc).__name__}: {exc}); "
+                "expected an intact rtdsst schema and channel metadata"
+            ) from None
     return Recording(
         path=path,
         topics=decoded,
@@ -245,13 +258,13 @@ def _decode_topic(path: Path, channel: Channel, schema: Schema, payloads: list[b
     if "wire_names" in channel.metadata:  # restore names ROS 2 does not allow (V, M)
         names = json.loads(channel.metadata["wire_names"])
         if len(names) != len(body.names):
-            raise RecordingError(f"{path}: topic {channel.topic!r}: wire_names and schema disagree")
+            raise RecordingError(f"{path}: topic {channel.topic!r}: wire_names and schema disagree; expected one name per schema field")
         units = {new: units[old] for old, new in zip(body.names, names)}
         body = np.dtype({"names": names, "formats": [body.fields[n][0] for n in body.names],
                          "offsets": [body.fields[n][1] for n in body.names], "itemsize": body.itemsize})
     missing = [n for n in _HEADER_NAMES if n not in body.names]
     if missing:
-        raise RecordingError(f"{path}: topic {channel.topic!r} has no wire header fields {missing}")
+        raise RecordingError(f"{path}: topic {channel.topic!r} has no wire header fields {missing}; expected an rtdsst wire layout")
     # Decode all messages at once: the 4-byte CDR header is folded into the record.
     record = np.dtype(
         {
@@ -265,11 +278,11 @@ def _decode_topic(path: Path, channel: Channel, schema: Schema, payloads: list[b
     if bad:
         raise RecordingError(
             f"{path}: topic {channel.topic!r}: message {bad[0]} has {len(payloads[bad[0]])} bytes, "
-            f"its schema {schema.name!r} {record.itemsize}"
+            f"expected {record.itemsize} as its schema {schema.name!r} says"
         )
     data = np.frombuffer(b"".join(payloads), dtype=record)
     if np.any(data["cdr"] != int.from_bytes(schemas.CDR_LE_HEADER, "little")):
-        raise RecordingError(f"{path}: topic {channel.topic!r} holds a payload that is not little-endian CDR")
+        raise RecordingError(f"{path}: topic {channel.topic!r} holds a payload that is not little-endian CDR; expected CDR_LE payloads")
     float_fields = [n for n in body.names if n not in _HEADER_NAMES]
     return RecordedTopic(
         topic=channel.topic,
