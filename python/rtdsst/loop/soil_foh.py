@@ -68,6 +68,13 @@ def absolute_interface(state_space):
 class FohSoil:
     """FOH soil stepper with exact state correction and an L-sample predicted output.
 
+    The whole step (correction, prediction, output) is linear and time-invariant in
+    the stored state z = [x~ (state advanced with the predicted load), u_pred, w_prev]
+    and the step input v = [ug(k), ..., ug(k + L'), V(k), M(k)] (L' = max(lead, 1)),
+    so it is realised once as a discrete state space (:meth:`discrete_matrices`) and
+    stepped by the C++ kernel (:class:`rtdsst.kernel.StateSpaceKernel`): the real-time
+    step allocates nothing and does one dense matrix-vector product.
+
     Parameters
     ----------
     a, b, c, d : array_like
@@ -82,41 +89,71 @@ class FohSoil:
     """
 
     def __init__(self, a, b, c, d, dt: float, ground_acceleration, lead: int = 1) -> None:
+        from rtdsst.kernel import StateSpaceKernel
+
         if int(lead) != lead or lead < 0:
             raise ModelError(f"soil prediction: lead must be a whole number of samples >= 0, got {lead!r}")
         self.lead = int(lead)
+        self.n_ahead = max(self.lead, 1)
         self.phi, self.g0, self.g1 = (np.ascontiguousarray(x) for x in foh_matrices(a, b, dt))
         self.c, self.d = np.asarray(c, float), np.asarray(d, float)
         ug = np.asarray(ground_acceleration, float)
-        pad = np.full(self.lead + 1, ug[-1] if ug.size else 0.0)
+        pad = np.full(self.n_ahead + 1, ug[-1] if ug.size else 0.0)
         self._ug = np.concatenate([ug, pad])
         self.n = self.phi.shape[0]
-        self.reset()
+        self.kernel = StateSpaceKernel.from_discrete(*self.discrete_matrices(), dt, on_unstable="raise")
+        self._v = np.zeros(self.n_ahead + 3)
+        self._y = np.zeros(2)
 
     def reset(self) -> None:
-        self._x = np.zeros(self.n)  # state at t_k, computed with the predicted u(k)
-        self._u_pred = np.zeros(3)  # the u(k) used for it
-        self._w_prev = np.zeros(2)
+        self.kernel.reset()
 
     def step(self, k: int, w) -> np.ndarray:
-        """Interface load w = [V, M] at t_k -> output y predicted at t_(k+lead)."""
-        w = np.asarray(w, float)
-        u_k = np.array([self._ug[k], w[0], w[1]])
-        # exact correction of x(k): it was advanced with the predicted u(k)
-        self._x += self.g1 @ (u_k - self._u_pred)
-        slope = w - self._w_prev
-        self._w_prev = w
-        if self.lead == 0:
-            y = self.c @ self._x + self.d @ u_k
-            u_next = np.array([self._ug[k + 1], *(w + slope)])
-            self._x = self.phi @ self._x + self.g0 @ u_k + self.g1 @ u_next
-            self._u_pred = u_next
-            return y
-        x, u = self._x, u_k
-        for j in range(1, self.lead + 1):
-            u_next = np.array([self._ug[k + j], *(w + j * slope)])
+        """Interface load w = [V, M] at t_k -> output y predicted at t_(k+lead).
+
+        Returns a preallocated array, overwritten by the next call.
+        """
+        v = self._v
+        v[: self.n_ahead + 1] = self._ug[k : k + self.n_ahead + 1]
+        v[-2], v[-1] = w[0], w[1]
+        self.kernel.step_into(v, self._y)
+        return self._y
+
+    # --- the realisation ------------------------------------------------------------
+    @property
+    def n_states(self) -> int:
+        """Size of z = [x~, u_pred (3), w_prev (2)]."""
+        return self.n + 5
+
+    def discrete_matrices(self):
+        """(Ad, Bd, Cd, Dd) of the step: z' = Ad z + Bd v, y = Cd z + Dd v (see the class doc).
+
+        Built by evaluating the reference step (:meth:`_reference_step`) on unit vectors:
+        exact, since the step is linear with no offset.
+        """
+        from rtdsst.loop.stability import linearise
+
+        system = linearise(self._reference_step, self.n_states, self.n_ahead + 3)
+        return system.A, system.B, system.C, system.D
+
+    def _reference_step(self, z, v):
+        """One step written out plainly in numpy: (z', y). Defines the realisation."""
+        n, lead = self.n, self.lead
+        x, u_pred, w_prev = z[:n], z[n : n + 3], z[n + 3 :]
+        ug, w = v[:-2], v[-2:]
+        u_k = np.array([ug[0], w[0], w[1]])
+        x = x + self.g1 @ (u_k - u_pred)  # exact correction of x(k), advanced with the predicted u(k)
+        slope = w - w_prev
+        if lead == 0:
+            y = self.c @ x + self.d @ u_k
+            u_next = np.array([ug[1], *(w + slope)])
+            x_next = self.phi @ x + self.g0 @ u_k + self.g1 @ u_next
+            return np.concatenate([x_next, u_next, w]), y
+        u, x_next, u_first = u_k, None, None
+        for j in range(1, lead + 1):
+            u_next = np.array([ug[j], *(w + j * slope)])
             x = self.phi @ x + self.g0 @ u + self.g1 @ u_next
             if j == 1:
-                self._x, self._u_pred = x, u_next
+                x_next, u_first = x, u_next
             u = u_next
-        return self.c @ x + self.d @ u
+        return np.concatenate([x_next, u_first, w]), self.c @ x + self.d @ u

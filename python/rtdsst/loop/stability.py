@@ -119,23 +119,18 @@ def zoh_soil_system(state_space, dt: float) -> DiscreteSystem:
 
 
 def predictive_soil_system(stepper, h_bar: float) -> DiscreteSystem:
-    """:class:`rtdsst.loop.soil_foh.FohSoil` (ground motion zero) with the held measurement."""
-    n = stepper.n
+    """:class:`rtdsst.loop.soil_foh.FohSoil` (ground motion zero) with the held measurement.
 
-    def step(s, w_in):
-        held, x, u_pred, w_prev = s[:2], s[2 : 2 + n], s[2 + n : 4 + n], s[4 + n :]
-        stepper._x = x.copy()
-        stepper._u_pred = np.concatenate([[0.0], u_pred])
-        stepper._w_prev = w_prev.copy()
-        y = stepper.step(0, held)
-        nxt = np.concatenate([w_in, stepper._x, stepper._u_pred[1:], stepper._w_prev])
-        return nxt, np.array([y[0] + h_bar * y[1]])
-
-    saved = (stepper._x, stepper._u_pred, stepper._w_prev)
-    try:
-        return linearise(step, n + 6, 2)
-    finally:
-        stepper._x, stepper._u_pred, stepper._w_prev = saved
+    State [held w (2); z]; input w of this measurement; output r = uh + h_bar uphi.
+    """
+    Ad, Bd, Cd, Dd = stepper.discrete_matrices()
+    nz = Ad.shape[0]
+    Bw, Dw = Bd[:, -2:], Dd[:, -2:]
+    hrow = np.array([[1.0, h_bar]])
+    A = np.block([[np.zeros((2, 2)), np.zeros((2, nz))], [Bw, Ad]])
+    B = np.vstack([np.eye(2), np.zeros((nz, 2))])
+    C = hrow @ np.hstack([Dw, Cd])
+    return DiscreteSystem(A, B, C, np.zeros((1, 2)))
 
 
 def continuous_ess_eq_poles(reduced) -> np.ndarray:

@@ -1,0 +1,66 @@
+"""The predictive FOH soil stepper runs on the C++ kernel and matches independent references."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.signal
+
+from rtdsst.loop.soil_foh import FohSoil
+
+
+def _random_soil(rng, n_modes=4):
+    """A small stable mass-spring-damper chain in state space with u = [ug, V, M], y (2)."""
+    w = np.sort(rng.uniform(2 * np.pi * 1.0, 2 * np.pi * 20.0, n_modes))
+    zeta = rng.uniform(0.02, 0.1, n_modes)
+    A = np.zeros((2 * n_modes, 2 * n_modes))
+    A[:n_modes, n_modes:] = np.eye(n_modes)
+    A[n_modes:, :n_modes] = -np.diag(w**2)
+    A[n_modes:, n_modes:] = -np.diag(2 * zeta * w)
+    B = np.vstack([np.zeros((n_modes, 3)), rng.normal(size=(n_modes, 3))])
+    C = rng.normal(size=(2, 2 * n_modes))
+    D = rng.normal(size=(2, 3)) * 0.1
+    return A, B, C, D
+
+
+def test_kernel_path_equals_the_plain_numpy_step():
+    rng = np.random.default_rng(3)
+    A, B, C, D = _random_soil(rng)
+    dt, n = 1e-3, 400
+    ug = rng.normal(size=n)
+    for lead in (0, 1, 2, 3):
+        soil = FohSoil(A, B, C, D, dt, ug, lead=lead)
+        z = np.zeros(soil.n_states)
+        pad = np.concatenate([ug, np.full(soil.n_ahead + 1, ug[-1])])
+        for k in range(n - 1):
+            w = rng.normal(size=2) * 100.0
+            y_kernel = soil.step(k, w).copy()
+            v = np.concatenate([pad[k : k + soil.n_ahead + 1], w])
+            z, y_ref = soil._reference_step(z, v)
+            np.testing.assert_allclose(y_kernel, y_ref, rtol=1e-10, atol=1e-10 * np.abs(y_ref).max())
+
+
+def test_lead_zero_equals_lsim_with_linear_inputs():
+    # With lead 0 the output at t_k uses the measured load of t_k and the state is corrected
+    # exactly, so y(t_k) is the continuous response to inputs linear between samples,
+    # which is what scipy.signal.lsim integrates.
+    rng = np.random.default_rng(5)
+    A, B, C, D = _random_soil(rng)
+    dt, n = 1e-3, 1500
+    t = np.arange(n) * dt
+    u = np.column_stack([np.sin(2 * np.pi * 3 * t), 50 * np.cos(2 * np.pi * 5 * t), 20 * np.sin(2 * np.pi * 7 * t + 1)])
+    u[0] = 0.0  # start at rest with zero input, as the loop does
+    soil = FohSoil(A, B, C, D, dt, u[:, 0], lead=0)
+    y = np.array([soil.step(k, u[k, 1:]).copy() for k in range(n - 1)])
+    _, y_ref, _ = scipy.signal.lsim((A, B, C, D), u, t, interp=True)
+    np.testing.assert_allclose(y, y_ref[: n - 1], atol=1e-8 * np.abs(y_ref).max())
+
+
+def test_reset_returns_to_rest():
+    rng = np.random.default_rng(7)
+    A, B, C, D = _random_soil(rng)
+    ug = rng.normal(size=50)
+    soil = FohSoil(A, B, C, D, 1e-3, ug, lead=2)
+    first = [soil.step(k, (1.0, 2.0)).copy() for k in range(20)]
+    soil.reset()
+    again = [soil.step(k, (1.0, 2.0)).copy() for k in range(20)]
+    np.testing.assert_array_equal(first, again)
