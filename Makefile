@@ -30,7 +30,7 @@ test: ctest pytest
 
 ctest: $(STAMP)
 	$(VENV)/bin/cmake -S . -B build/ctest -G Ninja -DCMAKE_MAKE_PROGRAM=$(abspath $(VENV))/bin/ninja \
-		-DCMAKE_BUILD_TYPE=Release -DRTDSST_BUILD_TESTS=ON -DPython_EXECUTABLE=$(abspath $(PY))
+		-DCMAKE_BUILD_TYPE=Release -DRTDSST_BUILD_TESTS=ON -DRTDSST_BUILD_PYTHON=OFF -DPython_EXECUTABLE=$(abspath $(PY))
 	$(VENV)/bin/cmake --build build/ctest
 	$(VENV)/bin/ctest --test-dir build/ctest --output-on-failure
 
