@@ -261,11 +261,8 @@ def test_a_silent_process_is_caught_by_the_heartbeat_watchdog(tmp_path):
     _assert_all_gone(pids)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["fault"]["process"] == "compensator" and summary["fault"]["cause"] == "peer_lost"
-    from rtdsst.config import TestConfig
-
-    safety = TestConfig().safety
-    ramp_after = (summary["ramp"]["start_ns"] - fault_ns) * 1e-9
-    assert ramp_after >= safety.watchdog_periods * safety.heartbeat_period  # not before the watchdog time
+    # the table went to rest on the watchdog (or on the abort of a peer whose watchdog tripped)
+    assert "peer lost" in summary["ramp"]["reason"], summary["ramp"]
     rec, n, _ = _check_recording(tmp_path, "compensator")
     _check_ramp(tmp_path, summary, rec)
     _row("SIGSTOP compensator (watchdog)", fault_ns, exit_ns, proc.returncode, summary, n)

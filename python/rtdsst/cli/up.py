@@ -450,10 +450,16 @@ class Up:
         # the emulator ramps the table down first: in real time with the wall clock
         ramp = self.config.limits.ramp_down if self.config.emulator.clock == "wall" else 0.0
         end = time.monotonic() + ramp + SAFE_STOP_GRACE_S
-        loop = [self.procs[n] for n in LOOP_NODES if n in self.procs]
+        # a process named as silent (hung) is not waited for: it cannot be trusted to stop itself
+        hung = fault.process if fault.cause == wire.AbortCause.PEER_LOST else None
+        loop = [self.procs[n] for n in LOOP_NODES if n in self.procs and n != hung]
         while any(p.poll() is None for p in loop) and time.monotonic() < end:
             self._wait_events(0.02)
             self._heartbeat(wire.NodeState.STOPPED)
+        if hung in self.procs and self.procs[hung].poll() is None:
+            print(f"rtdsst-up: {hung} (pid {self.procs[hung].pid}) is hung: killed", file=sys.stderr)
+            self.procs[hung].kill()
+            self.procs[hung].wait(timeout=5.0)
         self.safe_ns = time.time_ns()
         slow = [n for n in LOOP_NODES if self.procs[n].poll() is None]
         if slow:
