@@ -6,14 +6,17 @@ and specimen response over the sample [k dt, (k+1) dt)):
 =============  ==================================================  =====================
 block          uses at step k                                      produces
 =============  ==================================================  =====================
-soil           ug(k); (V, M) from measurement k-1 (0 at k = 0)     reference k: u_eq(k)
+soil           ug(k..k+L); (V, M) from measurement k-1 (0 at 0)    reference k: u_eq(k+L)
 compensator    reference k; a_table of measurement k-1 (0 at 0)    command k: drive(k)
 emulator       command k, applied (held) over the sample           measurement k
 =============  ==================================================  =====================
 
 So the loop has one sample of delay in the force path (the soil sees the specimen's
 load one step late, paper §2) and one in the compensator's feedback path; the
-reference reaches the table in the same step. The split processes and the
+reference reaches the table in the same step. The real-time soil
+(:class:`PredictiveSoilBlock`) predicts the reference L samples ahead (L = 0 for the
+plain :class:`SoilBlock`) to make up for the table's lag; docs/realtime.md and
+docs/fidelity.md give the reasons. The split processes and the
 in-process reference loop (:mod:`rtdsst.loop.reference`) call these same step
 functions with the same inputs, which is why they agree bit for bit.
 
