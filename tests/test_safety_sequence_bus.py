@@ -1,0 +1,76 @@
+"""A node's inputs over a real Zenoh link: duplicates and out-of-order steps are counted and dropped,
+a gap is a SEQUENCE fault, an abort message wakes a blocked wait at once."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import pytest
+
+from rtdsst.bridge import wire
+from rtdsst.bridge.zenoh_config import free_loopback_endpoint, load_zenoh_config
+from rtdsst.config import TestConfig
+from rtdsst.safety import Fault
+
+zenoh = pytest.importorskip("zenoh")
+
+
+@pytest.fixture
+def bus():
+    from rtdsst.nodes.base import NodeOptions, NodeRuntime
+
+    endpoint = free_loopback_endpoint()
+    peer = zenoh.open(load_zenoh_config("local", listen=[endpoint], connect=[]))
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    runtime = NodeRuntime(NodeOptions("emulator", TestConfig(), connect=(endpoint,), timeout=5.0))
+    keys = wire.Keys("default")
+    command = peer.declare_publisher(keys.command)
+    abort = peer.declare_publisher(keys.abort)
+    # wait until the route exists: probes through, as in the handshake
+    end = time.monotonic() + 10.0
+    while time.monotonic() < end:
+        command.put(wire.PROBE.pack(0, 0, 0, ()))
+        data = runtime.inboxes["command"].get(0.05)
+        if data and wire.unpack_header(data).type_id == wire.MessageType.PROBE:
+            break
+    else:
+        pytest.fail("no route between the test peer and the node in 10 s")
+    try:
+        yield runtime, command, abort
+    finally:
+        runtime.close()
+        peer.close()
+        for s, h in handlers.items():
+            signal.signal(s, h)
+
+
+def _command(step):
+    return wire.COMMAND.pack(step, step * 1000, time.time_ns(), (0.1 * step, 0.0, 0.0, 0.0))
+
+
+def test_duplicates_and_out_of_order_messages_are_counted_and_never_used(bus):
+    runtime, command, _abort = bus
+    for step in (0, 0, 1, 0, 2):
+        command.put(_command(step))
+    got = [runtime.receive("command", k).step for k in range(3)]
+    assert got == [0, 1, 2]
+    stats = runtime.stats()
+    assert stats["duplicates"] == 2 and stats["out_of_order"] == 0 and stats["lost"] == 0
+    command.put(_command(5))  # 3 and 4 lost
+    with pytest.raises(Fault, match="command message 3 lost") as info:
+        runtime.receive("command", 3)
+    assert info.value.cause == wire.AbortCause.SEQUENCE
+    command.put(_command(4))  # late: out of order, counted, not used
+    time.sleep(0.2)
+    assert runtime.latest("command", 10) is None
+    assert runtime.stats()["out_of_order"] == 1 and runtime.stats()["sequence"]["command"]["lost"] == 2
+
+
+def test_an_abort_message_wakes_a_blocked_receive_and_names_the_process(bus):
+    runtime, _command_pub, abort = bus
+    runtime.watchdog.arm()
+    abort.put(wire.ABORT.pack(7, 0, time.time_ns(), (int(wire.AbortCause.PROCESS_DIED), wire.node_index("soil"), 7)))
+    with pytest.raises(Fault, match="process died in soil") as info:
+        runtime.receive("command", 0, timeout=5.0)
+    assert info.value.node == "soil" and getattr(info.value, "external", False)
