@@ -6,6 +6,33 @@
 * :mod:`rtdsst.safety.divergence` -- non-finite / out-of-bound checks;
 * :mod:`rtdsst.safety.sequence`   -- gaps, duplicates and out-of-order messages, counted;
 * :mod:`rtdsst.safety.watchdog`   -- heartbeats of the peers, with a silence limit.
+
+How a split test fails safe
+---------------------------
+========================  ==================================  =========================================
+fault                     seen by                             then
+========================  ==================================  =========================================
+a process dies            ``rtdsst-up`` (pidfd, at once)      ``abort`` PROCESS_DIED naming it
+a process hangs           every peer's heartbeat watchdog     ``abort`` PEER_LOST naming it; killed by
+                          (``safety.watchdog_periods`` x      rtdsst-up once the others are safe
+                          ``safety.heartbeat_period``)
+a limit, ``abort`` mode   compensator (stroke, velocity,      saturated and counted; ``abort`` LIMIT
+                          acceleration of the drive) or
+                          emulator (governor, ``force``)
+a divergence              the node computing the value        never sent; ``abort`` DIVERGENCE
+                          (non-finite, > ``max_acceleration``
+                          or ``max_displacement``)
+a lost input step         the receiving node                  ``abort`` SEQUENCE (duplicates and
+                                                              out-of-order steps: counted, dropped)
+wall clock held too long  emulator (``HOLD_LIMIT`` samples)   ``abort`` HOLD
+Ctrl-C / SIGTERM          rtdsst-up (or a node)               ``abort`` SIGNAL, exit 130
+========================  ==================================  =========================================
+
+On ``abort`` every loop node stops; the emulator first ramps the table from its
+commanded (x, v, a) to rest within ``limits.ramp_down`` (:func:`plan_ramp`), publishing
+the ramp on ``table/ramp``; the recorder keeps recording until rtdsst-up STOPs it
+after the loop nodes exited, so ``run.mcap`` holds every message up to the fault,
+the ``abort`` message, the ramp and the events that say what happened.
 """
 
 from rtdsst.safety.divergence import check_values
