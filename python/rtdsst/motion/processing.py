@@ -29,6 +29,11 @@ def integrate(acceleration: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarr
     return vel, disp
 
 
+#: Highest polynomial degree of a baseline fit: beyond it the least-squares fit is ill-conditioned
+#: and removes signal, not drift.
+MAX_BASELINE_ORDER = 10
+
+
 def baseline_correct(motion: GroundMotion, order: int = 1, displacement_order: int | None = None) -> GroundMotion:
     """Remove a polynomial baseline.
 
@@ -37,7 +42,7 @@ def baseline_correct(motion: GroundMotion, order: int = 1, displacement_order: i
     motion : GroundMotion
     order : int
         Degree of the least-squares polynomial subtracted from the acceleration
-        (0 = mean, 1 = linear trend, ...). Negative skips this part.
+        (0 = mean, 1 = linear trend, ... up to MAX_BASELINE_ORDER); -1 skips this part.
     displacement_order : int, optional
         If given (>= 2), the displacement integrated from the corrected acceleration is
         fitted by least squares with c2 t^2 + ... + cn t^n (no constant or linear term,
@@ -45,8 +50,14 @@ def baseline_correct(motion: GroundMotion, order: int = 1, displacement_order: i
         derivative is subtracted from the acceleration, which removes that drift from
         the displacement exactly.
     """
-    if displacement_order is not None and displacement_order < 2:
-        raise ConfigError(f"baseline displacement_order {displacement_order}: expected >= 2 (or none)")
+    if not -1 <= order <= MAX_BASELINE_ORDER:
+        raise ConfigError(
+            f"baseline order {order}: expected -1 (no acceleration detrend) to {MAX_BASELINE_ORDER}"
+        )
+    if displacement_order is not None and not 2 <= displacement_order <= MAX_BASELINE_ORDER:
+        raise ConfigError(
+            f"baseline displacement_order {displacement_order}: expected 2 to {MAX_BASELINE_ORDER} (or none)"
+        )
     t = motion.time
     # Scaled abscissa keeps the polynomial fits well conditioned.
     x = t / max(t[-1], motion.dt)
@@ -108,7 +119,10 @@ def scale_to_pga(motion: GroundMotion, pga: float, *, reason: str = "") -> Groun
     if not (math.isfinite(pga) and pga > 0):
         raise ConfigError(f"target PGA {pga!r}: expected a finite acceleration > 0 m/s^2")
     if motion.pga == 0.0:
-        raise ConfigError(f"motion {motion.name!r} is all zeros and cannot be scaled to a PGA")
+        where = motion.source or motion.name
+        raise ConfigError(
+            f"motion {where!r} is all zeros and cannot be scaled to a PGA: expected a record with a non-zero peak"
+        )
     factor = pga / motion.pga
     step = {"step": "scale", "target_pga": pga, "factor": factor}
     if reason:
