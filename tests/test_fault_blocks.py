@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import os
 
-from test_loop_standin import build_blocks as _standin_blocks  # noqa: F401  (same module protocol)
 from test_loop_standin import (build_compensator_block as _comp, build_emulator_block as _emu,
                                build_soil_block as _soil, integrated_solutions, loop_dt, loop_steps)
 
