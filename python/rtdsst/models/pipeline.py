@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -28,6 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from rtdsst.config import config_digest
+from rtdsst.atomic import atomic_open
 from rtdsst.errors import OutputError
 from rtdsst.models.coupling import SoilBlock, SoilStateSpace
 from rtdsst.models.es import ESModel
@@ -214,21 +214,10 @@ def _read_reduced(path: Path):
 
 
 def _write_atomic(path: Path, arrays: dict) -> None:
-    """np.savez to a temporary file in the same folder, fsync, then rename over ``path``."""
+    """np.savez to the cache entry, whole or not at all (:func:`rtdsst.atomic.atomic_open`)."""
     try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **{k: np.asarray(v) for k, v in arrays.items()})
-                fh.flush()
-                os.fsync(fh.fileno())
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; a cache is shareable
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_open(path, "wb") as fh:
+            np.savez(fh, **{k: np.asarray(v) for k, v in arrays.items()})
     except OSError as exc:
         warnings.warn(f"cannot write cache entry {path} ({exc.strerror or exc}); continuing without it", stacklevel=3)
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rtdsst.atomic import atomic_open
 from rtdsst.errors import ConfigError, OutputError
 from rtdsst.motion.record import GroundMotion
 
@@ -54,7 +55,8 @@ def write_motion(motion: GroundMotion, path: str | Path, fmt: str | None = None)
     else:
         body = [f"{ai:.12g}" for ai in np.asarray(a)]
     try:
-        path.write_text("\n".join(comments + body) + "\n", encoding="utf-8")
+        with atomic_open(path, "w", encoding="utf-8") as fh:
+            fh.write("\n".join(comments + body) + "\n")
     except OSError as exc:
         raise OutputError(f"{path}: cannot write the motion file ({exc.strerror or exc})") from None
     return path

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rtdsst.atomic import atomic_open
 from rtdsst.errors import ConfigError, ModelError, OutputError
 from rtdsst.models.coupling import SoilBlock, coupled_matrices, equivalent_height
 from rtdsst.sim.newmark import NewmarkNewton, newmark_linear
@@ -106,9 +107,10 @@ class SimulationResult:
         cols = self.columns()
         try:
             if path.suffix.lower() == ".npz":
-                np.savez_compressed(path, labels=np.array(self.labels), system=self.system, **cols)
+                with atomic_open(path, "wb") as fh:
+                    np.savez_compressed(fh, labels=np.array(self.labels), system=self.system, **cols)
             elif path.suffix.lower() == ".csv":
-                with path.open("w", newline="") as fh:
+                with atomic_open(path, "w", newline="") as fh:
                     writer = csv.writer(fh)
                     writer.writerow(list(cols))
                     writer.writerows(np.column_stack(list(cols.values())).tolist())
