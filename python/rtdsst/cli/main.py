@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "rtdsst.cli.motion_cmd",
     "rtdsst.cli.node_cmd",
     "rtdsst.cli.report_cmd",
+    "rtdsst.cli.study_cmd",
 )
 
 EXIT_USAGE = 2
