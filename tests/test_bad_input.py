@@ -668,9 +668,9 @@ def test_zenoh_endpoint_already_in_use(tmp_path):
             where=f"tcp/127.0.0.1:{port}", timeout=180)
     assert done.returncode == 2 and "already in use" in done.stderr
     left = _leftovers(run_dir)
-    if left:  # cli/up.py creates the run directory before it opens the session (not this file's to fix)
+    if left:
         FAILURES.append(f"rtdsst-up busy endpoint left {left} in the run directory")
-        pytest.xfail(f"rtdsst-up refused the busy endpoint cleanly but left {left} in {run_dir} (cli/up.py)")
+    assert left == [], f"rtdsst-up refused the busy endpoint but left {left} in {run_dir}"
 
 
 @pytest.mark.slow
@@ -684,7 +684,7 @@ def test_up_with_a_missing_motion_file_leaves_no_run_directory(tmp_path):
     left = _leftovers(run_dir)
     if left:
         FAILURES.append(f"rtdsst-up missing motion left {left} in the run directory")
-        pytest.xfail(f"rtdsst-up refused the motion cleanly but left {left} in {run_dir} (cli/up.py)")
+    assert left == [], f"rtdsst-up refused the motion but left {left} in {run_dir}"
 
 
 @pytest.mark.parametrize("key", ["masses", "stiffnesses"])

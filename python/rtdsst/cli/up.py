@@ -31,6 +31,7 @@ import json
 import os
 import queue
 import select
+import shutil
 import signal
 import subprocess
 import sys
@@ -163,6 +164,17 @@ class Up:
 
     # --- main sequence ----------------------------------------------------------------
     def run(self) -> int:
+        """Run the test; a user error before any process started leaves no run directory behind."""
+        created = not self.run_dir.exists()
+        self._nodes_started = False
+        try:
+            return self._run()
+        except RtdsstError:
+            if created and not self._nodes_started:
+                shutil.rmtree(self.run_dir, ignore_errors=True)
+            raise
+
+    def _run(self) -> int:
         try:
             (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -274,6 +286,7 @@ class Up:
             pass
 
     def _start_nodes(self, config_path: Path) -> None:
+        self._nodes_started = True
         for name in self.names:
             cmd = [sys.executable, "-m", "rtdsst.cli.node_cmd", name, "--config", str(config_path),
                    "--out", str(self.run_dir), "--timeout", str(self.args.timeout),
