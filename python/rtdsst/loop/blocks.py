@@ -175,7 +175,9 @@ class CompensatorBlock:
         drive = float(self.compensator.step(reference, measured))
         a_max = self.limits.acceleration
         limited = 0.0
-        if not -a_max <= drive <= a_max:
+        if drive != drive:  # NaN: never drive the table with it (the node reports the divergence)
+            drive, limited = 0.0, 1.0
+        elif not -a_max <= drive <= a_max:
             if self.limits.on_limit == "abort":
                 raise LimitExceeded(f"step {k}: drive {drive:.4g} m/s^2 beyond the table limit of {a_max:g} m/s^2")
             drive = a_max if drive > 0 else -a_max

@@ -29,6 +29,7 @@ from pathlib import Path
 
 from rtdsst.bridge import wire
 from rtdsst.bridge.zenoh_config import load_zenoh_config
+from rtdsst.errors import RtdsstError
 from rtdsst.safety.faults import Fault
 from rtdsst.safety.sequence import Arrival, SequenceCounter
 from rtdsst.safety.watchdog import PeerWatchdog
@@ -434,12 +435,16 @@ class NodeRuntime:
 
 
 def fail(runtime: NodeRuntime | None, name: str, exc: BaseException) -> int:
-    """Report a node's failure on stderr and in its last status; exit code 1."""
+    """Report a node's failure on stderr and in its last status.
+
+    Exit code 2 for a user error (bad config, profile, motion: :class:`RtdsstError`),
+    as every rtdsst command; 1 for any other failure.
+    """
     print(f"rtdsst node {name}: error: {exc}", file=sys.stderr, flush=True)
     if runtime is not None:
         runtime.state = wire.NodeState.FAILED
         runtime.reason = str(exc)
-    return 1
+    return 2 if isinstance(exc, RtdsstError) else 1
 
 
 def as_fault(exc: BaseException, name: str, step: int) -> Fault:
