@@ -24,6 +24,7 @@ from rtdsst.cli.main import main
 from rtdsst.config import parse_config
 from rtdsst.report import paper_tables as pt
 from rtdsst.report.campaign_report import write_campaign_report
+from _small_case import SMALL_SOIL_TOML
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 RSN6 = SHARED / "groundmotions" / "RSN6_IMPVALL.I_I-ELC180.AT2"
@@ -33,25 +34,7 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 SMALL_TOML = """
 [meta]
 name = "small-campaign"
-[soil]
-length_x = 8.0
-width_y = 6.0
-[soil.mesh]
-max_element_size = 4.0
-max_frequency = 3.0
-[[soil.layers]]
-name = "a"
-thickness = 2.0
-youngs_modulus = 2.11e7
-density = 1730.0
-[[soil.layers]]
-name = "b"
-thickness = 2.0
-youngs_modulus = 5.64e7
-density = 1950.0
-[reduction]
-n_vectors = 12
-"""
+""" + SMALL_SOIL_TOML + """"""
 ARTIFICIAL = "synth:site=III,group=1,intensity=8,level=frequent,seed=2,duration=4,max_iterations=10"
 
 

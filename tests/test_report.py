@@ -18,29 +18,12 @@ from rtdsst.bridge import wire
 from rtdsst.cli.main import main
 from rtdsst.config import parse_config
 from rtdsst.recording import RunWriter
+from _small_case import SMALL_SOIL_TOML
 
 SMALL_TOML = """
 [meta]
 name = "small-report"
-[soil]
-length_x = 8.0
-width_y = 6.0
-[soil.mesh]
-max_element_size = 4.0
-max_frequency = 3.0
-[[soil.layers]]
-name = "a"
-thickness = 2.0
-youngs_modulus = 2.11e7
-density = 1730.0
-[[soil.layers]]
-name = "b"
-thickness = 2.0
-youngs_modulus = 5.64e7
-density = 1950.0
-[reduction]
-n_vectors = 12
-[motion]
+""" + SMALL_SOIL_TOML + """[motion]
 source = "elcentro"
 level = "8-frequent"
 duration = 2.0
