@@ -17,6 +17,19 @@ from rtdsst.table.nominal import NominalTable
 FEEDBACK_ERRORS = ("model", "reference")
 
 
+def feedback_param_problems(params) -> list[tuple[str, str]]:
+    """Checks of the physical-loop parameters that every model-based method shares
+    (``integral_gain``, ``integral_limit``, ``feedback_error``): (key, expected) pairs."""
+    problems = []
+    if params.integral_gain < 0.0:
+        problems.append(("integral_gain", "a gain >= 0 (1/s)"))
+    if not params.integral_limit > 0.0:
+        problems.append(("integral_limit", "a positive acceleration in m/s^2"))
+    if params.feedback_error not in FEEDBACK_ERRORS:
+        problems.append(("feedback_error", f"one of {FEEDBACK_ERRORS}"))
+    return problems
+
+
 class ModelFeedbackCompensator(Compensator):
     """Base of idcs / inverse_ff: subclasses implement :meth:`_feedforward`.
 

@@ -22,7 +22,7 @@ import numpy as np
 import scipy.signal
 
 from rtdsst.compensation.base import parse_params
-from rtdsst.compensation.feedback import FEEDBACK_ERRORS, ModelFeedbackCompensator
+from rtdsst.compensation.feedback import ModelFeedbackCompensator, feedback_param_problems
 from rtdsst.errors import ConfigError
 from rtdsst.table.model import TableModel
 
@@ -62,13 +62,7 @@ class IdcsParams:
         problems = []
         if self.bandwidth_hz < 0.0:
             problems.append(("bandwidth_hz", "a positive frequency in Hz (0: a fifth of the loop rate)"))
-        if self.integral_gain < 0.0:
-            problems.append(("integral_gain", "a gain >= 0 (1/s)"))
-        if not self.integral_limit > 0.0:
-            problems.append(("integral_limit", "a positive acceleration in m/s^2"))
-        if self.feedback_error not in FEEDBACK_ERRORS:
-            problems.append(("feedback_error", f"one of {FEEDBACK_ERRORS}"))
-        return problems
+        return problems + feedback_param_problems(self)
 
 
 class IdcsCompensator(ModelFeedbackCompensator):

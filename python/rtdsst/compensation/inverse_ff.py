@@ -13,7 +13,7 @@ import numpy as np
 
 from rtdsst.compensation.base import parse_params
 from rtdsst.compensation.blocks import StateSpaceFilter, butterworth_denominator
-from rtdsst.compensation.feedback import FEEDBACK_ERRORS, ModelFeedbackCompensator
+from rtdsst.compensation.feedback import ModelFeedbackCompensator, feedback_param_problems
 from rtdsst.errors import ConfigError
 from rtdsst.table.model import TableModel
 
@@ -44,13 +44,7 @@ class InverseFFParams:
             problems.append(("cutoff_hz", "a positive frequency in Hz"))
         if self.filter_order < 0:
             problems.append(("filter_order", "0 (automatic) or a positive order"))
-        if self.integral_gain < 0.0:
-            problems.append(("integral_gain", "a gain >= 0 (1/s)"))
-        if not self.integral_limit > 0.0:
-            problems.append(("integral_limit", "a positive acceleration in m/s^2"))
-        if self.feedback_error not in FEEDBACK_ERRORS:
-            problems.append(("feedback_error", f"one of {FEEDBACK_ERRORS}"))
-        return problems
+        return problems + feedback_param_problems(self)
 
 
 class InverseFeedforward(ModelFeedbackCompensator):
