@@ -36,6 +36,8 @@ CASES = {
     "coarse": (MeshSpec(max_frequency=4.0, max_element_size=3.0), {"foundation_divisions": 2}),
     "default": (MeshSpec(), {}),
     "finer-1.5x": (MeshSpec(max_frequency=15.0, max_element_size=1.0), {}),
+    # halved element size: run on its own, ``--case finer-2x`` (prints the JSON of the case)
+    "finer-2x": (MeshSpec(max_frequency=20.0, max_element_size=0.75), {"foundation_divisions": 8}),
 }
 N_VECTORS = 60
 
