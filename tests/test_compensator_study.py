@@ -22,7 +22,7 @@ WINDOW = 4.0  # s of El Centro: the first strong-motion pulse, a few seconds of 
 
 @pytest.fixture(scope="module")
 def context():
-    return cs._Context(load_config(None), WINDOW)
+    return cs.StudyContext(load_config(None), WINDOW)
 
 
 def _phase_delays_ms(f):

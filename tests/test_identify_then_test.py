@@ -20,7 +20,7 @@ ERRORS = (-0.2, -0.2, -0.2, -0.2)  # every non-leading denominator coefficient 2
 @pytest.fixture(scope="module")
 def result():
     config = load_config(None)
-    context = cs._Context(config, 6.0)
+    context = cs.StudyContext(config, 6.0)
     return cs.identify_then_test(config, EmulatorSpec(denominator_errors=ERRORS), "den -20%", "idcs",
                                  sweep_duration=60.0, context=context)
 
@@ -47,3 +47,15 @@ def test_identified_model_tracks_better_than_the_nominal(result):
     assert identified.equipment_nrms_pct < 0.3 * nominal.equipment_nrms_pct
     assert abs(identified.equipment_peak_pct) < abs(nominal.equipment_peak_pct)
     assert identified.structure_nrms_pct < nominal.structure_nrms_pct
+
+
+def test_cli_identify_writes_both_runs(tmp_path):
+    import json
+
+    from rtdsst.cli.main import main
+
+    assert main(["study", "identify", "--duration", "2", "--out", str(tmp_path)]) == 0
+    data = json.loads((tmp_path / "identify.json").read_text())
+    assert data["nominal"]["status"] == data["identified_run"]["status"] == "ok"
+    assert len(data["identified"]["denominator"]) == 5
+    assert "identified G" in (tmp_path / "identify.md").read_text()

@@ -67,3 +67,17 @@ def test_bilinear_storeys_show_no_drop_after_yielding(es):
     r = sweep_specimen(stepper, DT, 0.02, f_band=(0.5, 8.0), duration=30.0, yield_drifts=dy)
     assert r.max_drift_ratio < 1.0
     assert np.allclose(r.h1, f_ref, rtol=0.01), (r.h1, f_ref)
+
+
+@pytest.mark.slow
+def test_frequency_drop_study_on_a_yielding_el_centro_window(es):
+    from rtdsst.identify.specimen_drop import specimen_frequency_drop
+
+    spec, _model = es
+    f_ref = _eigenfrequencies(spec)[:2]
+    config = replace_in(load_config(None), "structure.nonlinear.model", "bilinear")
+    r = specimen_frequency_drop(config, level="8-design", amplitudes=(0.02,), duration=8.0, rest=5.0)
+    assert max(r.peak_drift_ratios) > 1.0  # the 8-design window yields the storeys
+    assert np.allclose(r.before[0].h1, f_ref, rtol=0.01)
+    # bilinear kinematic hardening: no drop at low amplitude (docs/compensation.md §3)
+    assert np.allclose(r.after[0].h1, r.before[0].h1, rtol=0.005)

@@ -28,7 +28,6 @@ the test is for); ties go to the smaller worst-case J2.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import asdict, dataclass, replace
 
@@ -91,8 +90,16 @@ class LoopRun:
         return self.status != "ok"
 
 
-class _Context:
-    """What every run of one study shares: config, reduced soil, ground motion, ess-eq solution."""
+class StudyContext:
+    """What every run of one study shares: config, reduced soil, ground motion, ess-eq solution.
+
+    Parameters
+    ----------
+    config
+        TestConfig of the study.
+    duration
+        Window of the motion [s] (None: the config's ``motion.duration``).
+    """
 
     def __init__(self, config, duration: float | None):
         from rtdsst.config import replace_in
@@ -114,7 +121,7 @@ class _Context:
         self.reference_peak = float(np.max(np.abs(u_eq)))
 
 
-def run_case(context: _Context, method: str, case: str, emulator: EmulatorSpec,
+def run_case(context: StudyContext, method: str, case: str, emulator: EmulatorSpec,
              compensator_table: TableSpec | None = None, params: dict | None = None) -> LoopRun:
     """One loop run of ``method`` against the emulated table ``emulator``.
 
@@ -306,10 +313,6 @@ def _fmt(x: float) -> str:
     return f"{x:.3g}" if abs(x) >= 100 else f"{x:.2f}"
 
 
-def _stderr_progress(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
-
-
 def run_compensator_study(
     config=None,
     duration: float | None = 12.0,
@@ -340,7 +343,7 @@ def run_compensator_study(
     cases = default_cases() if cases is None else dict(cases)
     if ranking_cases is None:
         ranking_cases = tuple(name for name, e in cases.items() if e.noise_rms == 0.0)
-    context = _Context(config, duration)
+    context = StudyContext(config, duration)
     runs = []
     t0 = time.perf_counter()
     total = len(methods) * len(cases)
@@ -408,7 +411,7 @@ def identify_then_test(
     method: str = "idcs",
     duration: float | None = 12.0,
     sweep_duration: float = 60.0,
-    context: _Context | None = None,
+    context: StudyContext | None = None,
 ) -> IdentifyThenTest:
     """Sine-sweep the (perturbed) emulated table, fit G, build ``method`` on it, run the loop.
 
@@ -426,7 +429,7 @@ def identify_then_test(
     if emulator is None:
         emulator = EmulatorSpec(denominator_errors=(-0.2, -0.2, -0.2, -0.2))
     if context is None:
-        context = _Context(config, duration)
+        context = StudyContext(config, duration)
     dt = context.dt
     sweep = sine_sweep(sweep_duration, dt)
     plant = EmulatedTable(context.config.table, emulator, None, dt, substeps=1)

@@ -19,8 +19,11 @@ from rtdsst.errors import ConfigError, OutputError
 
 
 def register(subparsers) -> None:
+    import argparse
+
     p = subparsers.add_parser("study", help="compensation and identification studies (issue 7)",
-                              description=__doc__.split("\n\n", 1)[1])
+                              description=__doc__.split("\n\n", 1)[1].replace("``", ""),
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="study", metavar="STUDY")
     c = sub.add_parser("compensators", help="every compensator in the real loop, nominal and perturbed tables",
                        description="Run none, idcs, polynomial, inverse_ff and adaptive in the in-process loop "

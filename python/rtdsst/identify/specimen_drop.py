@@ -147,7 +147,7 @@ class SpecimenFrequencyDrop:
         return "\n".join(lines) + "\n"
 
 
-def test_table_motion(config, level: str, dt: float, duration: float | None = None) -> np.ndarray:
+def table_motion_of_test(config, level: str, dt: float, duration: float | None = None) -> np.ndarray:
     """u_eq of the linear ess-eq solution of the test at ``level`` on the grid ``dt`` [m/s^2]."""
     from rtdsst.config import replace_in
     from rtdsst.loop import build
@@ -163,7 +163,6 @@ def test_table_motion(config, level: str, dt: float, duration: float | None = No
     return sol.ground_acceleration + sol.foundation_acc_h + model.state_space.h_bar * sol.foundation_acc_phi
 
 
-test_table_motion.__test__ = False  # a function of the product, not a pytest test
 
 
 def specimen_frequency_drop(
@@ -208,7 +207,7 @@ def specimen_frequency_drop(
     chosen = model or (spec.nonlinear.model if spec.nonlinear.model != "linear" else "bilinear")
     es = ESModel.from_spec(replace(spec, nonlinear=replace(spec.nonlinear, model=chosen)))
     dy = es.yield_displacements()
-    motion = test_table_motion(config, level, dt, duration or config.motion.duration or None)
+    motion = table_motion_of_test(config, level, dt, duration or config.motion.duration or None)
     before, after, ratios, residual = [], [], np.zeros(es.n_dofs), np.zeros(es.n_dofs)
     for amp in amplitudes:
         stepper = ESStepper(es, dt, substeps, nonlinear=True)
