@@ -1,0 +1,474 @@
+"""Latency of the project's real loop (soil, compensator, emulator, recorder) beside the machine's baselines.
+
+Issue 6. For each rate (default 500, 1000, 2000 and 4096 Hz) one run of the real
+processes, ``rtdsst-up --mode realtime --rate R --duration SECONDS --quiet`` with
+the recorder on (its MCAP holds every message's send time), then, in the same
+run of this bench and under the same placement, the baselines of
+``bench/latency_baselines.py``: the bare three-process Zenoh ring (``tuned-unix``,
+the project's transport settings), the UDP and unix-datagram socket rings, the
+shared-memory ring (the floor) and the idle periodic loop (``sleep`` wait: the
+machine's own lateness).
+
+What is measured on the project's loop (all processes on one host, so the
+``time.time_ns()`` stamps of different processes are comparable):
+
+* hops, from the send-time headers (``send_time_ns``) in ``run.mcap`` and the
+  soil's own receive times (``soil.npz``): ``soil->compensator`` = command k sent -
+  reference k sent (transport + compensator step); ``compensator->emulator`` =
+  measurement k sent - command k sent (transport + emulator step);
+  ``emulator->soil`` = measurement k received by the soil - sent (transport);
+  ``cycle`` = the sum: reference k sent -> measurement k back at the soil;
+  ``soil turnaround`` = reference k+1 sent - the later of measurement k received
+  and deadline k+1 (soil kernel + bookkeeping + the wake-up when it slept).
+  Percentiles p50/p90/p99/p99.9 and max [us] from :class:`rtdsst.rt.LatencyHistogram`
+  (a percentile is its bin's upper edge, at most 6.25 % high; max exact).
+* lateness of step k: reference k sent - its deadline ``t0 + k dt`` (t0 from the
+  START message in the MCAP). *Late*: more than 10 % of the period (the idle
+  loop's rule); *overrun*: one period or more. The histogram of overruns counts
+  late steps by lateness in periods. The nodes' own counters (``summary.json``;
+  the soil counts any lateness > 0 as late) are copied too. The soil never skips
+  steps, so once behind it stays behind: ``elapsed_s`` vs ``simulated_s``.
+* compute per step, in this process (the nodes do not record it): the blocks of
+  the run's own ``config.json`` built with :mod:`rtdsst.loop.build` and each call
+  timed with ``perf_counter_ns`` over the run's steps: soil kernel (``step`` +
+  ``interface_load``), soil bookkeeping (divergence check + wire pack), compensator
+  (``step`` + command limiter + check + pack), emulator (``step`` + pack).
+
+Not equal to the project: the baseline rings carry 64-byte messages
+(``latency_baselines.MESSAGE``); the project's reference, command and measurement
+are 80, 64 and 160 bytes.
+
+Bound: every subprocess has a timeout. Per rate: the project run at most
+``90 + 4 * seconds`` s (then SIGINT, 20 s for its safe stop, then SIGKILL), the
+in-process compute timing at most ``MAX_COMPUTE_STEPS`` steps, each of the five
+baseline cases at most ``seconds + 20`` s (killed after). Total at most
+``n_rates * (130 + 9 * seconds)`` s plus model build (~3 s per rate); typically
+``n_rates * (25 + 6 * seconds)`` s. ``--quick`` (CI smoke): 1000 Hz only, 1 s of
+loop and 0.3 s per baseline, about 30 s, bounded by 155 s.
+
+Usage::
+
+    python bench/latency.py [--seconds 10] [--rates 500 1000 2000 4096] [--quick]
+                            [--config TEST.toml] [--out bench/results/latency.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+try:
+    import rtdsst  # noqa: F401
+except ImportError:  # running from a checkout without an install
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/ itself: the baselines module
+
+import latency_baselines as base  # noqa: E402
+from rtdsst.config.schema import RealtimeSpec  # noqa: E402
+from rtdsst.rt import LatencyHistogram, apply_off_critical  # noqa: E402
+
+RATES = (500.0, 1000.0, 2000.0, 4096.0)
+HOPS = ("soil->compensator", "compensator->emulator", "emulator->soil", "cycle", "soil turnaround")
+COMPUTE_PARTS = ("soil kernel", "soil bookkeeping", "compensator", "emulator")
+BASELINE_CASES = (("zenoh", base.ZENOH_RATE_SWEEP), ("udp", ""), ("unix", ""), ("shm", ""), ("idle", "sleep"))
+LATE_FRACTION = 0.1  # of the period: the idle loop's (Pacer's) rule
+#: Edges of the overrun histogram, lateness in periods: [0.1, 0.5), [0.5, 1), ..., [100, inf).
+OVERRUN_EDGES = (0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 100.0)
+UP_START_BOUND_S = 60.0  # model build + handshake of the four processes
+UP_SLACK_S = 30.0  # summary (integrated solutions), recorder close, shutdown
+UP_STOP_GRACE_S = 20.0  # after SIGINT: the safe stop of rtdsst-up
+MAX_COMPUTE_STEPS = 20000
+
+
+# ---------------------------------------------------------------------------
+# The project's loop: one rtdsst-up run
+# ---------------------------------------------------------------------------
+
+
+def up_timeout_s(seconds: float) -> float:
+    """Longest wall time granted to one ``rtdsst-up`` run of ``seconds`` of loop [s].
+
+    The loop may run slower than real time when it falls behind (it never skips),
+    hence 4 x the duration.
+    """
+    return UP_START_BOUND_S + UP_SLACK_S + 4.0 * seconds
+
+
+def run_up(rate_hz: float, seconds: float, run_dir: Path, config: str | None = None) -> dict:
+    """Run ``rtdsst-up`` once (realtime, recorder on) into ``run_dir``; returns exit code and wall time."""
+    cmd = [sys.executable, "-m", "rtdsst.cli.up", "--mode", "realtime", "--rate", f"{rate_hz:g}",
+           "--duration", f"{seconds:g}", "--out", str(run_dir), "--quiet",
+           "--start-timeout", f"{UP_START_BOUND_S:g}", "--timeout", "10"]
+    if config:
+        cmd.insert(3, config)
+    t = time.monotonic()
+    log = open(run_dir.parent / f"{run_dir.name}.log", "wb")
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
+    log.close()
+    timed_out = False
+    try:
+        code = proc.wait(timeout=up_timeout_s(seconds))
+    except subprocess.TimeoutExpired:
+        timed_out = True
+        proc.send_signal(signal.SIGINT)  # rtdsst-up's safe stop; its nodes follow it
+        try:
+            code = proc.wait(timeout=UP_STOP_GRACE_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()  # our own child, by its handle
+            code = proc.wait(timeout=10)
+    tail = (run_dir.parent / f"{run_dir.name}.log").read_text(errors="replace").strip().splitlines()[-6:]
+    return {"exit_code": code, "timed_out": timed_out, "wall_s": round(time.monotonic() - t, 2), "log_tail": tail}
+
+
+def _by_step(topic, n: int) -> np.ndarray:
+    """Send time [ns] of each step 0..n-1 on a recorded topic; -1 where the recorder has none."""
+    out = np.full(n, -1, dtype=np.int64)
+    steps = topic.steps.astype(np.int64)
+    keep = (steps >= 0) & (steps < n)
+    out[steps[keep]] = topic.send_time_ns[keep]
+    return out
+
+
+def _percentiles(values_ns: np.ndarray) -> dict:
+    hist = LatencyHistogram()
+    hist.record_many(values_ns)
+    return hist.summary_us()
+
+
+def lateness_stats(lateness_ns: np.ndarray, period_ns: int) -> dict:
+    """Late and overrun fractions and the overrun histogram of the per-step lateness [ns]."""
+    n = int(lateness_ns.size)
+    in_periods = lateness_ns / period_ns
+    edges = OVERRUN_EDGES + (np.inf,)
+    bins = {}
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        label = f"[{lo:g}, {hi:g}) periods" if np.isfinite(hi) else f">= {lo:g} periods"
+        bins[label] = int(np.count_nonzero((in_periods >= lo) & (in_periods < hi)))
+    late = int(np.count_nonzero(lateness_ns > LATE_FRACTION * period_ns))
+    overruns = int(np.count_nonzero(lateness_ns >= period_ns))
+    return {
+        "steps": n, "late": late, "overruns": overruns,
+        "late_fraction": late / n if n else 0.0, "overrun_fraction": overruns / n if n else 0.0,
+        "late_threshold_us": LATE_FRACTION * period_ns / 1e3,
+        "lateness_us": _percentiles(np.maximum(lateness_ns, 0)),
+        "overrun_histogram": bins,
+    }
+
+
+def analyse_run(run_dir: Path, rate_hz: float) -> dict:
+    """Hops, cycle, lateness and node counters of one finished ``rtdsst-up`` run directory."""
+    from rtdsst.recording.reader import read_run
+
+    period_ns = int(round(1e9 / rate_hz))
+    summary = json.loads((run_dir / "summary.json").read_text())
+    soil = np.load(run_dir / "soil.npz")
+    ref_sent, meas_back = soil["sent_ns"].astype(np.int64), soil["received_ns"].astype(np.int64)
+    n = int(ref_sent.size)
+    rec = read_run(run_dir / "run.mcap")
+    cmd_sent = _by_step(rec.by_layout("command"), n)
+    meas_sent = _by_step(rec.by_layout("measurement"), n)
+    control = rec.by_layout("control")
+    starts = control.sample_time_ns[control.fields["code"] == 1.0]  # wire.ControlCode.START: sample time = t0
+    t0 = int(starts[0]) if starts.size else int(np.min(ref_sent - np.arange(n) * period_ns))
+    ok = (cmd_sent > 0) & (meas_sent > 0) & (meas_back > 0)
+    deadline_next = t0 + (np.arange(1, n) * period_ns)
+    hops = {
+        "soil->compensator": (cmd_sent - ref_sent)[ok],
+        "compensator->emulator": (meas_sent - cmd_sent)[ok],
+        "emulator->soil": (meas_back - meas_sent)[ok],
+        "cycle": (meas_back - ref_sent)[meas_back > 0],
+        "soil turnaround": ref_sent[1:] - np.maximum(meas_back[:-1], deadline_next),
+    }
+    lateness = ref_sent - (t0 + np.arange(n) * period_ns)
+    nodes = summary.get("nodes", {})
+    return {
+        "steps": n, "n_steps": summary.get("n_steps"), "recorded_complete": int(np.count_nonzero(ok)),
+        "hops_us": {name: _percentiles(v) for name, v in hops.items()},
+        "lateness": lateness_stats(lateness, period_ns),
+        "node_counters": {name: {k: v.get(k) for k in ("steps", "late", "lost", "held", "overruns", "state")}
+                          for name, v in nodes.items()},
+        "lost_total": summary.get("lost_total"),
+        "soil_elapsed_s": nodes.get("soil", {}).get("elapsed_s"),
+        "simulated_s": nodes.get("soil", {}).get("simulated_s"),
+        "summary_cycle_latency_us": summary.get("cycle_latency_us"),
+        "message_bytes": _message_bytes(),
+    }
+
+
+def _message_bytes() -> dict:
+    from rtdsst.bridge import wire
+
+    return {"reference": wire.REFERENCE.size, "command": wire.COMMAND.size, "measurement": wire.MEASUREMENT.size,
+            "baseline_ring": base.MESSAGE.size}
+
+
+# ---------------------------------------------------------------------------
+# Compute per step, in process
+# ---------------------------------------------------------------------------
+
+
+def compute_cost(config_json: Path, max_steps: int = MAX_COMPUTE_STEPS) -> dict:
+    """Time each block's step of the run's test description in this process [us per step].
+
+    The blocks are built as the nodes build them (:mod:`rtdsst.loop.build`) and run
+    in the order of :func:`rtdsst.loop.reference.run_blocks`.
+    """
+    from rtdsst.bridge import wire
+    from rtdsst.loop.blocks import N_COMMAND, N_MEASUREMENT, N_REFERENCE
+    from rtdsst.loop.build import build_blocks
+    from rtdsst.loop.options import read_config
+    from rtdsst.safety.divergence import check_values, row_bounds
+    from rtdsst.safety.kinematics import CommandLimiter
+
+    config = read_config(config_json)
+    t_build = time.perf_counter()
+    blocks = build_blocks(config)
+    build_s = time.perf_counter() - t_build
+    n = min(blocks.n_steps, max_steps)
+    step_ns = int(round(1e9 / config.loop.rate))
+    limiter = CommandLimiter(config.limits, step_ns * 1e-9)
+    ref_bounds, cmd_bounds = row_bounds(wire.REFERENCE, config.safety), row_bounds(wire.COMMAND, config.safety)
+    ref_names, cmd_names = wire.REFERENCE.field_names, wire.COMMAND.field_names
+    bufs = {ch: bytearray(layout.size) for ch, layout in
+            (("reference", wire.REFERENCE), ("command", wire.COMMAND), ("measurement", wire.MEASUREMENT))}
+    ref, cmd, meas = np.zeros(N_REFERENCE), np.zeros(N_COMMAND), np.zeros(N_MEASUREMENT)
+    cost = {part: np.zeros(n, dtype=np.int64) for part in COMPUTE_PARTS}
+    clock = time.perf_counter_ns
+    blocks.reset()
+    V = M = a_table = 0.0
+    for k in range(n):
+        t = clock()
+        if k:
+            V, M = blocks.soil.interface_load(meas)
+        blocks.soil.step(k, V, M, ref)
+        t1 = clock()
+        check_values(ref, ref_names, ref_bounds, "soil reference", k)
+        wire.REFERENCE.pack_into(bufs["reference"], k, k * step_ns, time.time_ns(), ref)
+        t2 = clock()
+        blocks.compensator.step(k, ref[0], a_table, cmd)
+        check_values(cmd, cmd_names, cmd_bounds, "compensator command", k)
+        limiter.apply(k, cmd)
+        wire.COMMAND.pack_into(bufs["command"], k, k * step_ns, time.time_ns(), cmd)
+        t3 = clock()
+        blocks.emulator.step(k, cmd[0], meas)
+        wire.MEASUREMENT.pack_into(bufs["measurement"], k, k * step_ns, time.time_ns(), meas)
+        t4 = clock()
+        a_table = meas[0]
+        cost["soil kernel"][k], cost["soil bookkeeping"][k] = t1 - t, t2 - t1
+        cost["compensator"][k], cost["emulator"][k] = t3 - t2, t4 - t3
+    out = {part: _percentiles(v) for part, v in cost.items()}
+    out["total"] = _percentiles(sum(cost.values()))
+    return {"steps": n, "build_s": round(build_s, 2), "per_step_us": out}
+
+
+# ---------------------------------------------------------------------------
+# One rate: the project and the baselines
+# ---------------------------------------------------------------------------
+
+
+def placement_of(spec: RealtimeSpec) -> str:
+    """The baselines' placement matching the project's ``[realtime]`` settings."""
+    if spec.cpu < 0:
+        return "unpinned"
+    return "core-fifo" if spec.policy in ("fifo", "rr") else "core"
+
+
+def project_case(rate_hz: float, seconds: float, workdir: Path, config: str | None) -> dict:
+    """The project's loop at one rate: the run, its analysis and the compute cost per step."""
+    run_dir = workdir / f"up-{rate_hz:g}"
+    record = {"kind": "project", "rate_hz": rate_hz, "seconds": seconds}
+    record["run"] = run_up(rate_hz, seconds, run_dir, config)
+    try:
+        record.update(analyse_run(run_dir, rate_hz))
+        record["status"] = "ok" if record["run"]["exit_code"] == 0 else "failed"
+        if record["status"] != "ok":
+            record["reason"] = f"rtdsst-up exit code {record['run']['exit_code']}"
+    except Exception as exc:  # no summary / trace / MCAP: the run failed before writing them
+        record.update(status="failed", reason=f"{type(exc).__name__}: {exc}; rtdsst-up: {record['run']['log_tail']}")
+    try:
+        record["compute"] = compute_cost(run_dir / "config.json", max_steps=min(MAX_COMPUTE_STEPS, max(
+            1000, int(seconds * rate_hz) + 1)))
+    except Exception as exc:
+        record["compute"] = {"status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
+    return record
+
+
+def baseline_cases(rate_hz: float, seconds: float, placement: str) -> list[dict]:
+    """The four rings and the idle loop at one rate, one after the other."""
+    out = []
+    for kind, variant in BASELINE_CASES:
+        t = time.monotonic()
+        if kind == "idle":
+            rec = base.idle_case(rate_hz, seconds, variant, placement)
+        else:
+            rec = base.ring(kind, rate_hz, seconds, placement, variant)
+        rec["wall_s"] = round(time.monotonic() - t, 2)
+        out.append(rec)
+    return out
+
+
+def ratios(project: dict, baselines: list[dict]) -> dict:
+    """Project vs baselines of the same rate: cycle percentile ratios and lateness differences."""
+    ok = {b["kind"]: b for b in baselines if b.get("status") == "ok"}
+    out = {}
+    if project.get("status") == "ok" or "hops_us" in project:
+        cyc = project["hops_us"]["cycle"]
+        for kind in ("zenoh", "udp", "unix", "shm"):
+            ring = ok.get(kind)
+            for q in ("p50", "p99"):
+                if ring and ring["cycle_us"][q] > 0:
+                    out[f"cycle {q} / {kind} ring {q}"] = round(cyc[q] / ring["cycle_us"][q], 2)
+        idle = ok.get("idle")
+        if idle:
+            late = project["lateness"]
+            out["late fraction - idle late fraction"] = round(late["late_fraction"] - idle["late_fraction"], 4)
+            out["overrun fraction - idle overrun fraction"] = round(
+                late["overrun_fraction"] - idle["overrun_fraction"], 4)
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Table
+# ---------------------------------------------------------------------------
+
+
+def _cells(pct: dict) -> str:
+    return " ".join(f"{pct[k]:>8.1f}" for k in ("p50", "p90", "p99", "p99.9", "max"))
+
+
+def rate_table(entry: dict) -> str:
+    """One rate's table: the project's hops and compute, the baselines, the ratios."""
+    rate = entry["rate_hz"]
+    p = entry["project"]
+    lines = [f"=== {rate:g} Hz (period {1e6 / rate:.0f} us) ===",
+             f"{'case':<34} {'p50':>8} {'p90':>8} {'p99':>8} {'p99.9':>8} {'max':>8}  [us]"]
+    if "hops_us" in p:
+        for hop in HOPS:
+            lines.append(f"{'project ' + hop:<34} {_cells(p['hops_us'][hop])}  n={p['hops_us'][hop]['count']}")
+        lat = p["lateness"]
+        lines.append(f"{'project lateness (reference sent)':<34} {_cells(lat['lateness_us'])}  "
+                     f"late {100 * lat['late_fraction']:.2f} %  overrun {100 * lat['overrun_fraction']:.2f} %")
+        if p.get("soil_elapsed_s"):
+            lines.append(f"  loop wall time {p['soil_elapsed_s']:.2f} s for {p['simulated_s']:.2f} s simulated; "
+                         f"node counters late: " + ", ".join(
+                             f"{n} {c.get('late')}" for n, c in p["node_counters"].items()))
+        hist = {k: v for k, v in lat["overrun_histogram"].items() if v}
+        lines.append("  late steps by lateness: " + (", ".join(f"{k}: {v}" for k, v in hist.items()) or "none"))
+    if p.get("status") != "ok":
+        lines.append(f"  project run {p.get('status')}: {p.get('reason', '')}")
+    comp = p.get("compute", {}).get("per_step_us")
+    if comp:
+        for part in COMPUTE_PARTS + ("total",):
+            lines.append(f"{'compute ' + part:<34} {_cells(comp[part])}")
+    for b in entry["baselines"]:
+        name = f"{b['kind']} {'loop ' + b['variant'] if b['kind'] == 'idle' else 'ring ' + (b['variant'] or '')}"
+        if b.get("status") != "ok":
+            lines.append(f"{name:<34} {b.get('status')}: {b.get('reason', '')}")
+        elif b["kind"] == "idle":
+            lines.append(f"{name + ' lateness':<34} {_cells(b['lateness_us'])}  late {100 * b['late_fraction']:.2f} %"
+                         f"  overrun {100 * b['overrun_fraction']:.2f} %")
+        else:
+            lines.append(f"{name + ' cycle':<34} {_cells(b['cycle_us'])}  lost {b['lost']}")
+    if entry["ratios"]:
+        lines.append("ratios: " + "; ".join(f"{k} {v:g}" for k, v in entry["ratios"].items()))
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------
+# The run
+# ---------------------------------------------------------------------------
+
+
+def total_bound_s(n_rates: int, seconds: float, baseline_seconds: float) -> float:
+    """Upper bound of the whole run's wall time [s] (every subprocess's timeout, plus model builds)."""
+    per_rate = up_timeout_s(seconds) + UP_STOP_GRACE_S + 10.0  # the run, its forced stop
+    per_rate += 5.0 + MAX_COMPUTE_STEPS * 20e-6 * 4  # model build + compute timing (~20 us per block-step)
+    per_rate += len(BASELINE_CASES) * (baseline_seconds + base.STARTUP_BOUND_S + 5.0)  # + spawn / kill
+    return n_rates * per_rate
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=None,
+                        help="loop duration per rate and measurement per baseline case [s] (default 10)")
+    parser.add_argument("--rates", type=float, nargs="+", default=list(RATES), help="loop rates [Hz]")
+    parser.add_argument("--quick", action="store_true", help="CI smoke run: 1000 Hz, 1 s loop, 0.3 s baselines")
+    parser.add_argument("--config", help="test description (TOML) for rtdsst-up; default: the built-in test")
+    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "latency.json")
+    args = parser.parse_args(argv)
+    if args.quick:
+        rates, seconds, baseline_seconds = [1000.0], args.seconds or 1.0, 0.3
+    else:
+        rates = args.rates
+        seconds = args.seconds if args.seconds is not None else 10.0
+        baseline_seconds = seconds
+    if seconds <= 0 or any(r <= 0 for r in rates):
+        parser.error("--seconds and --rates: expected positive numbers")
+    from rtdsst.loop.options import read_config
+
+    try:
+        spec = read_config(args.config).realtime
+    except Exception as exc:
+        parser.error(f"--config {args.config}: {exc}")
+    placement = placement_of(spec)
+    # The orchestrator is off the critical path: keep it off the critical core.
+    apply_off_critical(RealtimeSpec(cpu=base.critical_cpu()), "bench", nice=0)
+    info = base.machine_info()
+    bound = total_bound_s(len(rates), seconds, baseline_seconds)
+    print(f"latency: rates {', '.join(f'{r:g}' for r in rates)} Hz, loop {seconds:g} s, baselines "
+          f"{baseline_seconds:g} s each, placement {placement}, load {info['loadavg'][0]:.2f}; "
+          f"bounded by {bound:.0f} s", flush=True)
+    t0 = time.monotonic()
+    entries = []
+    with tempfile.TemporaryDirectory(prefix="rtdsst-latency-") as tmp:
+        for rate in rates:
+            project = project_case(rate, seconds, Path(tmp), args.config)
+            baselines = baseline_cases(rate, baseline_seconds, placement)
+            entry = {"rate_hz": rate, "placement": placement, "project": project, "baselines": baselines}
+            entry["ratios"] = ratios(project, baselines)
+            entries.append(entry)
+            print(rate_table(entry), flush=True)
+    info["loadavg_after"] = list(os.getloadavg())
+    info["wall_s"] = round(time.monotonic() - t0, 1)
+    doc = {
+        "meta": info | {
+            "seconds": seconds, "baseline_seconds": baseline_seconds, "quick": args.quick, "rates": rates,
+            "placement": placement, "config": args.config or "built-in default", "bound_s": round(bound),
+            "definitions": {
+                "hops": "differences of time.time_ns() send stamps (MCAP headers) and the soil's receive times [us]",
+                "cycle": "reference k sent by the soil -> measurement k received by the soil [us]",
+                "soil turnaround": "reference k+1 sent - max(measurement k received, deadline k+1) [us]",
+                "lateness": "reference k sent - (t0 + k dt) [us]; late > 10 % of the period, overrun >= 1 period",
+                "compute": "in-process perf_counter_ns per block call over the run's steps [us]",
+                "baselines": "bench/latency_baselines.py: ring cycle (64-byte message) and idle-loop lateness",
+            }},
+        "rates": entries,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(doc, indent=1, default=_json_default))
+    print(f"wrote {args.out} ({info['wall_s']} s)")
+    ok = all(e["project"].get("status") == "ok" and all(b.get("status") in ("ok", "skipped") for b in e["baselines"])
+             for e in entries)
+    return 0 if ok else 1
+
+
+def _json_default(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return str(value)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,75 @@
+"""Smoke run of ``bench/latency.py --quick``: it ends by itself and its JSON has every case and field.
+
+No timing thresholds: the numbers depend on the machine and its load (docs/timing.md).
+The lateness statistics are checked against a count made here by hand.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+BENCH = Path(__file__).resolve().parents[1] / "bench" / "latency.py"
+PERCENTILES = ("count", "p50", "p90", "p99", "p99.9", "max")
+
+
+def _bench_module():
+    sys.path.insert(0, str(BENCH.parent))
+    spec = importlib.util.spec_from_file_location("bench_latency", BENCH)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_lateness_stats_counts_late_and_overrun_steps_by_the_period_rule():
+    bench = _bench_module()
+    period = 1_000_000  # 1 kHz [ns]
+    # 0.05 and 0.1 periods are not late (rule: more than 10 %); 0.3, 0.99 late; 1.0, 1.5, 250 overruns
+    lateness = np.array([0, 50_000, 100_000, 300_000, 990_000, 1_000_000, 1_500_000, 250_000_000, -5_000])
+    stats = bench.lateness_stats(lateness, period)
+    assert stats["steps"] == 9
+    assert stats["late"] == 5 and stats["overruns"] == 3
+    assert stats["late_fraction"] == pytest.approx(5 / 9) and stats["overrun_fraction"] == pytest.approx(3 / 9)
+    hist = stats["overrun_histogram"]
+    assert hist["[0.1, 0.5) periods"] == 2  # 0.1 itself (not late) and 0.3
+    assert hist["[0.5, 1) periods"] == 1 and hist["[1, 2) periods"] == 2 and hist[">= 100 periods"] == 1
+    assert stats["lateness_us"]["max"] == pytest.approx(250_000.0)
+
+
+@pytest.mark.slow
+def test_quick_run_writes_every_case_and_field(tmp_path):
+    out = tmp_path / "latency.json"
+    proc = subprocess.run([sys.executable, str(BENCH), "--quick", "--out", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert out.exists(), proc.stdout + proc.stderr
+    doc = json.loads(out.read_text())
+    assert doc["meta"]["quick"] is True and doc["meta"]["bound_s"] > 0
+    (entry,) = doc["rates"]
+    assert entry["rate_hz"] == 1000.0
+    project = entry["project"]
+    assert project["status"] == "ok", project.get("reason")
+    for hop in ("soil->compensator", "compensator->emulator", "emulator->soil", "cycle", "soil turnaround"):
+        assert set(PERCENTILES) <= set(project["hops_us"][hop]), hop
+        assert project["hops_us"][hop]["count"] > 0
+    assert project["hops_us"]["cycle"]["count"] == project["steps"] == project["n_steps"]
+    late = project["lateness"]
+    assert set(PERCENTILES) <= set(late["lateness_us"])
+    assert 0.0 <= late["overrun_fraction"] <= late["late_fraction"] <= 1.0
+    assert sum(late["overrun_histogram"].values()) >= late["late"]  # late steps are all binned
+    for part in ("soil kernel", "soil bookkeeping", "compensator", "emulator", "total"):
+        assert set(PERCENTILES) <= set(project["compute"]["per_step_us"][part]), part
+    kinds = {b["kind"]: b for b in entry["baselines"]}
+    assert set(kinds) == {"zenoh", "udp", "unix", "shm", "idle"}
+    for kind, rec in kinds.items():
+        assert rec["status"] == "ok", (kind, rec.get("reason"))
+        field = "lateness_us" if kind == "idle" else "cycle_us"
+        assert set(PERCENTILES) <= set(rec[field]), kind
+    assert "cycle p99 / zenoh ring p99" in entry["ratios"]
+    assert "late fraction - idle late fraction" in entry["ratios"]
+    assert "=== 1000 Hz" in proc.stdout
