@@ -36,7 +36,13 @@ What is measured on the project's loop (all processes on one host, so the
 
 Not equal to the project: the baseline rings carry 64-byte messages
 (``latency_baselines.MESSAGE``); the project's reference, command and measurement
-are 80, 64 and 160 bytes.
+are 80, 64 and 160 bytes. Under ``core-fifo`` the shared-memory ring (a spinner,
+refused under FIFO) runs on the same core with SCHED_OTHER (``core``).
+
+Placement: ``--placement config`` (default) uses the test description's
+``[realtime]`` settings for the loop (built-in: unpinned, SCHED_OTHER) and the
+matching baseline placement; ``unpinned``, ``core`` or ``core-fifo`` replace them
+for both (``core-fifo``: the last core, SCHED_FIFO 10, mlockall, slack 1 us).
 
 Bound: every subprocess has a timeout. Per rate: the project run at most
 ``90 + 4 * seconds`` s (then SIGINT, 20 s for its safe stop, then SIGKILL), the
@@ -49,7 +55,8 @@ loop and 0.3 s per baseline, about 30 s, bounded by 155 s.
 Usage::
 
     python bench/latency.py [--seconds 10] [--rates 500 1000 2000 4096] [--quick]
-                            [--config TEST.toml] [--out bench/results/latency.json]
+                            [--config TEST.toml | --placement unpinned|core|core-fifo]
+                            [--out bench/results/latency.json]
 """
 
 from __future__ import annotations
@@ -113,8 +120,15 @@ def run_up(rate_hz: float, seconds: float, run_dir: Path, config: str | None = N
         cmd.insert(3, config)
     t = time.monotonic()
     log = open(run_dir.parent / f"{run_dir.name}.log", "wb")
-    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
-    log.close()
+    # rtdsst-up and its nodes start from a fresh placement (all CPUs), not the orchestrator's:
+    # the nodes then apply the test description's [realtime] settings themselves.
+    own = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, set(base._ALL_CPUS))
+    try:
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
+    finally:
+        os.sched_setaffinity(0, own)
+        log.close()
     timed_out = False
     try:
         code = proc.wait(timeout=up_timeout_s(seconds))
@@ -199,10 +213,17 @@ def analyse_run(run_dir: Path, rate_hz: float) -> dict:
                           for name, v in nodes.items()},
         "lost_total": summary.get("lost_total"),
         "soil_elapsed_s": nodes.get("soil", {}).get("elapsed_s"),
+        "achieved_rate_hz": _achieved_rate(nodes.get("soil", {})),
         "simulated_s": nodes.get("soil", {}).get("simulated_s"),
         "summary_cycle_latency_us": summary.get("cycle_latency_us"),
         "message_bytes": _message_bytes(),
     }
+
+
+def _achieved_rate(soil: dict):
+    """Steps per second of wall time from t0 to the last measurement (the soil never skips a step)."""
+    elapsed, steps = soil.get("elapsed_s"), soil.get("steps")
+    return round(steps / elapsed, 1) if elapsed and steps else None
 
 
 def _message_bytes() -> dict:
@@ -283,6 +304,23 @@ def placement_of(spec: RealtimeSpec) -> str:
     return "core-fifo" if spec.policy in ("fifo", "rr") else "core"
 
 
+PLACEMENTS = ("config", "unpinned", "core", "core-fifo")
+
+
+def placement_config(placement: str, directory: Path) -> Path:
+    """A test description (TOML) of the built-in test with the ``[realtime]`` settings of ``placement``.
+
+    ``core-fifo`` is :func:`rtdsst.rt.lab_spec`'s choice: the last core, SCHED_FIFO 10,
+    mlockall, timer slack 1 us (what ``latency_baselines`` calls ``core-fifo``).
+    """
+    spec = base.placement_spec(placement)
+    lines = ["[realtime]", f"cpu = {spec.cpu}", f'policy = "{spec.policy}"', f"priority = {spec.priority}",
+             f"lock_memory = {str(spec.lock_memory).lower()}", f"timer_slack_ns = {1000 if spec.cpu >= 0 else 0}"]
+    path = directory / f"placement-{placement}.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 def project_case(rate_hz: float, seconds: float, workdir: Path, config: str | None) -> dict:
     """The project's loop at one rate: the run, its analysis and the compute cost per step."""
     run_dir = workdir / f"up-{rate_hz:g}"
@@ -310,6 +348,9 @@ def baseline_cases(rate_hz: float, seconds: float, placement: str) -> list[dict]
         t = time.monotonic()
         if kind == "idle":
             rec = base.idle_case(rate_hz, seconds, variant, placement)
+        elif kind == "shm" and placement.startswith("core-fifo"):
+            # a spinning ring is refused under FIFO (RT throttle): the floor on the same core, SCHED_OTHER
+            rec = base.ring(kind, rate_hz, seconds, "core", variant)
         else:
             rec = base.ring(kind, rate_hz, seconds, placement, variant)
         rec["wall_s"] = round(time.monotonic() - t, 2)
@@ -359,7 +400,8 @@ def rate_table(entry: dict) -> str:
         lines.append(f"{'project lateness (reference sent)':<34} {_cells(lat['lateness_us'])}  "
                      f"late {100 * lat['late_fraction']:.2f} %  overrun {100 * lat['overrun_fraction']:.2f} %")
         if p.get("soil_elapsed_s"):
-            lines.append(f"  loop wall time {p['soil_elapsed_s']:.2f} s for {p['simulated_s']:.2f} s simulated; "
+            lines.append(f"  loop wall time {p['soil_elapsed_s']:.2f} s for {p['simulated_s']:.2f} s simulated "
+                         f"({p['achieved_rate_hz']:g} steps/s); "
                          f"node counters late: " + ", ".join(
                              f"{n} {c.get('late')}" for n, c in p["node_counters"].items()))
         hist = {k: v for k, v in lat["overrun_histogram"].items() if v}
@@ -372,6 +414,8 @@ def rate_table(entry: dict) -> str:
             lines.append(f"{'compute ' + part:<34} {_cells(comp[part])}")
     for b in entry["baselines"]:
         name = f"{b['kind']} {'loop ' + b['variant'] if b['kind'] == 'idle' else 'ring ' + (b['variant'] or '')}"
+        if b.get("placement") != entry["placement"]:
+            name = f"{name} ({b.get('placement')})"
         if b.get("status") != "ok":
             lines.append(f"{name:<34} {b.get('status')}: {b.get('reason', '')}")
         elif b["kind"] == "idle":
@@ -404,6 +448,11 @@ def main(argv=None) -> int:
     parser.add_argument("--rates", type=float, nargs="+", default=list(RATES), help="loop rates [Hz]")
     parser.add_argument("--quick", action="store_true", help="CI smoke run: 1000 Hz, 1 s loop, 0.3 s baselines")
     parser.add_argument("--config", help="test description (TOML) for rtdsst-up; default: the built-in test")
+    parser.add_argument("--placement", choices=PLACEMENTS, default="config",
+                        help="process placement of the loop and the baselines; config: the test description's "
+                        "[realtime] settings (built-in: unpinned); others replace them (not with --config)")
+    parser.add_argument("--keep-runs", type=Path, metavar="DIR",
+                        help="keep the rtdsst-up run directories (run.mcap, traces, logs) in DIR")
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "latency.json")
     args = parser.parse_args(argv)
     if args.quick:
@@ -416,11 +465,15 @@ def main(argv=None) -> int:
         parser.error("--seconds and --rates: expected positive numbers")
     from rtdsst.loop.options import read_config
 
+    if args.placement != "config" and args.config:
+        parser.error("--placement: give the [realtime] settings in the --config file instead")
+    if args.placement == "core-fifo" and not base.fifo_permitted():
+        parser.error("--placement core-fifo: SCHED_FIFO is not permitted for this user")
     try:
         spec = read_config(args.config).realtime
     except Exception as exc:
         parser.error(f"--config {args.config}: {exc}")
-    placement = placement_of(spec)
+    placement = placement_of(spec) if args.placement == "config" else args.placement
     # The orchestrator is off the critical path: keep it off the critical core.
     apply_off_critical(RealtimeSpec(cpu=base.critical_cpu()), "bench", nice=0)
     info = base.machine_info()
@@ -430,9 +483,15 @@ def main(argv=None) -> int:
           f"bounded by {bound:.0f} s", flush=True)
     t0 = time.monotonic()
     entries = []
-    with tempfile.TemporaryDirectory(prefix="rtdsst-latency-") as tmp:
+    if args.keep_runs:
+        args.keep_runs.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="rtdsst-latency-") as scratch:
+        tmp = str(args.keep_runs) if args.keep_runs else scratch
+        config = args.config
+        if args.placement != "config":
+            config = str(placement_config(args.placement, Path(tmp)))
         for rate in rates:
-            project = project_case(rate, seconds, Path(tmp), args.config)
+            project = project_case(rate, seconds, Path(tmp), config)
             baselines = baseline_cases(rate, baseline_seconds, placement)
             entry = {"rate_hz": rate, "placement": placement, "project": project, "baselines": baselines}
             entry["ratios"] = ratios(project, baselines)
