@@ -47,10 +47,11 @@ for both (``core-fifo``: the last core, SCHED_FIFO 10, mlockall, slack 1 us).
 Bound: every subprocess has a timeout. Per rate: the project run at most
 ``90 + 4 * seconds`` s (then SIGINT, 20 s for its safe stop, then SIGKILL), the
 in-process compute timing at most ``MAX_COMPUTE_STEPS`` steps, each of the five
-baseline cases at most ``seconds + 20`` s (killed after). Total at most
-``n_rates * (130 + 9 * seconds)`` s plus model build (~3 s per rate); typically
-``n_rates * (25 + 6 * seconds)`` s. ``--quick`` (CI smoke): 1000 Hz only, 1 s of
-loop and 0.3 s per baseline, about 30 s, bounded by 155 s.
+baseline cases at most ``seconds + 25`` s (then killed). Total at most about
+``n_rates * (255 + 9 * seconds)`` s (:func:`total_bound_s`, printed at the start;
+the in-process model build, ~2-3 s per rate, has no timeout of its own); typically
+``n_rates * (20 + 6 * seconds)`` s. ``--quick`` (CI smoke): 1000 Hz only, 1 s of
+loop and 0.3 s per baseline, 15-20 s here, bounded by 257 s.
 
 Usage::
 
