@@ -429,6 +429,61 @@ def rate_table(entry: dict) -> str:
     return "\n".join(lines)
 
 
+def _md_row(name: str, pct: dict, extra: str = "") -> str:
+    cells = " | ".join(f"{pct[k]:.0f}" for k in ("p50", "p90", "p99", "p99.9", "max"))
+    return f"| {name} | {cells} | {extra} |"
+
+
+def markdown(doc: dict) -> str:
+    """The results of a run as Markdown tables (for docs/timing.md): a summary, then one table per rate."""
+    out = ["| rate [Hz] | cycle p50 / p99 [us] | late % / overrun % | steps/s | zenoh ring p99 [us] "
+           "| cycle p99 / zenoh p99 | idle late % / overrun % | late - idle late |",
+           "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for e in doc["rates"]:
+        p, r = e["project"], e["ratios"]
+        b = {x["kind"]: x for x in e["baselines"] if x.get("status") == "ok"}
+        if "hops_us" not in p:
+            out.append(f"| {e['rate_hz']:g} | {p.get('status')} | | | | | | |")
+            continue
+        c, lat = p["hops_us"]["cycle"], p["lateness"]
+        z = b.get("zenoh", {}).get("cycle_us", {}).get("p99")
+        idle = b.get("idle")
+        out.append(
+            f"| {e['rate_hz']:g} | {c['p50']:.0f} / {c['p99']:.0f} | {100 * lat['late_fraction']:.1f} / "
+            f"{100 * lat['overrun_fraction']:.1f} | {p.get('achieved_rate_hz')} | {z if z is None else round(z)} | "
+            f"{r.get('cycle p99 / zenoh ring p99', '-')} | "
+            + (f"{100 * idle['late_fraction']:.1f} / {100 * idle['overrun_fraction']:.1f}" if idle else "-")
+            + f" | {r.get('late fraction - idle late fraction', '-')} |")
+    for e in doc["rates"]:
+        p = e["project"]
+        out += ["", f"**{e['rate_hz']:g} Hz** (period {1e6 / e['rate_hz']:.0f} us, placement {e['placement']}) [us]", "",
+                "| case | p50 | p90 | p99 | p99.9 | max | note |", "|---|---:|---:|---:|---:|---:|---|"]
+        for hop in HOPS if "hops_us" in p else ():
+            out.append(_md_row(f"loop {hop}", p["hops_us"][hop]))
+        if "lateness" in p:
+            lat = p["lateness"]
+            hist = ", ".join(f"{k}: {v}" for k, v in lat["overrun_histogram"].items() if v) or "none"
+            out.append(_md_row("loop lateness (reference sent)", lat["lateness_us"],
+                               f"late {100 * lat['late_fraction']:.1f} %, overrun {100 * lat['overrun_fraction']:.1f} %"
+                               f"; late steps by lateness: {hist}"))
+        for part in COMPUTE_PARTS + ("total",):
+            comp = p.get("compute", {}).get("per_step_us", {})
+            if part in comp:
+                out.append(_md_row(f"compute {part}", comp[part], "in process"))
+        for b in e["baselines"]:
+            name = f"idle loop ({b['variant']})" if b["kind"] == "idle" else f"{b['kind']} {b['variant']}".strip() + " ring"
+            if b.get("placement") != e["placement"]:
+                name += f" ({b.get('placement')})"
+            if b.get("status") != "ok":
+                out.append(f"| {name} | {b.get('status')} | | | | | {b.get('reason', '')} |")
+            elif b["kind"] == "idle":
+                out.append(_md_row(name + " lateness", b["lateness_us"],
+                                   f"late {100 * b['late_fraction']:.1f} %, overrun {100 * b['overrun_fraction']:.1f} %"))
+            else:
+                out.append(_md_row(name + " cycle", b["cycle_us"], f"lost {b['lost']}"))
+    return "\n".join(out)
+
+
 # ---------------------------------------------------------------------------
 # The run
 # ---------------------------------------------------------------------------
@@ -455,7 +510,12 @@ def main(argv=None) -> int:
     parser.add_argument("--keep-runs", type=Path, metavar="DIR",
                         help="keep the rtdsst-up run directories (run.mcap, traces, logs) in DIR")
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "latency.json")
+    parser.add_argument("--markdown", type=Path, metavar="JSON",
+                        help="instead: print the results of an earlier run (its JSON) as Markdown tables")
     args = parser.parse_args(argv)
+    if args.markdown:
+        print(markdown(json.loads(args.markdown.read_text())))
+        return 0
     if args.quick:
         rates, seconds, baseline_seconds = [1000.0], args.seconds or 1.0, 0.3
     else:
