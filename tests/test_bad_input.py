@@ -710,17 +710,15 @@ def test_storey_values_spread_too_wide_are_refused(tmp_path, key):
     COUNTS["targeted ES spread"].update(cases=2, clear=1, ok=1)
 
 
-@pytest.mark.xfail(strict=True, reason="soil_mesh.build_grid has no size guard (soil_mesh.py is another author's): "
-                   "a valid-looking soil.length_x = 3000 m asks for ~1e6 DOFs and the build runs for a very long "
-                   "time or out of memory; expected a ModelError naming soil.length_x / soil.mesh")
 def test_a_soil_box_too_large_to_build_is_refused_before_the_build():
     from rtdsst.config import replace_in
     from rtdsst.errors import ModelError
     from rtdsst.models.soil_mesh import build_grid
 
     config = replace_in(load_config(), "soil.length_x", 3000.0)
-    with pytest.raises(ModelError, match="soil"):
+    with pytest.raises(ModelError, match="soil.length_x = 3000 m") as info:
         build_grid(config.soil, config.foundation)  # cheap: coordinates and material ids only
+    assert "expected at most" in str(info.value)
 
 
 def test_no_tracebacks_anywhere():

@@ -128,6 +128,11 @@ def _axis_lines(length: float, a: float, n_f: int, h_max: float, growth: float) 
     return lines, i0, i0 + n_f
 
 
+#: Largest soil model built here [DOFs]: the half-size mesh of the paper's box (117k DOFs) needs
+#: 2.7 GB and ~2.5 min for its Ritz vectors on a 2-core machine; 400k would need ~10 GB.
+MAX_SOIL_DOFS = 400_000
+
+
 def build_grid(soil, foundation, *, foundation_divisions: int = 4, growth: float = 1.3) -> SoilGrid:
     """Grid lines for a SoilSpec and a FoundationSpec; see the module docstring for the rules."""
     mesh = soil.mesh
@@ -172,6 +177,14 @@ def build_grid(soil, foundation, *, foundation_divisions: int = 4, growth: float
             f"soil mesh: cannot keep the element aspect ratio <= {aspect:g} (element heights "
             f"{dz.min():.3g}-{dz.max():.3g} m, plan sizes {plan_min:.3g}-{plan_max:.3g} m); "
             f"change soil.mesh or the foundation height"
+        )
+    n_dofs = 3 * len(x) * len(y) * len(z)
+    if n_dofs > MAX_SOIL_DOFS:
+        raise ModelError(
+            f"soil mesh: soil.length_x = {soil.length_x:g} m, soil.width_y = {soil.width_y:g} m with "
+            f"soil.mesh (max_frequency {mesh.max_frequency:g} Hz, max_element_size {mesh.max_element_size:g} m) "
+            f"asks for about {n_dofs:,} DOFs; expected at most {MAX_SOIL_DOFS:,} (a smaller box, a lower "
+            f"max_frequency or a larger max_element_size)"
         )
     # Material per element row: layer by element centroid depth, then the foundation block.
     zc = 0.5 * (z[1:] + z[:-1])
