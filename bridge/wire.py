@@ -301,12 +301,12 @@ REFERENCE = Layout(
     "reference",
     MessageType.REFERENCE,
     (
-        Field("u_eq", "m/s^2", "table reference: equivalent horizontal acceleration ug + uh_ddot + hbar*uphi_ddot [9]"),
-        Field("ug", "m/s^2", "ground (bedrock) acceleration at this step"),
+        Field("u_eq", "m/s^2", "table reference: equivalent acceleration ug + uh_ddot + hbar*uphi_ddot [9], predicted lead samples ahead"),
+        Field("ug", "m/s^2", "ground (bedrock) acceleration at the predicted time"),
         Field("uh_ddot", "m/s^2", "foundation horizontal acceleration relative to bedrock"),
         Field("uphi_ddot", "rad/s^2", "foundation rocking acceleration"),
-        Field("V", "N", "interface base shear used (from measurement k-1; 0 at k=0)"),
-        Field("M", "N m", "interface overturning moment used (from measurement k-1; 0 at k=0)"),
+        Field("V", "N", "interface shear used: absolute inertia force sum m_i a_i of measurement k-1 (0 at k=0)"),
+        Field("M", "N m", "interface moment used: sum m_i h_i a_i of measurement k-1 (0 at k=0)"),
     ),
     "soil output at step k: the table's reference and the inputs that produced it",
 )
