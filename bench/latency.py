@@ -83,6 +83,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/ itself: the b
 
 import latency_baselines as base  # noqa: E402
 from rtdsst.config.schema import RealtimeSpec  # noqa: E402
+from rtdsst.json_io import json_default  # noqa: E402
 from rtdsst.rt import LatencyHistogram, apply_off_critical  # noqa: E402
 
 RATES = (500.0, 1000.0, 2000.0, 4096.0)
@@ -575,19 +576,11 @@ def main(argv=None) -> int:
         "rates": entries,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(doc, indent=1, default=_json_default))
+    args.out.write_text(json.dumps(doc, indent=1, default=json_default))
     print(f"wrote {args.out} ({info['wall_s']} s)")
     ok = all(e["project"].get("status") == "ok" and all(b.get("status") in ("ok", "skipped") for b in e["baselines"])
              for e in entries)
     return 0 if ok else 1
-
-
-def _json_default(value):
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return str(value)
 
 
 if __name__ == "__main__":

@@ -12,11 +12,8 @@ from __future__ import annotations
 
 import json
 import os
-import queue
 import signal
-import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -29,36 +26,6 @@ pytestmark = pytest.mark.slow
 #: The issue's bound on rtdsst-up's exit after a killed process [s].
 EXIT_BOUND_S = 0.5
 DATA = ("reference", "command", "measurement")
-
-
-def _launch(out, *extra, blocks="test_loop_standin", env_extra=None, config=None):
-    cmd = standin.up_command(out, "--duration", "30", "--mode", "realtime", *extra)
-    cmd[cmd.index("--blocks") + 1] = blocks
-    if config is not None:
-        cmd.append(str(config))
-    env = standin.subprocess_env()
-    env.update(env_extra or {})
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    lines: queue.Queue = queue.Queue()
-    threading.Thread(target=lambda: [lines.put(line) for line in proc.stderr], daemon=True).start()
-    return proc, lines
-
-
-def _wait_running(proc, lines, out, names, timeout=120.0):
-    end = time.monotonic() + timeout
-    seen = []
-    while time.monotonic() < end:
-        try:
-            line = lines.get(timeout=0.5)
-        except queue.Empty:
-            assert proc.poll() is None, "rtdsst-up ended early:\n" + "".join(seen)
-            continue
-        seen.append(line)
-        if line.startswith("rtdsst-up: step"):
-            pids = standin.node_pids(out)
-            assert set(pids) == set(names), pids
-            return pids, seen
-    pytest.fail("rtdsst-up did not start running in time:\n" + "".join(seen))
 
 
 def _finish(proc, lines, seen, timeout=60.0):
@@ -160,8 +127,8 @@ def _row(case, fault_ns, exit_ns, code, summary, n):
 @pytest.mark.parametrize("name", ["soil", "compensator", "emulator", "recorder"])
 def test_sigkill_of_one_process_stops_the_test_safely_and_names_it(tmp_path, name):
     names = ("soil", "compensator", "emulator", "recorder")
-    proc, lines = _launch(tmp_path)
-    pids, seen = _wait_running(proc, lines, tmp_path, names)
+    proc, lines = standin.launch_up(tmp_path)
+    pids, seen = standin.wait_running(proc, lines, tmp_path, names)
     time.sleep(1.0)  # mid-test, with data flowing
     fault_ns = time.time_ns()
     os.kill(pids[name], signal.SIGKILL)
@@ -184,8 +151,8 @@ def test_sigkill_of_one_process_stops_the_test_safely_and_names_it(tmp_path, nam
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_ctrl_c_and_sigterm_go_through_the_same_safe_path(tmp_path, sig):
     names = ("soil", "compensator", "emulator", "recorder")
-    proc, lines = _launch(tmp_path)
-    pids, seen = _wait_running(proc, lines, tmp_path, names)
+    proc, lines = standin.launch_up(tmp_path)
+    pids, seen = standin.wait_running(proc, lines, tmp_path, names)
     time.sleep(1.0)
     fault_ns = time.time_ns()
     proc.send_signal(sig)
@@ -205,8 +172,8 @@ def test_ctrl_c_and_sigterm_go_through_the_same_safe_path(tmp_path, sig):
 def test_a_divergence_aborts_safely_and_is_named(tmp_path, block, kind):
     names = ("soil", "compensator", "emulator", "recorder")
     fault_step = 400
-    proc, lines = _launch(tmp_path, blocks="test_fault_blocks", env_extra={"RTDSST_TEST_FAULT": f"{block}:{kind}:{fault_step}"})
-    pids, seen = _wait_running(proc, lines, tmp_path, names)
+    proc, lines = standin.launch_up(tmp_path, blocks="test_fault_blocks", env_extra={"RTDSST_TEST_FAULT": f"{block}:{kind}:{fault_step}"})
+    pids, seen = standin.wait_running(proc, lines, tmp_path, names)
     exit_ns, text = _finish(proc, lines, seen)
     assert proc.returncode == 1, text
     assert f"process {block}" in text and "divergence" in text and f"step {fault_step}" in text, text
@@ -228,8 +195,8 @@ def test_a_limit_with_on_limit_abort_stops_the_test_at_the_compensator(tmp_path)
     # the stand-in's windowed 0.7 m/s^2 sine (4 s) needs more than 0.3 m/s^2 of drive after ~1 s
     config.write_text('[limits]\nacceleration = 0.3\non_limit = "abort"\n')
     out = tmp_path / "run"
-    proc, lines = _launch(out, "--duration", "4", config=config)
-    pids, seen = _wait_running(proc, lines, out, ("soil", "compensator", "emulator", "recorder"))
+    proc, lines = standin.launch_up(out, "--duration", "4", config=config)
+    pids, seen = standin.wait_running(proc, lines, out, ("soil", "compensator", "emulator", "recorder"))
     exit_ns, text = _finish(proc, lines, seen)
     assert proc.returncode == 1, text
     assert "process compensator" in text and "limit" in text, text
@@ -246,8 +213,8 @@ def test_a_limit_with_on_limit_abort_stops_the_test_at_the_compensator(tmp_path)
 def test_a_silent_process_is_caught_by_the_heartbeat_watchdog(tmp_path):
     """SIGSTOP (alive, silent): the peers' watchdogs trip, the table ramps down, the silent one is named."""
     names = ("soil", "compensator", "emulator", "recorder")
-    proc, lines = _launch(tmp_path)
-    pids, seen = _wait_running(proc, lines, tmp_path, names)
+    proc, lines = standin.launch_up(tmp_path)
+    pids, seen = standin.wait_running(proc, lines, tmp_path, names)
     time.sleep(1.0)
     fault_ns = time.time_ns()
     os.kill(pids["compensator"], signal.SIGSTOP)

@@ -153,3 +153,44 @@ def node_pids(out_dir) -> dict:
         if b"rtdsst.cli.node_cmd" in argv and str(out_dir).encode() in argv:
             found[argv[argv.index(b"rtdsst.cli.node_cmd") + 1].decode()] = int(entry)
     return found
+
+
+def launch_up(out_dir, *extra, blocks="test_loop_standin", env_extra=None, config=None):
+    """Start rtdsst-up (realtime, 30 s of test) with its stderr streamed into a queue: (proc, lines)."""
+    import queue
+    import subprocess
+    import threading
+
+    cmd = up_command(out_dir, "--duration", "30", "--mode", "realtime", *extra)
+    cmd[cmd.index("--blocks") + 1] = blocks
+    if config is not None:
+        cmd.append(str(config))
+    env = subprocess_env()
+    env.update(env_extra or {})
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lines: queue.Queue = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line) for line in proc.stderr], daemon=True).start()
+    return proc, lines
+
+
+def wait_running(proc, lines, out_dir, names, timeout=120.0):
+    """Wait for rtdsst-up's first progress line; check exactly ``names`` run: (pids, stderr lines so far)."""
+    import queue
+    import time
+
+    import pytest
+
+    end = time.monotonic() + timeout
+    seen = []
+    while time.monotonic() < end:
+        try:
+            line = lines.get(timeout=0.5)
+        except queue.Empty:
+            assert proc.poll() is None, "rtdsst-up ended early:\n" + "".join(seen)
+            continue
+        seen.append(line)
+        if line.startswith("rtdsst-up: step"):
+            pids = node_pids(out_dir)
+            assert set(pids) == set(names), pids
+            return pids, seen
+    pytest.fail("rtdsst-up did not start running in time:\n" + "".join(seen))

@@ -40,11 +40,11 @@ from collections.abc import Sequence
 from datetime import datetime, timezone
 from pathlib import Path
 
-import numpy as np
 
 from rtdsst.bridge import wire
 from rtdsst.bridge.zenoh_config import free_loopback_endpoint, load_zenoh_config
 from rtdsst.errors import OutputError, RtdsstError
+from rtdsst.json_io import json_default
 from rtdsst.loop.options import add_override_arguments, apply_overrides, read_config, write_config_json
 from rtdsst.nodes.common import blocks_module
 
@@ -514,7 +514,7 @@ class Up:
             recorder=json.loads(rec.read_text()) if rec.exists() else None,
         )
         try:
-            (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+            (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
         except OSError as exc:
             print(f"rtdsst-up: {self.run_dir / 'summary.json'}: cannot be written ({exc})", file=sys.stderr)
         print(f"rtdsst-up: wrote {self.run_dir / 'summary.json'}", file=sys.stderr)
@@ -584,7 +584,7 @@ class Up:
             processes={n: {"pid": p.pid, "exit_code": p.returncode} for n, p in self.procs.items()},
         )
         try:
-            (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+            (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default) + "\n")
         except OSError as exc:
             raise OutputError(f"{self.run_dir / 'summary.json'}: cannot be written ({exc})") from None
         return summary
@@ -605,14 +605,6 @@ class Up:
                       f"NRMS {t['nrms_pct']:.2f} %", file=sys.stderr)
         print(f"rtdsst-up: wrote {self.run_dir / 'summary.json'}", file=sys.stderr)
 
-
-
-def _json_default(value):
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return str(value)
 
 
 if __name__ == "__main__":

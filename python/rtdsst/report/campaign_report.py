@@ -17,6 +17,7 @@ from rtdsst.analysis.campaign import QUANTITIES, CampaignResult
 from rtdsst.report import figures as fig
 from rtdsst.report import paper_tables as paper
 from rtdsst.report.markdown import fmt, image, make_dir, table, write_text
+from rtdsst.json_io import json_default
 
 FIGURE_DIR = "campaign-figures"
 
@@ -158,16 +159,8 @@ def write_campaign_report(result: CampaignResult, out_dir) -> CampaignFiles:
     data["paper"] = {"table3_equipment_top": {f"{k[0]}/{k[1]}": dict(v) for k, v in paper.TABLE3_EQUIPMENT_TOP.items()},
                      "table4_structure_top": {f"{k[0]}/{k[1]}": dict(v) for k, v in paper.TABLE4_STRUCTURE_TOP.items()},
                      "stated_reductions_pct": {f"{k[0]}/{k[1]}": list(v) for k, v in paper.STATED_REDUCTIONS_PCT.items()}}
-    js = write_text(out / "campaign.json", json.dumps(data, indent=2, default=_json_default) + "\n")
+    js = write_text(out / "campaign.json", json.dumps(data, indent=2, default=json_default) + "\n")
     return CampaignFiles(md, js, tuple(figures), tables)
-
-
-def _json_default(value):
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return str(value)
 
 
 def _discussion(result: CampaignResult) -> list[str]:
