@@ -59,11 +59,20 @@ class BoundarySpec:
 
     ``viscoelastic``: springs K = alpha * G / R * A and dashpots C = rho * c * A per node
     (Liu et al. 2006), normal and tangential. ``fixed``: all lateral DOFs fixed.
+    ``free``: no springs, no dashpots (traction-free sides; a study case).
+    ``tie = "x-per-depth"`` makes the lateral-face nodes at each depth share one u_x
+    (an ANSYS CP set per grid plane: the sides move like a laminar free-field column).
     """
 
-    kind: str = param("viscoelastic", choices=("viscoelastic", "fixed"))
+    kind: str = param("viscoelastic", choices=("viscoelastic", "fixed", "free"))
     alpha_normal: float = param(1.33, gt=0.0, doc="Liu et al. 2006, 3-D: 1.33")
     alpha_tangential: float = param(0.67, gt=0.0, doc="Liu et al. 2006, 3-D: 0.67")
+    source_distance: float = param(
+        0.0, unit="m", ge=0.0,
+        doc="R of the springs; 0: perpendicular distance from the foundation centre to each face",
+    )
+    tie: str = param("none", choices=("none", "x-per-depth"),
+                     doc="x-per-depth: lateral-face nodes of each depth share u_x")
 
 
 @dataclass(frozen=True)
@@ -79,6 +88,11 @@ class SoilSpec:
     layers: tuple[SoilLayer, ...] = param(default_factory=_paper_layers)
     mesh: MeshSpec = param(default_factory=MeshSpec)
     boundary: BoundarySpec = param(default_factory=BoundarySpec)
+    kinematics: str = param(
+        "3d", choices=("3d", "x-only"),
+        doc="x-only: soil nodes move along x only (u_y = u_z = 0; paper §3.2 'constraint equation'), "
+        "the rigid foundation keeps U_x and the rocking theta_y",
+    )
 
     @property
     def depth(self) -> float:
