@@ -89,9 +89,9 @@ class SoilSpec:
     mesh: MeshSpec = param(default_factory=MeshSpec)
     boundary: BoundarySpec = param(default_factory=BoundarySpec)
     kinematics: str = param(
-        "3d", choices=("3d", "x-only"),
-        doc="x-only: soil nodes move along x only (u_y = u_z = 0; paper §3.2 'constraint equation'), "
-        "the rigid foundation keeps U_x and the rocking theta_y",
+        "3d", choices=("3d", "xz", "x-only"),
+        doc="paper §3.2 'constraint equation': xz: u_y = 0 at every node (foundation U_x, U_z, theta_y); "
+        "x-only: u_y = u_z = 0 at every soil node (foundation U_x, theta_y)",
     )
 
     @property
