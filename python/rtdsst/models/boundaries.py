@@ -46,7 +46,8 @@ def source_distances(grid: SoilGrid) -> dict[tuple[int, int], float]:
     }
 
 
-def viscoelastic_boundary(grid: SoilGrid, materials: dict, alpha_normal: float, alpha_tangential: float):
+def viscoelastic_boundary(grid: SoilGrid, materials: dict, alpha_normal: float, alpha_tangential: float,
+                          source_distance: float = 0.0):
     """Diagonal springs and dashpots of the lateral boundary, per DOF of the full grid.
 
     Parameters
@@ -55,6 +56,8 @@ def viscoelastic_boundary(grid: SoilGrid, materials: dict, alpha_normal: float, 
     materials : dict with arrays indexed by material id: ``G`` [Pa], ``rho`` [kg/m^3],
         ``cp``, ``cs`` [m/s].
     alpha_normal, alpha_tangential : Liu et al. coefficients (3-D: 1.33, 0.67).
+    source_distance : R [m] for every face; 0: the perpendicular distance from the
+        foundation centre to each face (:func:`source_distances`).
 
     Returns
     -------
@@ -64,6 +67,8 @@ def viscoelastic_boundary(grid: SoilGrid, materials: dict, alpha_normal: float, 
     n = 3 * grid.n_nodes
     k_diag, c_diag = np.zeros(n), np.zeros(n)
     R = source_distances(grid)
+    if source_distance > 0.0:
+        R = {face: float(source_distance) for face in R}
     for axis, side, (K, J, I), nodes, area in lateral_faces(grid):
         mat = grid.material[K, J, I]
         G, rho = materials["G"][mat], materials["rho"][mat]

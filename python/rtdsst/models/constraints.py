@@ -60,3 +60,43 @@ def reduction_transformation(coords: np.ndarray, fixed_nodes: np.ndarray, rigid_
     ).tocsr()
     T.eliminate_zeros()
     return T, master
+
+
+def dof_selection(n: int, removed: np.ndarray, groups: list[np.ndarray] | tuple = ()) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Kinematic constraints on the model DOFs: ``u = S u'`` with removed and tied DOFs.
+
+    A removed DOF is held at zero (a zero row of S: ANSYS ``D``); the DOFs of one group
+    share one value (one column of S with a 1 on each member: ANSYS ``CP``). The kept
+    DOFs keep their relative order; each group takes the place of its first member.
+
+    Parameters
+    ----------
+    n : number of model DOFs before the constraints.
+    removed : (n,) boolean mask of DOFs held at zero.
+    groups : index arrays, each a set of DOFs (none removed, disjoint) that move together.
+
+    Returns
+    -------
+    S : scipy.sparse.csr_matrix (n, n')
+    representative : (n',) the first original DOF of each new DOF.
+    """
+    removed = np.asarray(removed, dtype=bool).reshape(-1)
+    if removed.shape != (n,):
+        raise ValueError(f"dof_selection: removed has {removed.size} entries, expected {n}")
+    owner = np.arange(n)                               # each DOF's representative
+    seen = np.zeros(n, dtype=bool)
+    for g in groups:
+        g = np.unique(np.asarray(g, dtype=np.int64))
+        if g.size == 0:
+            continue
+        if removed[g].any() or seen[g].any():
+            raise ValueError("dof_selection: a tied group holds a removed DOF or overlaps another group")
+        seen[g] = True
+        owner[g] = g[0]
+    kept = ~removed & (owner == np.arange(n))          # one column per kept DOF or group
+    representative = np.flatnonzero(kept)
+    column = np.full(n, -1)
+    column[representative] = np.arange(representative.size)
+    rows = np.flatnonzero(~removed)
+    S = sp.csr_matrix((np.ones(rows.size), (rows, column[owner[rows]])), shape=(n, representative.size))
+    return S, representative

@@ -2,12 +2,16 @@
 
 Layered 3-D box of 8-node hexahedra (:mod:`.hexahedra`, full 2x2x2 Gauss integration,
 consistent mass by default) on the structured graded grid of :mod:`.soil_mesh`,
-fixed base, viscoelastic lateral boundaries (:mod:`.boundaries`) or fixed lateral
+fixed base, viscoelastic lateral boundaries (:mod:`.boundaries`), fixed or free lateral
 faces, rigid foundation slaved to a 6-DOF master at its top centre
-(:mod:`.constraints`), Rayleigh soil damping::
+(:mod:`.constraints`), optional kinematic constraints S (``soil.kinematics = "xz"``:
+u_y = 0 everywhere; ``"x-only"``: u_y = u_z = 0 at every soil node, the foundation keeps
+U_x and theta_y;
+``soil.boundary.tie = "x-per-depth"``: the lateral-face nodes of each grid plane share
+u_x), Rayleigh soil damping::
 
-    K = T^T (K_el + K_b) T      M = T^T M_el T
-    C = T^T (a0 M_el + a1 K_el + C_b) T
+    K = S^T T^T (K_el + K_b) T S      M = S^T T^T M_el T S
+    C = S^T T^T (a0 M_el + a1 K_el + C_b) T S
 
 (K_el: elements, K_b, C_b: boundary springs and dashpots; the Rayleigh term leaves the
 boundary springs out: they have their own dashpots).
@@ -26,7 +30,8 @@ import scipy.sparse as sp
 
 from rtdsst.errors import ModelError
 from rtdsst.models.boundaries import viscoelastic_boundary
-from rtdsst.models.constraints import MASTER_RY, MASTER_UX, reduction_transformation
+from rtdsst.models.constraints import (MASTER_RX, MASTER_RY, MASTER_RZ, MASTER_UX, MASTER_UY, MASTER_UZ,
+                                       dof_selection, reduction_transformation)
 from rtdsst.models.hexahedra import NODE_XI, element_matrices
 from rtdsst.models.ordering import grid_nested_dissection
 from rtdsst.models.soil_mesh import FOUNDATION_ID, SoilGrid, build_grid, layer_properties
@@ -108,6 +113,69 @@ def _dof_order(grid: SoilGrid, fixed: np.ndarray, rigid: np.ndarray, master: int
     return np.concatenate([(3 * nodes[:, None] + np.arange(3)).ravel(), master + np.arange(6)])
 
 
+def _constrained_order(order: np.ndarray, S: sp.csr_matrix, representative: np.ndarray,
+                       tied: np.ndarray, n_master: int) -> np.ndarray:
+    """The fill order of the constrained DOFs: ``order`` mapped through S, tied DOFs just before the masters.
+
+    A tied DOF couples a whole ring of boundary nodes, so it goes with the separators (last).
+    """
+    n_new = S.shape[1]
+    column = np.full(S.shape[0], -1)
+    column[representative] = np.arange(n_new)
+    mapped = column[order]
+    mapped = mapped[mapped >= 0]
+    is_master = np.zeros(n_new, dtype=bool)
+    is_master[n_new - n_master:] = True
+    is_tied = np.zeros(n_new, dtype=bool)
+    is_tied[tied] = True
+    body = mapped[~is_master[mapped] & ~is_tied[mapped]]
+    return np.concatenate([body, np.flatnonzero(is_tied), np.flatnonzero(is_master)])
+
+
+def kinematic_constraints(soil, grid: SoilGrid, fixed: np.ndarray, rigid: np.ndarray, lateral: np.ndarray,
+                          master: int) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray, int]:
+    """S of ``soil.kinematics`` and ``soil.boundary.tie`` on the DOFs of T (free node DOFs, then 6 masters).
+
+    Returns
+    -------
+    S, representative : see :func:`rtdsst.models.constraints.dof_selection`.
+    tied : new indices of the tied DOFs (one per tied plane).
+    n_master : number of foundation master DOFs kept (6; xz: 3, U_x, U_z, theta_y; x-only: 2, U_x, theta_y).
+    """
+    n = master + 6
+    free = ~fixed & ~rigid
+    free_nodes = np.flatnonzero(free)
+    removed = np.zeros(n, dtype=bool)
+    if soil.kinematics == "x-only":
+        removed[:master] = (np.arange(master) % 3) != 0
+        removed[master + np.array([MASTER_UY, MASTER_UZ, MASTER_RX, MASTER_RZ])] = True
+        n_master = 2
+    elif soil.kinematics == "xz":
+        removed[:master] = (np.arange(master) % 3) == 1
+        removed[master + np.array([MASTER_UY, MASTER_RX, MASTER_RZ])] = True
+        n_master = 3
+    elif soil.kinematics == "3d":
+        n_master = 6
+    else:
+        raise ModelError(f"soil model: unknown kinematics {soil.kinematics!r} (expected '3d', 'xz' or 'x-only')")
+    groups = []
+    if soil.boundary.tie == "x-per-depth":
+        position = np.full(grid.n_nodes, -1)
+        position[free_nodes] = np.arange(free_nodes.size)
+        k_of_node = np.arange(grid.n_nodes) // (len(grid.x) * len(grid.y))
+        for k in range(len(grid.z)):
+            members = position[np.flatnonzero(lateral & free & (k_of_node == k))]
+            if members.size > 1:
+                groups.append(3 * members)             # the x DOF of each member node
+    elif soil.boundary.tie != "none":
+        raise ModelError(f"soil model: unknown boundary tie {soil.boundary.tie!r} (expected 'none' or 'x-per-depth')")
+    S, representative = dof_selection(n, removed, groups)
+    column = np.full(n, -1)
+    column[representative] = np.arange(representative.size)
+    tied = np.array([column[g[0]] for g in groups], dtype=np.int64)
+    return S, representative, tied, n_master
+
+
 def build_soil_model(soil, foundation, *, progress: Progress | None = None, lumped_mass: bool = False,
                      foundation_divisions: int = 4, growth: float = 1.3) -> SoilModel:
     """Build the layered soil box with its embedded rigid foundation.
@@ -145,13 +213,16 @@ def build_soil_model(soil, foundation, *, progress: Progress | None = None, lump
     n_full = 3 * grid.n_nodes
     if kind == "viscoelastic":
         k_b, c_b = viscoelastic_boundary(grid, materials, soil.boundary.alpha_normal,
-                                         soil.boundary.alpha_tangential)
+                                         soil.boundary.alpha_tangential, soil.boundary.source_distance)
         fixed = base
     elif kind == "fixed":
         k_b, c_b = np.zeros(n_full), np.zeros(n_full)
         fixed = base | lateral
+    elif kind == "free":
+        k_b, c_b = np.zeros(n_full), np.zeros(n_full)
+        fixed = base
     else:
-        raise ModelError(f"soil model: unknown boundary kind {kind!r} (expected 'viscoelastic' or 'fixed')")
+        raise ModelError(f"soil model: unknown boundary kind {kind!r} (expected 'viscoelastic', 'fixed' or 'free')")
     (ix0, ix1), (iy0, iy1), (kz0, kz1) = grid.foundation_index
     eps = 1e-9
     rigid = ((coords[:, 0] >= grid.x[ix0] - eps) & (coords[:, 0] <= grid.x[ix1] + eps)
@@ -160,6 +231,19 @@ def build_soil_model(soil, foundation, *, progress: Progress | None = None, lump
     pivot = np.array([0.5 * (grid.x[ix0] + grid.x[ix1]), 0.5 * (grid.y[iy0] + grid.y[iy1]), 0.0])
     report("rigid foundation", 0.7)
     T, master = reduction_transformation(coords, fixed, rigid, pivot)
+    S, representative, tied, n_master = kinematic_constraints(soil, grid, fixed, rigid & ~fixed, lateral, master)
+    iota_t = np.zeros(master + 6)
+    iota_t[0:master:3] = 1.0          # free nodes: x is direction 0 of each
+    iota_t[master + MASTER_UX] = 1.0
+    iota = iota_t[representative]
+    order = _dof_order(grid, fixed, rigid, master)
+    constrained = S.shape[1] != S.shape[0]
+    if constrained:
+        order = _constrained_order(order, S, representative, tied, n_master)
+        T = (T @ S).tocsr()
+    new_index = np.full(master + 6, -1)
+    new_index[representative] = np.arange(representative.size)
+    dof_h, dof_phi = int(new_index[master + MASTER_UX]), int(new_index[master + MASTER_RY])
     Tt = T.T.tocsr()
     a0, a1 = rayleigh_coefficients(soil.damping_ratio, *soil.rayleigh_frequencies)
     K_full = K_el + sp.diags(k_b)
@@ -168,9 +252,10 @@ def build_soil_model(soil, foundation, *, progress: Progress | None = None, lump
     M = _sym(Tt @ M_el @ T)
     C = _sym(Tt @ C_full @ T)
     report("checks", 0.95)
-    iota = np.zeros(K.shape[0])
-    iota[0:master:3] = 1.0            # free nodes: x is direction 0 of each
-    iota[master + MASTER_UX] = 1.0
+    # a rigid x translation of the model must move every unconstrained grid x DOF by 1
+    moving = np.repeat(~fixed, 3) & (np.arange(n_full) % 3 == 0)
+    if not np.allclose((T @ iota)[moving], 1.0):
+        raise ModelError("soil model: the influence vector is not a rigid x translation (constraint bug)")
     dx, dy, dz = np.diff(grid.x), np.diff(grid.y), np.diff(grid.z)
     boundary_text = {
         "viscoelastic": (f"Liu et al. 2006: K_N = {soil.boundary.alpha_normal:g} G/R A, "
@@ -178,7 +263,10 @@ def build_soil_model(soil, foundation, *, progress: Progress | None = None, lump
                          f"C_T = rho c_s A; R = perpendicular distance foundation centre -> face "
                          f"(x faces {0.5 * soil.length_x:g} m, y faces {0.5 * soil.width_y:g} m)"),
         "fixed": "lateral faces fixed",
+        "free": "lateral faces free (no springs, no dashpots)",
     }[kind]
+    if kind == "viscoelastic" and soil.boundary.source_distance > 0.0:
+        boundary_text = boundary_text.split("; R =")[0] + f"; R = {soil.boundary.source_distance:g} m on every face"
     metadata = {
         "source": "built",
         "element": "hex8, full 2x2x2 Gauss integration",
@@ -200,14 +288,24 @@ def build_soil_model(soil, foundation, *, progress: Progress | None = None, lump
                      "frequencies_hz": tuple(soil.rayleigh_frequencies),
                      "applied_to": "M and element K (not boundary springs)"},
         "pivot_m": tuple(float(p) for p in pivot),
-        "master_dofs": {"ux": master, "uy": master + 1, "uz": master + 2, "rx": master + 3,
-                        "ry": master + 4, "rz": master + 5},
+        "kinematics": soil.kinematics,
+        "constraints": {
+            "kinematics": {"x-only": "x-only: soil nodes u_y = u_z = 0, foundation masters U_x, theta_y",
+                           "xz": "xz: u_y = 0 at every node, foundation masters U_x, U_z, theta_y",
+                           "3d": "3d: x, y, z at every node"}[soil.kinematics],
+            "tie": soil.boundary.tie,
+            "n_tied_planes": int(tied.size),
+            "n_dofs_before_constraints": int(master + 6),
+        },
+        "master_dofs": {name: int(new_index[master + off]) for name, off in
+                        (("ux", MASTER_UX), ("uy", MASTER_UY), ("uz", MASTER_UZ), ("rx", MASTER_RX),
+                         ("ry", MASTER_RY), ("rz", MASTER_RZ)) if new_index[master + off] >= 0},
         "foundation_mass_kg": float(foundation.density * foundation.length_x * foundation.width_y
                                     * foundation.height),
         "build_time_s": None,
     }
-    model = SoilModel(K=K, M=M, C=C, iota=iota, dof_h=master + MASTER_UX, dof_phi=master + MASTER_RY,
-                      metadata=metadata, fill_order=_dof_order(grid, fixed, rigid, master))
+    model = SoilModel(K=K, M=M, C=C, iota=iota, dof_h=dof_h, dof_phi=dof_phi,
+                      metadata=metadata, fill_order=order)
     model.metadata["build_time_s"] = time.perf_counter() - t0
     report("done", 1.0)
     return model
