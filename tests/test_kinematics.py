@@ -250,3 +250,23 @@ def test_kinematics_metadata(models):
     assert set(models["x-only"].metadata["master_dofs"]) == {"ux", "ry"}
     assert set(models["xz"].metadata["master_dofs"]) == {"ux", "uz", "ry"}
     assert models["3d-tie"].metadata["constraints"]["n_tied_planes"] > 0
+
+
+# -- the paper's Table 2 ---------------------------------------------------------------------
+
+
+def test_plane_motion_with_free_sides_gives_the_papers_table_2_modes():
+    """u_y = 0 (kinematics xz) and sides without stiffness: the paper's box has its first mode, an x
+    mode, at the paper's 1.83 Hz and its next x-participating mode near the paper's 3.72 Hz (Table 2).
+
+    A finding, not a default: the Liu springs at R = 7.5 / 15 m give 2.5 Hz (docs/soil_model.md).
+    """
+    from rtdsst.config import load_config
+
+    config = load_config()
+    soil = dc.replace(config.soil, kinematics="xz", boundary=dc.replace(config.soil.boundary, kind="free"))
+    f, part = lowest(build_soil_model(soil, config.foundation), 5)
+    assert part[0] > 0.55                                  # paper: 0.59
+    assert f[0] == pytest.approx(1.83, rel=0.015)
+    second = f[1:][part[1:] > 0.02][0]
+    assert second == pytest.approx(3.72, rel=0.03)
