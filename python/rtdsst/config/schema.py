@@ -130,6 +130,18 @@ class ReductionSpec:
         0.90, gt=0.0, le=1.0, doc="code criterion: cumulative participation >= 0.90"
     )
     stop: str = param("count", choices=("count", "participation"))
+    shifts_hz: tuple[float, ...] = param(
+        (2.5, 5.0, 7.5, 10.0, 12.5, 15.0), unit="Hz", ge=0.0,
+        doc="frequency shifts: each adds the damped response to M iota, e_h, e_phi at that "
+        "frequency (6 vectors), the 0 Hz recursion fills the rest (at least 6: higher shifts "
+        "that do not fit are left out); empty: the classic 0 Hz recursion only",
+    )
+    damping_vectors: bool = param(True, doc="also K^-1 C X_j in the 0 Hz recursion (the dashpots)")
+
+    def check(self) -> list[tuple[str, str]]:
+        if len(set(self.shifts_hz)) != len(self.shifts_hz):
+            return [("shifts_hz", "distinct frequencies")]
+        return []
 
 
 # ---------------------------------------------------------------------------
