@@ -60,10 +60,12 @@ def soil_digest(config) -> str:
 
 
 def reduction_digest(config) -> str:
-    """Cache key of the reduced soil (soil + foundation + reduction sections)."""
-    return config_digest(
-        {"format": CACHE_FORMAT, "soil": config.soil, "foundation": config.foundation, "reduction": config.reduction}
-    )
+    """Cache key of the reduced soil (soil + foundation + reduction sections, incl. the Ritz
+    method's ``shifts_hz`` and ``damping_vectors``, plus the Ritz algorithm's version)."""
+    from rtdsst.models.ritz import RITZ_METHOD_VERSION
+
+    return config_digest({"format": CACHE_FORMAT, "ritz_method": RITZ_METHOD_VERSION, "soil": config.soil,
+                          "foundation": config.foundation, "reduction": config.reduction})
 
 
 @dataclass(frozen=True)
@@ -153,6 +155,9 @@ def build_reduced_model(config, *, cache_dir=None, progress: Progress | None = N
     basis, block = reduce_soil_model(soil_model, config.reduction, progress=progress)
     elapsed = time.perf_counter() - t0
     meta = {"ritz_generation_time_s": float(basis.generation_time_s), "n_dropped": int(basis.n_dropped),
+            "ritz_shifts_hz": list(basis.info.get("shifts_hz", [0.0])),
+            "ritz_vectors_per_shift": list(basis.info.get("vectors_per_shift", [])),
+            "ritz_omitted_shifts_hz": list(basis.info.get("omitted_shifts_hz", [])),
             "soil_metadata": _jsonable(soil_model.metadata)}
     if path is not None:
         _write_atomic(path, {
@@ -176,9 +181,12 @@ def cached_soil_model(config, *, cache_dir=None, progress: Progress | None = Non
             with np.load(path, allow_pickle=False) as z:
                 mats = {name: sp.csr_matrix((z[f"{name}_data"], z[f"{name}_indices"], z[f"{name}_indptr"]),
                                             shape=tuple(z[f"{name}_shape"])) for name in ("K", "M", "C")}
+                # the fill-reducing order makes every factorisation ~10x cheaper: an entry
+                # without it (written before it was stored) is rebuilt
+                order = z["fill_order"] if "fill_order" in z.files else None
                 model = SoilModel(iota=z["iota"], dof_h=int(z["dof_h"]), dof_phi=int(z["dof_phi"]),
-                                  metadata=json.loads(str(z["meta"])), **mats)
-            if int(model.n_dofs) == mats["K"].shape[0]:
+                                  metadata=json.loads(str(z["meta"])), fill_order=order, **mats)
+            if int(model.n_dofs) == mats["K"].shape[0] and order is not None:
                 return model
         except Exception as exc:  # noqa: BLE001 - any unreadable entry is rebuilt
             warnings.warn(f"cache entry {path} unreadable ({exc}); rebuilding the soil model", stacklevel=2)
@@ -186,6 +194,8 @@ def cached_soil_model(config, *, cache_dir=None, progress: Progress | None = Non
     if path is not None:
         arrays = {"iota": model.iota, "dof_h": np.array(model.dof_h), "dof_phi": np.array(model.dof_phi),
                   "meta": np.array(json.dumps(_jsonable(model.metadata)))}
+        if model.fill_order is not None:
+            arrays["fill_order"] = np.asarray(model.fill_order)
         for name in ("K", "M", "C"):
             X = getattr(model, name)
             arrays.update({f"{name}_data": X.data, f"{name}_indices": X.indices, f"{name}_indptr": X.indptr,

@@ -34,6 +34,10 @@ import scipy.sparse.linalg as sla
 from rtdsst.errors import ModelError
 from rtdsst.models.soil_model import Progress, SoilModel
 
+#: Version of the generation algorithm, part of the reduced model's cache key
+#: (2: damped frequency-shifted blocks, ``shifts_hz``).
+RITZ_METHOD_VERSION = 2
+
 #: A new vector whose M-norm after orthogonalisation is below this fraction of its norm before is dropped.
 DEPENDENCE_TOL = 1e-8
 
@@ -121,25 +125,79 @@ def _participation(Phi: np.ndarray, Miota: np.ndarray, total: float) -> np.ndarr
     return (Phi.T @ Miota) ** 2 / total
 
 
+def factorize_dynamic(model: SoilModel, frequency_hz: float):
+    """``solve(b)`` with the dynamic stiffness ``Z = K - w^2 M + i w C`` (w = 2 pi f), b complex (n,) or (n, k).
+
+    SuperLU is far slower on complex matrices, so this factorises the real equivalent
+    ``[[K - w^2 M, -w C], [w C, K - w^2 M]]`` in the model's fill-reducing order with the
+    real and imaginary parts of each DOF side by side (threshold pivoting: the matrix is
+    indefinite above the first frequency).
+    """
+    n = model.n_dofs
+    w = 2.0 * np.pi * float(frequency_hz)
+    p = model.fill_order if model.fill_order is not None else np.arange(n)
+    p2 = np.column_stack([p, p + n]).ravel()
+    Ar = model.K - (w * w) * model.M
+    Ai = w * model.C
+    B = sp.bmat([[Ar, -Ai], [Ai, Ar]], format="csc")[p2][:, p2].tocsc()
+    try:
+        lu = sla.splu(B, permc_spec="NATURAL", diag_pivot_thresh=0.1, options={"SymmetricMode": True})
+    except RuntimeError as exc:
+        raise ModelError(f"soil model: K - w^2 M + i w C at {frequency_hz:g} Hz is singular ({exc})") from exc
+
+    def solve(b: np.ndarray) -> np.ndarray:
+        b = np.asarray(b, dtype=complex)
+        flat = b.ndim == 1
+        b2 = b.reshape(n, -1)
+        x = np.empty((2 * n, b2.shape[1]))
+        x[p2] = lu.solve(np.ascontiguousarray(np.vstack([b2.real, b2.imag])[p2]))
+        out = x[:n] + 1j * x[n:]
+        return out[:, 0] if flat else out
+
+    return solve
+
+
 def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "count",
                         participation_target: float = 0.90, extra_loads: np.ndarray | None = None,
-                        damping_vectors: bool = True, progress: Progress | None = None) -> RitzBasis:
-    """Generate load-dependent Ritz vectors of ``model``.
+                        damping_vectors: bool = True, shifts_hz=(),
+                        progress: Progress | None = None) -> RitzBasis:
+    """Generate load-dependent Ritz vectors of ``model``, optionally with frequency-shifted blocks.
+
+    Without ``shifts_hz`` this is the classic recursion of Wilson, Yuan and Dickens at 0 Hz
+    (module docstring). Each shift frequency ``f_s > 0`` first adds the real and imaginary
+    parts of the damped response to the start loads ``L = [M iota, e_h, e_phi]``::
+
+        X_s = (K - w_s^2 M + i w_s C)^-1 L,    w_s = 2 pi f_s
+
+    (one factorisation each: :func:`factorize_dynamic`; ``2 len(L)`` vectors per shift),
+    then the 0 Hz recursion fills the basis up to ``n_vectors``. All vectors are
+    M-orthonormalised together. Since ``X_s`` lies in the basis, the Galerkin-reduced model
+    reproduces the full model's response to every start load at every shift *exactly*,
+    damping included (the dashpots are non-proportional, so the undamped shift-invert
+    ``(K - w_s^2 M)^-1`` would not): a rational Krylov space, i.e. multi-point moment
+    matching over the band the shifts span, where the 0 Hz recursion only matches at 0 Hz
+    and converges from the lowest frequency up - missing the foundation's 5-15 Hz response
+    of the default soil with 60 vectors.
 
     Parameters
     ----------
     model : the soil model (K must be nonsingular: fixed base).
     n_vectors : the number of vectors (stop="count") or the most vectors (stop="participation").
+        The 0 Hz recursion gets at least ``2 len(L)`` of them: the shifts above the
+        ``(n_vectors - 2 len(L)) // (2 len(L))`` lowest are left out (``info["omitted_shifts_hz"]``).
     stop : "count": exactly ``n_vectors`` (fewer only if the Krylov space is exhausted);
-        "participation": stop at the first vector where the cumulative x mass participation
-        reaches ``participation_target``.
+        "participation": the shifted vectors, then the 0 Hz recursion up to the first vector
+        where the cumulative x mass participation reaches ``participation_target``.
     participation_target : in (0, 1].
     extra_loads : optional (n, k) further starting load patterns.
-    damping_vectors : also take ``K^-1 C X_j`` into each block (second-order Krylov), so the
-        basis can represent the non-proportional boundary dashpots (default). False: the
-        classic WYD recursion ``K^-1 M X_j``; its basis depends on K and M only, which is
-        enough for proportional damping but misses the dashpot-dominated response
-        (on a small test box: 14 % vs 1 % transfer-function error with 30 vectors).
+    damping_vectors : also take ``K^-1 C X_j`` into each block of the 0 Hz recursion
+        (second-order Krylov), so the basis can represent the non-proportional boundary
+        dashpots (default). False: the classic WYD recursion ``K^-1 M X_j``; its basis
+        depends on K and M only, which is enough for proportional damping but misses the
+        dashpot-dominated response (on a small test box: 14 % vs 1 % transfer-function
+        error with 30 vectors).
+    shifts_hz : shift frequencies [Hz], each > 0, distinct (a 0 is ignored: the 0 Hz
+        recursion is always there); empty: classic.
     progress : optional ``progress(stage, fraction)`` callback.
 
     Returns
@@ -153,11 +211,13 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
         raise ModelError(f"Ritz reduction: n_vectors = {n_vectors!r}, expected 1..{n} (the model's DOFs)")
     if not 0.0 < participation_target <= 1.0:
         raise ModelError(f"Ritz reduction: participation target {participation_target!r} not in (0, 1]")
+    given = [float(f) for f in np.atleast_1d(np.asarray(shifts_hz, dtype=float))]
+    if not all(np.isfinite(f) and f >= 0.0 for f in given) or len(set(given)) != len(given):
+        raise ModelError(f"Ritz reduction: shifts_hz = {given!r}, expected distinct frequencies >= 0 Hz")
+    shifts = sorted(f for f in given if f > 0.0)
     n_vectors = int(n_vectors)
     report = progress or (lambda stage, fraction: None)
     t0 = time.perf_counter()
-    report("factorising K", 0.0)
-    solve = factorize_spd(model.K, model.fill_order)
     M = model.M
     Miota = M @ model.iota
     total = float(model.iota @ Miota)
@@ -165,41 +225,64 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
     if extra_loads is not None:
         extra = np.asarray(extra_loads, dtype=float).reshape(n, -1)
         loads += list(extra.T)
+    start = np.column_stack(loads)
+    # the 0 Hz recursion keeps at least one block with its damping vectors (the static
+    # response and its first correction); higher shifts that do not fit are left out
+    per = 2 * start.shape[1]
+    n_fit = max(0, (n_vectors - per) // per)
+    shifts, omitted = shifts[:n_fit], shifts[n_fit:]
     V = np.zeros((n, n_vectors), order="F")      # the M-orthonormal vectors
     MV = np.zeros((n, n_vectors), order="F")     # M @ V, kept to save products
-    m = 0
-    dropped = 0
-    captured = 0.0                    # participation of span(V): invariant under the final rotation
-    block = solve(np.column_stack(loads))
-    done = False
-    while not done:
+    state = {"m": 0, "dropped": 0, "captured": 0.0}  # captured: participation of span(V), rotation-invariant
+
+    def add(block: np.ndarray) -> list[int]:
+        """M-orthonormalise the columns of ``block`` into V; the indices of the ones kept."""
         new = []
         for x in block.T:
+            m = state["m"]
+            if m == n_vectors or (stop == "participation" and state["captured"] >= participation_target):
+                break
             x = np.array(x)
-            norm0 = np.sqrt(x @ (M @ x))
+            norm0 = np.sqrt(abs(x @ (M @ x)))
             for _ in range(2):        # classical Gram-Schmidt twice
                 if m:
                     x -= V[:, :m] @ (MV[:, :m].T @ x)
             Mx = M @ x
             norm = np.sqrt(max(x @ Mx, 0.0))
             if not norm > DEPENDENCE_TOL * norm0:
-                dropped += 1
+                state["dropped"] += 1
                 continue
             V[:, m], MV[:, m] = x / norm, Mx / norm
-            captured += float(MV[:, m] @ model.iota) ** 2 / total
+            state["captured"] += float(MV[:, m] @ model.iota) ** 2 / total
             new.append(m)
-            m += 1
-            report("Ritz vectors", m / n_vectors)
-            if m == n_vectors or (stop == "participation" and captured >= participation_target):
-                done = True
-                break
+            state["m"] = m + 1
+            report("Ritz vectors", state["m"] / n_vectors)
+        return new
+
+    def full() -> bool:
+        return state["m"] == n_vectors or (stop == "participation" and state["captured"] >= participation_target)
+
+    per_shift = []
+    for k, shift in enumerate(shifts):
+        report(f"factorising K - w^2 M + i w C at {shift:g} Hz", k / (len(shifts) + 1))
+        X = factorize_dynamic(model, shift)(start)
+        # the static-like real parts first: dropped ones are the (nearly) dependent imaginary parts
+        per_shift.append(len(add(np.column_stack([X.real, X.imag]))))
+    report("factorising K", len(shifts) / (len(shifts) + 1))
+    solve = factorize_spd(model.K, model.fill_order)
+    block = solve(start)
+    first = state["m"]
+    while not full():
+        new = add(block)
         if not new:
             break                     # Krylov space exhausted
-        if not done:
+        if not full():
             head = new[: len(loads)]
             rhs = MV[:, new] if not damping_vectors else np.column_stack(
                 [MV[:, head], model.C @ V[:, head]])
             block = solve(rhs)
+    del solve
+    m = state["m"]
     V = V[:, :m]
     report("reduced eigenproblem", 0.99)
     Kr = V.T @ (model.K @ V)
@@ -212,16 +295,21 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
     report("done", 1.0)
     return RitzBasis(Phi=Phi, frequencies_hz=freqs, participation=part,
                      cumulative_participation=np.cumsum(part), generation_time_s=elapsed,
-                     n_dropped=dropped, stop=stop, target=participation_target,
-                     info={"n_dofs": n, "requested": n_vectors, "damping_vectors": damping_vectors})
+                     n_dropped=state["dropped"], stop=stop, target=participation_target,
+                     info={"n_dofs": n, "requested": n_vectors, "damping_vectors": damping_vectors,
+                           "shifts_hz": shifts, "vectors_per_shift": per_shift, "omitted_shifts_hz": omitted,
+                           "static_recursion_vectors": m - first})
 
 
-def ritz_basis_from_spec(model: SoilModel, reduction, *, damping_vectors: bool = True,
+def ritz_basis_from_spec(model: SoilModel, reduction, *, damping_vectors: bool | None = None,
                          progress: Progress | None = None) -> RitzBasis:
-    """:func:`load_dependent_ritz` with the settings of a :class:`rtdsst.config.schema.ReductionSpec`."""
+    """:func:`load_dependent_ritz` with the settings of a :class:`rtdsst.config.schema.ReductionSpec`
+    (``damping_vectors`` given here overrides the spec's)."""
+    dv = getattr(reduction, "damping_vectors", True) if damping_vectors is None else damping_vectors
     return load_dependent_ritz(model, reduction.n_vectors, stop=reduction.stop,
                                participation_target=reduction.mass_participation_target,
-                               damping_vectors=damping_vectors, progress=progress)
+                               damping_vectors=dv, shifts_hz=getattr(reduction, "shifts_hz", ()),
+                               progress=progress)
 
 
 @dataclass(frozen=True)
