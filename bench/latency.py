@@ -34,10 +34,12 @@ What is measured on the project's loop (all processes on one host, so the
   ``interface_load``), soil bookkeeping (divergence check + wire pack), compensator
   (``step`` + command limiter + check + pack), emulator (``step`` + pack).
 
-Not equal to the project: the baseline rings carry 64-byte messages
-(``latency_baselines.MESSAGE``); the project's reference, command and measurement
-are 80, 64 and 160 bytes. Under ``core-fifo`` the shared-memory ring (a spinner,
-refused under FIFO) runs on the same core with SCHED_OTHER (``core``).
+The baseline rings carry the project's payloads (80, 64 and 160 bytes on the three
+hops: reference, command, measurement). Under ``core-fifo`` the shared-memory ring
+(a spinner, refused under FIFO) runs on the same core with SCHED_OTHER (``core``).
+The idle loop runs twice, with the ``sleep`` and the ``hybrid`` wait: the soil's
+deadline wait is ``hybrid`` under FIFO (``realtime.pacer = "auto"``), and its late
+fraction is compared with the idle loop that waits the same way.
 
 Placement: ``--placement config`` (default) uses the test description's
 ``[realtime]`` settings for the loop (built-in: unpinned, SCHED_OTHER) and the
@@ -89,7 +91,10 @@ from rtdsst.rt import LatencyHistogram, apply_off_critical  # noqa: E402
 RATES = (500.0, 1000.0, 2000.0, 4096.0)
 HOPS = ("soil->compensator", "compensator->emulator", "emulator->soil", "cycle", "soil turnaround")
 COMPUTE_PARTS = ("soil kernel", "soil bookkeeping", "compensator", "emulator")
-BASELINE_CASES = (("zenoh", base.ZENOH_RATE_SWEEP), ("udp", ""), ("unix", ""), ("shm", ""), ("idle", "sleep"))
+BASELINE_CASES = (("zenoh", base.ZENOH_RATE_SWEEP), ("udp", ""), ("unix", ""), ("shm", ""), ("idle", "sleep"),
+                  ("idle", "hybrid"))
+#: Payload of each hop of the baseline rings: the project's reference, command and measurement [bytes].
+PROJECT_PAYLOADS = (80, 64, 160)
 LATE_FRACTION = 0.1  # of the period: the idle loop's (Pacer's) rule
 #: Edges of the overrun histogram, lateness in periods: [0.1, 0.5), [0.5, 1), ..., [100, inf).
 OVERRUN_EDGES = (0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 100.0)
@@ -205,21 +210,58 @@ def analyse_run(run_dir: Path, rate_hz: float) -> dict:
         "cycle": (meas_back - ref_sent)[meas_back > 0],
         "soil turnaround": ref_sent[1:] - np.maximum(meas_back[:-1], deadline_next),
     }
-    lateness = ref_sent - (t0 + np.arange(n) * period_ns)
+    if "lateness_ns" in soil.files:  # the soil's own deadlines (they move on after an overrun)
+        lateness = soil["lateness_ns"].astype(np.int64)[1:]  # step 0 waits for START's t0
+    else:  # older runs: against the START grid
+        lateness = ref_sent - (t0 + np.arange(n) * period_ns)
     nodes = summary.get("nodes", {})
     return {
         "steps": n, "n_steps": summary.get("n_steps"), "recorded_complete": int(np.count_nonzero(ok)),
         "hops_us": {name: _percentiles(v) for name, v in hops.items()},
+        "in_loop_us": in_loop_times(run_dir),
         "lateness": lateness_stats(lateness, period_ns),
         "node_counters": {name: {k: v.get(k) for k in ("steps", "late", "lost", "held", "overruns", "state")}
                           for name, v in nodes.items()},
         "lost_total": summary.get("lost_total"),
+        "pacer": {k: v for k, v in (nodes.get("soil", {}).get("pacer") or {}).items() if k != "lateness_us"},
         "soil_elapsed_s": nodes.get("soil", {}).get("elapsed_s"),
         "achieved_rate_hz": _achieved_rate(nodes.get("soil", {})),
         "simulated_s": nodes.get("soil", {}).get("simulated_s"),
         "summary_cycle_latency_us": summary.get("cycle_latency_us"),
         "message_bytes": _message_bytes(),
     }
+
+
+def in_loop_times(run_dir: Path) -> dict:
+    """Per-node compute and put time and the transit of each hop, from the nodes' own traces [us].
+
+    compute: inputs received -> output stamped (the soil: -> reference computed, before
+    its deadline wait); put: the Zenoh put call; transit: the sender's send stamp ->
+    the receiver's inputs-received stamp (transport, wake-up and the receive path).
+    """
+    try:
+        s, c, e = (np.load(run_dir / f"{name}.npz") for name in ("soil", "compensator", "emulator"))
+    except (OSError, ValueError):
+        return {}
+    if not all("input_ns" in z.files for z in (s, c, e)):
+        return {}
+    n = min(len(s["send_ns"]), len(c["send_ns"]), len(e["send_ns"]))
+    if n == 0:
+        return {}
+    sl = slice(0, n)
+    soil_done = s["computed_ns"][sl] if "computed_ns" in s.files else s["send_ns"][sl]
+    parts = {
+        "soil compute": soil_done - s["input_ns"][sl],
+        "soil put": s["done_ns"][sl] - s["send_ns"][sl],
+        "reference transit": c["input_ns"][sl] - s["send_ns"][sl],
+        "compensator compute": c["send_ns"][sl] - c["input_ns"][sl],
+        "compensator put": c["done_ns"][sl] - c["send_ns"][sl],
+        "command transit": e["input_ns"][sl] - c["send_ns"][sl],
+        "emulator compute": e["send_ns"][sl] - e["input_ns"][sl],
+        "emulator put": e["done_ns"][sl] - e["send_ns"][sl],
+        "measurement transit": s["received_ns"][sl] - e["send_ns"][sl],
+    }
+    return {name: _percentiles(v.astype(np.int64)) for name, v in parts.items()}
 
 
 def _achieved_rate(soil: dict):
@@ -232,7 +274,7 @@ def _message_bytes() -> dict:
     from rtdsst.bridge import wire
 
     return {"reference": wire.REFERENCE.size, "command": wire.COMMAND.size, "measurement": wire.MEASUREMENT.size,
-            "baseline_ring": base.MESSAGE.size}
+            "baseline_ring": list(PROJECT_PAYLOADS)}
 
 
 # ---------------------------------------------------------------------------
@@ -301,7 +343,7 @@ def compute_cost(config_json: Path, max_steps: int = MAX_COMPUTE_STEPS) -> dict:
 
 def placement_of(spec: RealtimeSpec) -> str:
     """The baselines' placement matching the project's ``[realtime]`` settings."""
-    if spec.cpu < 0:
+    if not spec.pin:
         return "unpinned"
     return "core-fifo" if spec.policy in ("fifo", "rr") else "core"
 
@@ -316,8 +358,9 @@ def placement_config(placement: str, directory: Path) -> Path:
     mlockall, timer slack 1 us (what ``latency_baselines`` calls ``core-fifo``).
     """
     spec = base.placement_spec(placement)
-    lines = ["[realtime]", f"cpu = {spec.cpu}", f'policy = "{spec.policy}"', f"priority = {spec.priority}",
-             f"lock_memory = {str(spec.lock_memory).lower()}", f"timer_slack_ns = {1000 if spec.cpu >= 0 else 0}"]
+    lines = ["[realtime]", f"pin = {str(spec.pin).lower()}", f"cpu = {spec.cpu}", f'policy = "{spec.policy}"',
+             f"priority = {spec.priority}", f"lock_memory = {str(spec.lock_memory).lower()}",
+             f"timer_slack_ns = {spec.timer_slack_ns}", f'pacer = "{spec.pacer}"']
     path = directory / f"placement-{placement}.toml"
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -352,9 +395,9 @@ def baseline_cases(rate_hz: float, seconds: float, placement: str) -> list[dict]
             rec = base.idle_case(rate_hz, seconds, variant, placement)
         elif kind == "shm" and placement.startswith("core-fifo"):
             # a spinning ring is refused under FIFO (RT throttle): the floor on the same core, SCHED_OTHER
-            rec = base.ring(kind, rate_hz, seconds, "core", variant)
+            rec = base.ring(kind, rate_hz, seconds, "core", variant, payloads=PROJECT_PAYLOADS)
         else:
-            rec = base.ring(kind, rate_hz, seconds, placement, variant)
+            rec = base.ring(kind, rate_hz, seconds, placement, variant, payloads=PROJECT_PAYLOADS)
         rec["wall_s"] = round(time.monotonic() - t, 2)
         out.append(rec)
     return out
@@ -371,11 +414,11 @@ def ratios(project: dict, baselines: list[dict]) -> dict:
             for q in ("p50", "p99"):
                 if ring and ring["cycle_us"][q] > 0:
                     out[f"cycle {q} / {kind} ring {q}"] = round(cyc[q] / ring["cycle_us"][q], 2)
-        idle = ok.get("idle")
-        if idle:
-            late = project["lateness"]
-            out["late fraction - idle late fraction"] = round(late["late_fraction"] - idle["late_fraction"], 4)
-            out["overrun fraction - idle overrun fraction"] = round(
+        late = project["lateness"]
+        for idle in (b for b in baselines if b["kind"] == "idle" and b.get("status") == "ok"):
+            tag = f"idle {idle['variant']}"
+            out[f"late fraction - {tag} late fraction"] = round(late["late_fraction"] - idle["late_fraction"], 4)
+            out[f"overrun fraction - {tag} overrun fraction"] = round(
                 late["overrun_fraction"] - idle["overrun_fraction"], 4)
     return out
 
@@ -398,6 +441,8 @@ def rate_table(entry: dict) -> str:
     if "hops_us" in p:
         for hop in HOPS:
             lines.append(f"{'project ' + hop:<34} {_cells(p['hops_us'][hop])}  n={p['hops_us'][hop]['count']}")
+        for part, pct in p.get("in_loop_us", {}).items():
+            lines.append(f"{'  in loop ' + part:<34} {_cells(pct)}")
         lat = p["lateness"]
         lines.append(f"{'project lateness (reference sent)':<34} {_cells(lat['lateness_us'])}  "
                      f"late {100 * lat['late_fraction']:.2f} %  overrun {100 * lat['overrun_fraction']:.2f} %")
@@ -448,19 +493,23 @@ def markdown(doc: dict) -> str:
             continue
         c, lat = p["hops_us"]["cycle"], p["lateness"]
         z = b.get("zenoh", {}).get("cycle_us", {}).get("p99")
-        idle = b.get("idle")
+        wait = p.get("pacer", {}).get("wait", "sleep")  # the idle loop that waits as the soil does
+        idle = next((x for x in e["baselines"] if x["kind"] == "idle" and x.get("variant") == wait
+                     and x.get("status") == "ok"), None)
         out.append(
             f"| {e['rate_hz']:g} | {c['p50']:.0f} / {c['p99']:.0f} | {100 * lat['late_fraction']:.1f} / "
             f"{100 * lat['overrun_fraction']:.1f} | {p.get('achieved_rate_hz')} | {z if z is None else round(z)} | "
             f"{r.get('cycle p99 / zenoh ring p99', '-')} | "
             + (f"{100 * idle['late_fraction']:.1f} / {100 * idle['overrun_fraction']:.1f}" if idle else "-")
-            + f" | {r.get('late fraction - idle late fraction', '-')} |")
+            + f" ({wait}) | {r.get(f'late fraction - idle {wait} late fraction', '-')} |")
     for e in doc["rates"]:
         p = e["project"]
         out += ["", f"**{e['rate_hz']:g} Hz** (period {1e6 / e['rate_hz']:.0f} us, placement {e['placement']}) [us]", "",
                 "| case | p50 | p90 | p99 | p99.9 | max | note |", "|---|---:|---:|---:|---:|---:|---|"]
         for hop in HOPS if "hops_us" in p else ():
             out.append(_md_row(f"loop {hop}", p["hops_us"][hop]))
+        for part, pct in p.get("in_loop_us", {}).items():
+            out.append(_md_row(f"loop {part}", pct, "node traces"))
         if "lateness" in p:
             lat = p["lateness"]
             hist = ", ".join(f"{k}: {v}" for k, v in lat["overrun_histogram"].items() if v) or "none"

@@ -70,6 +70,15 @@ FIFO_PRIORITY = 10
 RING_HOPS = 3
 MESSAGE = struct.Struct("<qq6d")  # seq, send time [ns], six float64 values: 64 bytes
 assert MESSAGE.size == 64
+MAX_PAYLOAD = 256  # bytes; a hop's payload is 16 + 8 n bytes (n float64 values)
+
+
+def message(nbytes: int) -> struct.Struct:
+    """The ring message of ``nbytes`` bytes: sequence, send time [ns] and (nbytes - 16) / 8 float64."""
+    n, rest = divmod(int(nbytes) - 16, 8)
+    if rest or n < 1 or nbytes > MAX_PAYLOAD:
+        raise ValueError(f"ring payload: found {nbytes} bytes; expected 16 + 8 n bytes, 24..{MAX_PAYLOAD}")
+    return struct.Struct(f"<qq{n}d")
 STOP, PING = -1, -2
 STARTUP_BOUND_S = 20.0
 SOCKET_TIMEOUT_S = 0.5
@@ -84,7 +93,10 @@ class ZenohVariant:
     ``transport.unicast.lowlatency`` with QoS off (it requires it); express:
     publishers with ``express=True`` and ``CongestionControl.BLOCK``; wait: how the
     forwarding hops wait for a sample: ``block`` (``recv()``), ``spin``
-    (``try_recv()`` + ``sched_yield``) or ``sleep`` (``try_recv()`` + 50 us sleeps).
+    (``try_recv()`` + ``sched_yield``), ``sleep`` (``try_recv()`` + 50 us sleeps) or
+    ``callback`` (every hop, the driver too: a Python subscriber callback on Zenoh's
+    thread puts the payload into a ``queue.SimpleQueue`` that the main thread waits on
+    with a timeout: how the project's nodes received before issue 6).
     """
 
     endpoint: str
@@ -100,6 +112,7 @@ ZENOH_VARIANTS = {
     "tuned-unix": ZenohVariant("unix", True, True),
     "tuned-unix-spin": ZenohVariant("unix", True, True, "spin"),
     "tuned-unix-sleep": ZenohVariant("unix", True, True, "sleep"),
+    "tuned-unix-callback": ZenohVariant("unix", True, True, "callback"),
 }
 ZENOH_RATE_SWEEP = "tuned-unix"  # the variant run at every rate; the others at 1 kHz
 RING_KINDS = ("zenoh", "udp", "unix", "shm")
@@ -123,12 +136,14 @@ def critical_cpu() -> int:
 def placement_spec(placement: str, cpu: int | None = None) -> RealtimeSpec:
     """The :class:`RealtimeSpec` of a named placement (see the module docstring)."""
     cpu = critical_cpu() if cpu is None else cpu
+    normal = dict(policy="other", priority=0, lock_memory=False, timer_slack_ns=0)
     if placement == "unpinned":
-        return RealtimeSpec()
+        return RealtimeSpec(pin=False, **normal)
     if placement == "core":
-        return RealtimeSpec(cpu=cpu)
+        return RealtimeSpec(pin=True, cpu=cpu, **normal)
     if placement in ("core-fifo", "core-fifo-main"):
-        return RealtimeSpec(cpu=cpu, policy="fifo", priority=FIFO_PRIORITY, lock_memory=True)
+        return RealtimeSpec(pin=True, cpu=cpu, policy="fifo", priority=FIFO_PRIORITY, lock_memory=True,
+                            timer_slack_ns=1000)
     raise ValueError(f"placement: found {placement!r}; expected one of {', '.join(PLACEMENTS)}")
 
 
@@ -161,6 +176,7 @@ class RingPlan:
     endpoints: tuple[str, ...] = ()
     sockdir: str = ""
     shm_name: str = ""
+    payloads: tuple[int, ...] = (64, 64, 64)  # bytes sent by hop 0, 1, 2 (bench/latency: the project's)
 
 
 def _zenoh_config(plan: RingPlan, index: int):
@@ -187,9 +203,15 @@ class _ZenohHop:
 
         self.session = zenoh.open(_zenoh_config(plan, index))
         variant = ZENOH_VARIANTS[plan.variant]
-        self.wait = variant.wait if index else "block"  # the driver always blocks
+        # the driver always blocks (or uses the callback queue, like every hop of that variant)
+        self.wait = variant.wait if index or variant.wait == "callback" else "block"
         base = f"rtdsst/bench/{plan.tag}/hop"
-        self.sub = self.session.declare_subscriber(f"{base}{index}")
+        if self.wait == "callback":
+            self.queue = queue.SimpleQueue()
+            self.sub = self.session.declare_subscriber(f"{base}{index}",
+                                                       lambda sample: self.queue.put(sample.payload.to_bytes()))
+        else:
+            self.sub = self.session.declare_subscriber(f"{base}{index}")
         kw = {}
         if variant.express:
             kw = {"express": True, "congestion_control": zenoh.CongestionControl.BLOCK}
@@ -206,6 +228,11 @@ class _ZenohHop:
     def recv(self):
         if self.wait == "block":
             return self.sub.recv().payload.to_bytes()  # blocks; Zenoh's recv() has no timeout
+        if self.wait == "callback":
+            try:
+                return self.queue.get(timeout=SOCKET_TIMEOUT_S)
+            except queue.Empty:
+                return None
         give_up = time.monotonic_ns() + int(SOCKET_TIMEOUT_S * 1e9)
         while time.monotonic_ns() < give_up:
             sample = self.sub.try_recv()
@@ -218,6 +245,11 @@ class _ZenohHop:
         return None
 
     def try_recv(self):
+        if self.wait == "callback":
+            try:
+                return self.queue.get_nowait()
+            except queue.Empty:
+                return None
         sample = self.sub.try_recv()
         return None if sample is None else sample.payload.to_bytes()
 
@@ -267,13 +299,13 @@ class _SocketHop:
 
 
 class _ShmHop:
-    """Slot i = [u64 sequence][64-byte message]; hop i waits for slot i's sequence to change.
+    """Slot i = [u64 sequence][u64 length][message]; hop i waits for slot i's sequence to change.
 
     Payload first, sequence last: on x86 (total store order) a reader that sees
     the new sequence sees the new payload.
     """
 
-    SLOT = 8 + MESSAGE.size
+    SLOT = 16 + MAX_PAYLOAD  # [u64 sequence][u64 length][payload]
 
     def __init__(self, plan: RingPlan, index: int):
         from multiprocessing import shared_memory
@@ -287,7 +319,9 @@ class _ShmHop:
         self.timeout_ns = int(SOCKET_TIMEOUT_S * 1e9)
 
     def send(self, buf) -> None:
-        self.buf[self.theirs + 8:self.theirs + 8 + MESSAGE.size] = buf
+        n = len(buf)
+        self.buf[self.theirs + 16:self.theirs + 16 + n] = buf
+        struct.pack_into("<Q", self.buf, self.theirs + 8, n)
         self.sent = struct.unpack_from("<Q", self.buf, self.theirs)[0] + 1
         struct.pack_into("<Q", self.buf, self.theirs, self.sent)
 
@@ -296,7 +330,8 @@ class _ShmHop:
         if seq == self.seen:
             return None
         self.seen = seq
-        return bytes(self.buf[self.mine + 8:self.mine + 8 + MESSAGE.size])
+        n = struct.unpack_from("<Q", self.buf, self.mine + 8)[0]
+        return bytes(self.buf[self.mine + 16:self.mine + 16 + n])
 
     def recv(self):
         give_up = time.monotonic_ns() + self.timeout_ns
@@ -331,9 +366,11 @@ def _open_hop(plan: RingPlan, index: int):
 # ---------------------------------------------------------------------------
 
 
-def _forward(hop) -> int:
+def _forward(hop, plan: RingPlan, index: int) -> int:
     """Hops 1..n-1: unpack, modify, repack, forward, until STOP. Returns messages forwarded."""
-    out = bytearray(MESSAGE.size)
+    inbound, outbound = message(plan.payloads[index - 1]), message(plan.payloads[index])
+    out = bytearray(outbound.size)
+    width = outbound.size // 8 - 2
     n = 0
     idle_since = time.monotonic()
     while True:
@@ -343,25 +380,27 @@ def _forward(hop) -> int:
                 return n  # the driver is gone: never hang
             continue
         idle_since = time.monotonic()
-        seq, t_send, a, b, c, d, e, f = MESSAGE.unpack(msg)
-        MESSAGE.pack_into(out, 0, seq, t_send, a + 1.0, b + 1.0, c + 1.0, d + 1.0, e + 1.0, f + 1.0)
+        fields = inbound.unpack(msg)
+        values = [v + 1.0 for v in fields[2:2 + width]]
+        values += [0.0] * (width - len(values))
+        outbound.pack_into(out, 0, fields[0], fields[1], *values)
         hop.send(out)
         n += 1
-        if seq == STOP:
+        if fields[0] == STOP:
             return n
 
 
-def _handshake(hop) -> None:
+def _handshake(hop, outbound: struct.Struct, inbound: struct.Struct) -> None:
     """Driver: send PINGs until one comes back around the ring (the first puts may be lost)."""
-    buf = bytearray(MESSAGE.size)
-    MESSAGE.pack_into(buf, 0, PING, 0, 0, 0, 0, 0, 0, 0)
+    buf = bytearray(outbound.size)
+    outbound.pack_into(buf, 0, PING, 0, *([0.0] * (outbound.size // 8 - 2)))
     give_up = time.monotonic() + STARTUP_BOUND_S / 2
     while time.monotonic() < give_up:
         hop.send(buf)
         t_next = time.monotonic() + 0.02
         while time.monotonic() < t_next:
             msg = hop.try_recv()
-            if msg is not None and MESSAGE.unpack(msg)[0] == PING:
+            if msg is not None and inbound.unpack(msg)[0] == PING:
                 return
             time.sleep(0.001)
     raise TimeoutError("ring handshake: no PING came back")
@@ -369,15 +408,17 @@ def _handshake(hop) -> None:
 
 def _drive(hop, plan: RingPlan) -> dict:
     """Hop 0: paced sends, blocking receive of the returning message, cycle histogram."""
-    _handshake(hop)
+    outbound, inbound = message(plan.payloads[0]), message(plan.payloads[-1])
+    width = outbound.size // 8 - 2
+    _handshake(hop, outbound, inbound)
     time.sleep(0.05)
     while hop.try_recv() is not None:  # drain late PINGs
         pass
     period_ns = round(1e9 / plan.rate_hz)
     cycles = LatencyHistogram()
     pacer = Pacer(period_ns, wait="sleep")
-    buf = bytearray(MESSAGE.size)
-    vals = [0.0] * 6
+    buf = bytearray(outbound.size)
+    vals = [0.0] * width
     end = time.monotonic_ns() + int(plan.seconds * 1e9)
     seq, lost, over_period = 0, 0, 0
     while True:
@@ -386,21 +427,22 @@ def _drive(hop, plan: RingPlan) -> dict:
         if t_send >= end:
             break
         seq += 1
-        MESSAGE.pack_into(buf, 0, seq, t_send, *vals)
+        outbound.pack_into(buf, 0, seq, t_send, *vals)
         hop.send(buf)
         while True:
             msg = hop.recv()
             if msg is None:
                 lost += 1
                 break
-            fields = MESSAGE.unpack(msg)
+            fields = inbound.unpack(msg)
             if fields[0] == seq:
                 cycle = time.monotonic_ns() - t_send
                 cycles.record(cycle)
                 over_period += cycle > period_ns
-                vals = [v + 1.0 for v in fields[2:]]  # the driver's own modify (repacked next step)
+                vals = [v + 1.0 for v in fields[2:2 + width]]  # the driver's own modify (repacked next step)
+                vals += [0.0] * (width - len(vals))
                 break
-    MESSAGE.pack_into(buf, 0, STOP, 0, *vals)
+    outbound.pack_into(buf, 0, STOP, 0, *vals)
     hop.send(buf)
     return {
         "cycle_us": cycles.summary_us(),
@@ -428,7 +470,7 @@ def _hop_process(plan: RingPlan, index: int, results) -> None:
         applied = apply_realtime(spec, f"ring-hop{index}", threads_inherit=plan.placement != "core-fifo-main")
         hop = _open_hop(plan, index)
         try:
-            out = _drive(hop, plan) if index == 0 else {"forwarded": _forward(hop)}
+            out = _drive(hop, plan) if index == 0 else {"forwarded": _forward(hop, plan, index)}
         finally:
             hop.close()
         out.update(index=index, applied=applied.as_dict(), status="ok")
@@ -533,7 +575,7 @@ def _free_tcp_ports(n: int) -> tuple[int, ...]:
 
 
 def ring(kind: str, rate_hz: float, seconds: float, placement: str = "unpinned",
-         variant: str = "") -> dict:
+         variant: str = "", payloads: tuple[int, ...] = (64, 64, 64)) -> dict:
     """Measure one three-process ring case; returns its record (``status`` ok/failed/skipped).
 
     Parameters
@@ -548,6 +590,9 @@ def ring(kind: str, rate_hz: float, seconds: float, placement: str = "unpinned",
         ``unpinned``, ``core`` or ``core-fifo``.
     variant : str
         For ``zenoh``: one of :data:`ZENOH_VARIANTS` (default ``tuned-unix``).
+    payloads : tuple of int
+        Bytes sent by hop 0, 1 and 2 (``bench/latency.py`` passes the project's
+        reference, command and measurement sizes: 80, 64, 160).
     """
     if kind not in RING_KINDS:
         raise ValueError(f"ring kind: found {kind!r}; expected one of {', '.join(RING_KINDS)}")
@@ -557,8 +602,13 @@ def ring(kind: str, rate_hz: float, seconds: float, placement: str = "unpinned",
         variant = variant or ZENOH_RATE_SWEEP
         if variant not in ZENOH_VARIANTS:
             raise ValueError(f"zenoh variant: found {variant!r}; expected one of {', '.join(ZENOH_VARIANTS)}")
+    payloads = tuple(int(b) for b in payloads)
+    if len(payloads) != RING_HOPS:
+        raise ValueError(f"ring payloads: found {len(payloads)} sizes; expected {RING_HOPS}")
+    for b in payloads:
+        message(b)
     record = {"kind": kind, "variant": variant, "placement": placement, "rate_hz": rate_hz,
-              "seconds": seconds}
+              "seconds": seconds, "payloads": list(payloads)}
     if placement.startswith("core-fifo") and not fifo_permitted():
         return record | {"status": "skipped", "reason": "SCHED_FIFO not permitted for this user"}
     spins = kind == "shm" or (kind == "zenoh" and ZENOH_VARIANTS[variant].wait == "spin")
@@ -586,7 +636,7 @@ def ring(kind: str, rate_hz: float, seconds: float, placement: str = "unpinned",
             shm = shared_memory.SharedMemory(create=True, size=RING_HOPS * _ShmHop.SLOT)
             shm.buf[:] = bytes(len(shm.buf))
             plan_kw["shm_name"] = shm.name
-        plan = RingPlan(kind, variant, rate_hz, seconds, placement, tag, _ALL_CPUS, **plan_kw)
+        plan = RingPlan(kind, variant, rate_hz, seconds, placement, tag, _ALL_CPUS, payloads=payloads, **plan_kw)
         procs = [ctx.Process(target=_hop_process, args=(plan, i, results), daemon=True)
                  for i in range(RING_HOPS)]
         try:

@@ -73,8 +73,9 @@ def run_loop(args) -> int:
 def run(args) -> int:
     from rtdsst.nodes.base import NodeOptions
 
+    # The real-time settings are applied by the node itself once its model is built
+    # (NodeRuntime, before zenoh.open): mlockall/FIFO during the build made it > 10x slower.
     config = apply_overrides(read_config(args.config), args)
-    apply_process_settings(config, args.name)
     try:
         module = importlib.import_module(NODE_MODULES[args.name])
     except ModuleNotFoundError as exc:
@@ -88,19 +89,9 @@ def run(args) -> int:
         timeout=args.timeout,
         start_timeout=args.start_timeout,
         blocks=args.blocks,
+        realtime_settings=True,
     )
     return module.run_node(options)
-
-
-def apply_process_settings(config, name: str) -> None:
-    """RealtimeSpec for the loop nodes (before Zenoh starts its threads); the recorder does its own."""
-    if name == "recorder":
-        return
-    try:
-        from rtdsst.rt.settings import apply_realtime
-    except ImportError:
-        from rtdsst.loop.realtime import apply_realtime
-    apply_realtime(config.realtime, name)
 
 
 def main(argv=None) -> int:

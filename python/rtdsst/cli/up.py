@@ -108,7 +108,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        code = Up(args).run()
+        code = Up(args, off_critical=argv is None).run()
     except RtdsstError as exc:
         print(f"rtdsst-up: error: {exc}", file=sys.stderr)
         code = 2
@@ -146,7 +146,8 @@ def _die_with_parent() -> None:
 class Up:
     """One launch: the processes, the control session and the monitoring."""
 
-    def __init__(self, args):
+    def __init__(self, args, off_critical: bool = False):
+        self.off_critical = off_critical  # keep this process and its Zenoh threads off the critical core
         self.args = args
         self.config = apply_overrides(read_config(args.config_opt or args.config), args)
         self.run_dir = Path(args.out) if args.out else _default_run_dir()
@@ -189,6 +190,10 @@ class Up:
         try:
             self._open_session()
             self._start_nodes(config_path)
+            if self.off_critical:  # after the nodes started: they must not inherit it
+                from rtdsst.rt.settings import apply_off_critical
+
+                apply_off_critical(self.config.realtime, "rtdsst-up", nice=0)
             self._wait_ready()
             self._start(n_steps)
             if self.interrupted:

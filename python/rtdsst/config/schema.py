@@ -301,12 +301,23 @@ class ZenohSpec:
 
 @dataclass(frozen=True)
 class RealtimeSpec:
-    cpu: int = param(-1, ge=-1, doc="core for the critical processes; -1: no pinning")
-    policy: str = param("other", choices=("other", "fifo", "rr"))
-    priority: int = param(0, ge=0, le=99)
-    lock_memory: bool = param(False)
-    timer_slack_ns: int = param(0, ge=0, doc="0: leave the kernel default")
-    wait: str = param("block", choices=("block", "sleep", "spin"))
+    """Placement, scheduling and waiting of the processes (measured defaults: docs/timing.md).
+
+    The critical processes (soil, compensator, emulator) share one core under
+    SCHED_FIFO; the recorder and rtdsst-up keep to the other cores. A setting the
+    machine does not permit is skipped with one warning per process.
+    """
+
+    pin: bool = param(True, doc="critical processes on one core (cpu), the recorder and rtdsst-up on the others")
+    cpu: int = param(-1, ge=-1, doc="the critical core; -1: the last core the process may use")
+    policy: str = param("fifo", choices=("other", "fifo", "rr"))
+    priority: int = param(10, ge=0, le=99, doc="1-99 with fifo/rr; 10: above normal tasks, below IRQ threads")
+    lock_memory: bool = param(True, doc="mlockall once the model is built (no page faults in the loop)")
+    timer_slack_ns: int = param(1000, ge=0, doc="0: leave the kernel default (50 us)")
+    wait: str = param("block", choices=("block", "sleep", "spin"), doc="how a node waits for its inputs")
+    pacer: str = param("auto", choices=("auto", "sleep", "hybrid"),
+                       doc="how the soil waits for its deadline: sleep, or hybrid (sleep, then spin the last quarter "
+                           "period, at most 200 us); auto: hybrid under fifo/rr, sleep otherwise")
 
 
 @dataclass(frozen=True)

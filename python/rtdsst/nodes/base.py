@@ -27,6 +27,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from rtdsst.bridge import wire
 from rtdsst.bridge.zenoh_config import load_zenoh_config
 from rtdsst.errors import RtdsstError
@@ -72,6 +74,10 @@ class NodeOptions:
         Longest wait for the handshake (the other nodes may still build their models) [s].
     blocks : str
         module building the loop blocks (see :func:`rtdsst.nodes.common.blocks_module`).
+    realtime_settings : bool
+        Apply ``config.realtime`` to this process: True in the node processes
+        (``rtdsst node``); False, the default, for a runtime inside another process
+        (a test must not pin or re-schedule itself).
     """
 
     name: str
@@ -82,6 +88,7 @@ class NodeOptions:
     timeout: float = 20.0
     start_timeout: float = 300.0
     blocks: str = "rtdsst.loop.build"
+    realtime_settings: bool = False
     extra: dict = field(default_factory=dict)
 
 
@@ -150,11 +157,15 @@ class NodeRuntime:
         limit = (safety.watchdog_periods if safety is not None else 20) * period
         self.watchdog = PeerWatchdog([n for n in wire.NODES + (UP_NAME,) if n != self.name], limit)
         self._next_status_ns = 0
+        self._t_send = self._t_done = None
         self._status_buf = bytearray(wire.STATUS.size)
         self._buffers = {ch: bytearray(wire.CHANNELS[ch].layout.size) for ch in self.outputs}
         self._install_signals()
 
         conf = load_zenoh_config(options.profile, connect=options.connect)
+        # Real-time settings now: the model is built (mlockall and FIFO would slow the
+        # build > 10x) and Zenoh's threads, started by open(), inherit them.
+        self.applied = self._apply_settings()
         self.session = zenoh.open(conf)
         wait = self.config.realtime.wait
         self.inboxes = {}
@@ -175,6 +186,22 @@ class NodeRuntime:
         self.abort_publisher = self.session.declare_publisher(self.keys.abort, **pub)
         self.event_publisher = self.session.declare_publisher(self.keys.event(self.name), **pub)
         self.state = wire.NodeState.WAITING
+
+    def _apply_settings(self):
+        spec = getattr(self.config, "realtime", None)
+        if spec is None or not self.options.realtime_settings:
+            return None
+        import warnings
+
+        from rtdsst.rt.settings import RealtimeSettingWarning, apply_realtime
+
+        with warnings.catch_warnings():  # printed once on stderr by us, not as a Python warning
+            warnings.simplefilter("ignore", RealtimeSettingWarning)
+            applied = apply_realtime(spec, self.name)
+        if applied.not_applied:
+            print(f"rtdsst node {self.name}: warning: real-time settings not applied, running without them: "
+                  + "; ".join(applied.not_applied), file=sys.stderr, flush=True)
+        return applied
 
     # --- heartbeats and aborts (Zenoh's threads: store only) ----------------------------
     def _on_status(self, sample) -> None:
@@ -275,12 +302,36 @@ class NodeRuntime:
                 inbox._q.put(data)
 
     # --- data -------------------------------------------------------------------------
+    def allocate_timing(self, n: int) -> None:
+        """Preallocate the per-step timing trace of ``n`` steps (``time.time_ns()`` stamps).
+
+        ``input_ns[k]``: every input of step k received (the node stamps it);
+        ``send_ns[k]``: the output of step k stamped and packed (its ``send_time_ns``);
+        ``done_ns[k]``: the put returned. compute = send - input, put = done - send.
+        A node may add its own arrays to :attr:`timing` (the soil: ``computed_ns``,
+        before it waits for the deadline, and ``lateness_ns``).
+        """
+        self.timing = {name: np.zeros(n, dtype=np.int64) for name in ("input_ns", "send_ns", "done_ns")}
+        self._t_send = self.timing["send_ns"]
+        self._t_done = self.timing["done_ns"]
+
+    def timing_arrays(self, steps: int) -> dict:
+        """The first ``steps`` entries of the timing trace (for the node's .npz)."""
+        return {name: a[:steps] for name, a in getattr(self, "timing", {}).items()}
+
     def publish(self, channel: str, step: int, sample_time_ns: int, values) -> int:
-        """Pack and put one message; returns its send time [ns]."""
+        """Pack and put one message; returns its send time [ns].
+
+        The step's send and put-done times go into the timing trace (when allocated
+        and ``channel`` is the node's first output).
+        """
         buf = self._buffers[channel]
         now = time.time_ns()
         wire.CHANNELS[channel].layout.pack_into(buf, step, sample_time_ns, now, values)
         self.publishers[channel].put(bytes(buf))
+        if self._t_send is not None and channel == self.outputs[0] and 0 <= step < len(self._t_send):
+            self._t_send[step] = now
+            self._t_done[step] = time.time_ns()
         return now
 
     def receive(self, channel: str, step: int, timeout: float | None = None) -> wire.Message:
@@ -429,6 +480,7 @@ class NodeRuntime:
         """Counters for the run summary."""
         sequence = {ch: seq.counts() for ch, seq in self.sequence.items()}
         return dict(self.counts, state=wire.NodeState(self.state).name.lower(), reason=self.reason,
+                    realtime=self.applied.as_dict() if getattr(self, "applied", None) is not None else None,
                     cycle_max_s=self.cycle_max, sequence=sequence,
                     duplicates=sum(c["duplicates"] for c in sequence.values()),
                     out_of_order=sum(c["out_of_order"] for c in sequence.values()))

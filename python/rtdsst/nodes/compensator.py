@@ -14,6 +14,8 @@ the table's driver, ramps the table down).
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from rtdsst.bridge import wire
@@ -38,6 +40,8 @@ def run_node(options: NodeOptions) -> int:
         runtime = NodeRuntime(options)
         _t0, n = runtime.handshake()
         rows = np.zeros((n, N_COMMAND))
+        runtime.allocate_timing(n)
+        t_in = runtime.timing["input_ns"]
         if hasattr(block, "compensator"):  # see the raw drive, before the block clips it
             block.compensator = CheckedCompensator(block.compensator, amax, runtime.counts)
         block.reset()
@@ -50,6 +54,7 @@ def run_node(options: NodeOptions) -> int:
                 if realtime and meas._q.empty():
                     runtime.counts["late"] += 1
                 a_table = runtime.receive("measurement", k - 1).values[0]
+            t_in[k] = time.time_ns()
             check_values((ref.values[0], a_table), ("reference", "measured a_table"), (amax, amax),
                          "compensator input", k)
             row = rows[k]
@@ -73,7 +78,8 @@ def run_node(options: NodeOptions) -> int:
         if runtime is not None:
             runtime.close()
             stats = dict(runtime.stats(), **limiter.counts())
-            write_node_files(options.out_dir, "compensator", stats, command=rows[: runtime.counts["steps"]])
+            write_node_files(options.out_dir, "compensator", stats, command=rows[: runtime.counts["steps"]],
+                             **runtime.timing_arrays(runtime.counts["steps"]))
     return leave(code)
 
 

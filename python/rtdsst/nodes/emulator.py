@@ -4,8 +4,11 @@ Clocks (``emulator.clock``):
 
 ``sample``
     advances one sample per command: waits for command k (deterministic, like
-    lockstep). In realtime mode a command arriving after the end of its sample,
-    t0 + (k+1) dt, is counted *late* (but still applied: the result stays exact).
+    lockstep). In realtime mode a command arriving more than 10 % of a period after
+    the end of its sample, t0 + (k+1) dt, is counted *late* (but still applied: the
+    result stays exact); a full period or more is an overrun, and the sample grid
+    moves on by the periods missed, by the same rule as the soil's
+    (:class:`rtdsst.rt.Pacer`, ``block`` mode: it accounts, never waits).
 ``wall``
     advances with real time like hardware: sample k is computed at
     t0 + (k + 1/2) dt whether or not command k has arrived. If it has not, the
@@ -38,6 +41,7 @@ import numpy as np
 from rtdsst.bridge import wire
 from rtdsst.loop.blocks import I_BASE_SHEAR, N_MEASUREMENT
 from rtdsst.loop.realtime import sleep_until
+from rtdsst.rt.clock import Pacer, epoch_to_monotonic_ns
 from rtdsst.nodes.base import leave, NodeFailure, NodeOptions, NodeRuntime, NodeStopped, end_with, fail
 from rtdsst.nodes.common import blocks_module, dt_ns, write_node_files
 from rtdsst.safety.divergence import check_values, row_bounds
@@ -111,6 +115,7 @@ def run_node(options: NodeOptions) -> int:
         runtime = NodeRuntime(options, extra_outputs=("ramp",))
         t0, n = runtime.handshake()
         rows = np.zeros((n, N_MEASUREMENT))
+        runtime.allocate_timing(n)
         block.reset()
         guard = EmulatorGuard(block, config, step_ns * 1e-9)
         wall = config.emulator.clock == "wall"
@@ -138,7 +143,8 @@ def run_node(options: NodeOptions) -> int:
             if ramp_info:
                 stats["ramp"] = ramp_info
             write_node_files(options.out_dir, "emulator", stats, measurement=rows[: runtime.counts["steps"]],
-                             ramp=ramp_rows)
+                             ramp=ramp_rows,
+                             **runtime.timing_arrays(runtime.counts["steps"]))
     return leave(code)
 
 
@@ -193,10 +199,16 @@ def _safe_event(runtime, text: str, level: str, step: int) -> None:
 
 
 def _run_sample(runtime, block, rows, t0, step_ns, realtime, guard=None) -> None:
+    # deadline of sample k: the end of its period, t0 + (k+1) dt (the Pacer's first is t0 + dt)
+    pacer = Pacer(step_ns, epoch_to_monotonic_ns(t0), wait="block") if realtime else None
+    counts = runtime.counts
     for k in range(rows.shape[0]):
         cmd = runtime.receive("command", k)
-        if realtime and time.time_ns() > t0 + (k + 1) * step_ns:
-            runtime.counts["late"] += 1
+        runtime.timing["input_ns"][k] = time.time_ns()
+        if pacer is not None:
+            pacer.wait_next()
+            counts["late"] = pacer.late
+            counts["overruns"] = pacer.overruns
         row = rows[k]
         drive = cmd.values[0]
         block.step(k, drive, row, k)
@@ -214,6 +226,7 @@ def _run_wall(runtime, block, rows, t0, step_ns, wait, sleep=sleep_until, guard=
     for k in range(rows.shape[0]):
         sleep(t0 + k * step_ns + offset, wait)
         msg = runtime.latest("command", k)
+        runtime.timing["input_ns"][k] = time.time_ns()
         if msg is not None and msg.step > drive_step:
             drive, drive_step = msg.values[0], msg.step
         if drive_step != k:

@@ -1,11 +1,19 @@
 """Soil node: owns the clock; publishes reference k from ug(k) and measurement k-1.
 
 Modes (``loop.mode``): ``lockstep`` runs as fast as the inputs arrive (deterministic);
-``realtime`` additionally waits for the absolute deadline t0 + k dt before step k.
-It never uses stale data: it always waits for measurement k-1 (at most the node
-timeout). If that measurement arrives after the deadline of step k, the step is
-*late* (counted) and runs at once; a step a full period or more behind its deadline
-is also an *overrun*.
+``realtime`` additionally publishes reference k at its absolute deadline
+t0 + k dt (:class:`rtdsst.rt.Pacer`, ``realtime.pacer``).
+
+Step k: wait for measurement k-1 (never stale data: at most the node timeout),
+compute reference k, *then* wait for the deadline and publish, so that the
+reference leaves on the grid and the compute time is not part of its lateness.
+Rule for a late step (the measurement came after the deadline): it is published
+at once and counted *late* when more than 10 % of a period behind; a step a full
+period or more behind is an *overrun*: the grid points already passed are counted
+*skipped* and the following deadlines move to the next grid points (skip, never
+burst: no run of back-to-back steps to catch up, which a table would see as a
+jerk). The physics never skips a step: the soil always integrates every dt; after
+an overrun the test runs that many periods behind the START clock.
 
 Safety: a non-finite or out-of-bound reference (``safety.max_acceleration``) is a
 divergence: it is never sent; the node announces the fault (``abort``) and stops.
@@ -22,7 +30,7 @@ import numpy as np
 
 from rtdsst.bridge import wire
 from rtdsst.loop.blocks import N_REFERENCE
-from rtdsst.loop.realtime import sleep_until
+from rtdsst.rt.clock import Pacer, epoch_to_monotonic_ns, pacer_wait_for
 from rtdsst.nodes.base import leave, NodeOptions, NodeRuntime, NodeStopped, end_with, fail
 from rtdsst.nodes.common import blocks_module, dt_ns, write_node_files
 from rtdsst.safety.divergence import check_values, row_bounds
@@ -33,8 +41,8 @@ def run_node(options: NodeOptions) -> int:
     block = blocks_module(options.blocks).build_soil_block(config)
     step_ns = dt_ns(config)
     realtime = config.loop.mode == "realtime"
-    wait = "spin" if config.realtime.wait == "spin" else "sleep"
     runtime = None
+    pacer = None
     rows = np.zeros((0, N_REFERENCE))
     sent = recv = np.zeros(0, dtype=np.int64)
     code = 0
@@ -44,6 +52,10 @@ def run_node(options: NodeOptions) -> int:
         t0, n = runtime.handshake()
         n = min(n, block.n_steps)
         rows = np.zeros((n, N_REFERENCE))
+        runtime.allocate_timing(n)
+        t_in = runtime.timing["input_ns"]
+        t_computed = runtime.timing["computed_ns"] = np.zeros(n, dtype=np.int64)
+        lateness = runtime.timing["lateness_ns"] = np.zeros(n, dtype=np.int64)
         sent = np.zeros(n, dtype=np.int64)
         recv = np.zeros(n, dtype=np.int64)
         block.reset()
@@ -51,23 +63,24 @@ def run_node(options: NodeOptions) -> int:
         counts = runtime.counts
         bounds = row_bounds(wire.REFERENCE, config.safety)
         names = wire.REFERENCE.field_names
+        if realtime:
+            pacer = _pacer(config, runtime, t0, step_ns)
         for k in range(n):
             if k > 0:
                 msg = runtime.receive("measurement", k - 1)
                 recv[k - 1] = now = time.time_ns()
                 V, M = block.interface_load(msg.values)
                 _cycle(runtime, now - sent[k - 1])
-            if realtime:
-                deadline = t0 + k * step_ns
-                lateness = time.time_ns() - deadline
-                if lateness > 0:
-                    counts["late"] += k > 0
-                    counts["overruns"] += lateness >= step_ns
-                else:
-                    sleep_until(deadline, wait)
             row = rows[k]
+            t_in[k] = time.time_ns()
             block.step(k, V, M, row)
             check_values(row, names, bounds, "soil reference", k)
+            t_computed[k] = time.time_ns()
+            if pacer is not None:
+                lateness[k] = pacer.wait_next()
+                if k:  # step 0 waits for START's t0; it cannot be late
+                    counts["late"] = pacer.late
+                    counts["overruns"] = pacer.overruns
             sent[k] = runtime.publish("reference", k, k * step_ns, row)
             runtime.tick(k + 1)
         if n:
@@ -93,9 +106,23 @@ def run_node(options: NodeOptions) -> int:
             stats = runtime.stats()
             if elapsed is not None:  # wall time from t0 to the last measurement vs simulated time
                 stats.update(elapsed_s=elapsed, simulated_s=done * step_ns * 1e-9)
+            if pacer is not None:
+                stats["pacer"] = pacer.stats()
+                stats["skipped"] = pacer.skipped
             write_node_files(options.out_dir, "soil", stats, reference=rows[:done],
-                             sent_ns=sent[:done], received_ns=recv[:done])
+                             sent_ns=sent[:done], received_ns=recv[:done],
+                             **runtime.timing_arrays(done))
     return leave(code)
+
+
+def _pacer(config, runtime: NodeRuntime, t0_epoch_ns: int, step_ns: int) -> Pacer:
+    """Deadlines t0 + k dt on the monotonic clock (t0: START's epoch time = deadline of step 0)."""
+    wait = config.realtime.pacer
+    if wait == "auto":
+        applied = getattr(runtime, "applied", None)
+        wait = pacer_wait_for(applied.policy if applied is not None else "other")
+    # Pacer's first deadline is its t0 + one period: start the grid one period early.
+    return Pacer(step_ns, epoch_to_monotonic_ns(t0_epoch_ns) - step_ns, wait=wait)
 
 
 def _cycle(runtime: NodeRuntime, latency_ns: int) -> None:

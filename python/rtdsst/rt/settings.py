@@ -41,6 +41,7 @@ from rtdsst.errors import ConfigError
 
 __all__ = [
     "AppliedSettings",
+    "critical_core",
     "lab_spec",
     "RealtimeSettingWarning",
     "apply_off_critical",
@@ -295,6 +296,22 @@ def _check_spec(spec: RealtimeSpec) -> None:
 # ---------------------------------------------------------------------------
 
 
+def critical_core(spec: RealtimeSpec) -> int | None:
+    """The core of the critical processes, or None when ``spec.pin`` is off.
+
+    ``spec.cpu`` when given (>= 0), else the last core this process may use (the
+    same answer in every process started from one shell or from rtdsst-up).
+    """
+    if not spec.pin:
+        return None
+    if spec.cpu >= 0:
+        return spec.cpu
+    try:
+        return max(os.sched_getaffinity(0))
+    except (AttributeError, OSError, ValueError):
+        return (os.cpu_count() or 1) - 1
+
+
 def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
                    threads_inherit: bool = True) -> AppliedSettings:
     """Apply ``spec`` to the calling process; warn once about what is not permitted.
@@ -302,8 +319,8 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
     Parameters
     ----------
     spec : RealtimeSpec
-        ``cpu`` (-1: no pinning), ``policy`` and ``priority``, ``lock_memory``,
-        ``timer_slack_ns`` (0: kernel default) and ``wait``.
+        ``pin`` and ``cpu`` (see :func:`critical_core`), ``policy`` and ``priority``,
+        ``lock_memory``, ``timer_slack_ns`` (0: kernel default) and ``wait``.
     role : str
         Name of the process, used in the warning and the returned record.
     all_threads : bool
@@ -326,8 +343,9 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
     """
     _check_spec(spec)
     problems: list[str] = []
-    if spec.cpu >= 0:
-        _set_affinity({spec.cpu}, all_threads, problems)
+    core = critical_core(spec)
+    if core is not None:
+        _set_affinity({core}, all_threads, problems)
     if spec.policy != "other":
         throttle = rt_throttle()
         if throttle is not None and throttle < 0:
@@ -354,7 +372,7 @@ def lab_spec(cpu: int | None = None) -> RealtimeSpec:
             cpu = max(os.sched_getaffinity(0))
         except (AttributeError, OSError):
             cpu = (os.cpu_count() or 1) - 1
-    return RealtimeSpec(cpu=cpu, policy="fifo", priority=10, lock_memory=True, timer_slack_ns=1000,
+    return RealtimeSpec(pin=True, cpu=cpu, policy="fifo", priority=10, lock_memory=True, timer_slack_ns=1000,
                         wait="block")
 
 
@@ -362,9 +380,9 @@ def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
                        all_threads: bool = True) -> AppliedSettings:
     """Keep an off-critical-path process (the recorder, a monitor) away from the critical core.
 
-    The process is pinned to every allowed core except ``spec.cpu`` and runs with
-    the normal policy and a raised nice value. When ``spec.cpu`` is -1 (no
-    pinning) only the policy and nice value are set.
+    The process is pinned to every allowed core except the critical one
+    (:func:`critical_core`) and runs with the normal policy and a raised nice
+    value. Without pinning (``spec.pin`` off) only the policy and nice value are set.
 
     Parameters
     ----------
@@ -376,16 +394,17 @@ def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
         Nice value to add (0..19); higher is kinder to the critical processes.
     """
     problems: list[str] = []
-    if spec.cpu >= 0:
+    core = critical_core(spec)
+    if core is not None:
         try:
             others = set(os.sched_getaffinity(0)) | set(range(os.cpu_count() or 1))
         except (AttributeError, OSError):
             others = set(range(os.cpu_count() or 1))
-        others.discard(spec.cpu)
+        others.discard(core)
         if others:
             _set_affinity(others, all_threads, problems)
         else:
-            problems.append(f"no core other than the critical core {spec.cpu} for the {role}")
+            problems.append(f"no core other than the critical core {core} for the {role}")
     _set_policy("other", 0, all_threads, problems)
     if nice > 0:
         try:
