@@ -64,12 +64,20 @@ def test_quick_run_writes_every_case_and_field(tmp_path):
     assert sum(late["overrun_histogram"].values()) >= late["late"]  # late steps are all binned
     for part in ("soil kernel", "soil bookkeeping", "compensator", "emulator", "total"):
         assert set(PERCENTILES) <= set(project["compute"]["per_step_us"][part]), part
-    kinds = {b["kind"]: b for b in entry["baselines"]}
-    assert set(kinds) == {"zenoh", "udp", "unix", "shm", "idle"}
-    for kind, rec in kinds.items():
+    cases = {(b["kind"], b["variant"]) for b in entry["baselines"]}
+    assert {kind for kind, _ in cases} == {"zenoh", "udp", "unix", "shm", "idle"}
+    assert {("idle", "sleep"), ("idle", "hybrid")} <= cases
+    for rec in entry["baselines"]:
+        kind = rec["kind"]
         assert rec["status"] == "ok", (kind, rec.get("reason"))
         field = "lateness_us" if kind == "idle" else "cycle_us"
         assert set(PERCENTILES) <= set(rec[field]), kind
+        if kind != "idle":  # the rings carry the project's payloads
+            assert rec["payloads"] == [80, 64, 160], kind
     assert "cycle p99 / zenoh ring p99" in entry["ratios"]
-    assert "late fraction - idle late fraction" in entry["ratios"]
+    assert "late fraction - idle hybrid late fraction" in entry["ratios"]
+    # the nodes' own traces: compute, put and transit of every node and hop
+    for part in ("soil compute", "compensator compute", "emulator compute", "soil put",
+                 "reference transit", "command transit", "measurement transit"):
+        assert project["in_loop_us"][part]["count"] == project["steps"], part
     assert "=== 1000 Hz" in proc.stdout
