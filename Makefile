@@ -34,8 +34,10 @@ ctest: $(STAMP)
 	$(VENV)/bin/cmake --build build/ctest
 	$(VENV)/bin/ctest --test-dir build/ctest --output-on-failure
 
+# The tests build their models into the checkout (build/model-cache), never reuse a user's cache:
+# a fresh machine and CI see exactly what the code builds.
 pytest: $(STAMP)
-	$(PY) -m pytest $(PYTEST_ARGS)
+	RTDSST_CACHE_DIR=$(abspath build/model-cache) $(PY) -m pytest $(PYTEST_ARGS)
 
 clean:
 	rm -rf build $(VENV)

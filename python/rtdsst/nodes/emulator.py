@@ -198,13 +198,20 @@ def _safe_event(runtime, text: str, level: str, step: int) -> None:
         pass
 
 
+def _input_stamps(runtime):
+    """The per-step input-received stamps of the timing trace, or None (a runtime without one)."""
+    return getattr(runtime, "timing", {}).get("input_ns")
+
+
 def _run_sample(runtime, block, rows, t0, step_ns, realtime, guard=None) -> None:
     # deadline of sample k: the end of its period, t0 + (k+1) dt (the Pacer's first is t0 + dt)
     pacer = Pacer(step_ns, epoch_to_monotonic_ns(t0), wait="block") if realtime else None
     counts = runtime.counts
+    stamps = _input_stamps(runtime)
     for k in range(rows.shape[0]):
         cmd = runtime.receive("command", k)
-        runtime.timing["input_ns"][k] = time.time_ns()
+        if stamps is not None:
+            stamps[k] = time.time_ns()
         if pacer is not None:
             pacer.wait_next()
             counts["late"] = pacer.late
@@ -221,12 +228,14 @@ def _run_sample(runtime, block, rows, t0, step_ns, realtime, guard=None) -> None
 def _run_wall(runtime, block, rows, t0, step_ns, wait, sleep=sleep_until, guard=None) -> None:
     drive, drive_step, run = 0.0, -1, 0
     counts = runtime.counts
+    stamps = _input_stamps(runtime)
     offset = int(WALL_PHASE * step_ns)
     wait = "spin" if wait == "spin" else "sleep"
     for k in range(rows.shape[0]):
         sleep(t0 + k * step_ns + offset, wait)
         msg = runtime.latest("command", k)
-        runtime.timing["input_ns"][k] = time.time_ns()
+        if stamps is not None:
+            stamps[k] = time.time_ns()
         if msg is not None and msg.step > drive_step:
             drive, drive_step = msg.values[0], msg.step
         if drive_step != k:
