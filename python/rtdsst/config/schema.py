@@ -131,7 +131,7 @@ class ReductionSpec:
     )
     stop: str = param("count", choices=("count", "participation"))
     shifts_hz: tuple[float, ...] = param(
-        (2.5, 5.0, 7.5, 10.0, 12.5, 15.0), unit="Hz", ge=0.0,
+        (3.0, 6.0, 9.0, 12.0, 15.0), unit="Hz", ge=0.0,
         doc="frequency shifts: each adds the damped response to M iota, e_h, e_phi at that "
         "frequency (6 vectors), the 0 Hz recursion fills the rest (at least 6: higher shifts "
         "that do not fit are left out); empty: the classic 0 Hz recursion only",
