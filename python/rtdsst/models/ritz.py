@@ -169,9 +169,11 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
 
         X_s = (K - w_s^2 M + i w_s C)^-1 L,    w_s = 2 pi f_s
 
-    (one factorisation each: :func:`factorize_dynamic`; ``2 len(L)`` vectors per shift),
-    then the 0 Hz recursion fills the basis up to ``n_vectors``. All vectors are
-    M-orthonormalised together. Since ``X_s`` lies in the basis, the Galerkin-reduced model
+    (one factorisation each: :func:`factorize_dynamic`; ``2 len(L)`` vectors per shift);
+    the 0 Hz recursion gives the other ``n_vectors - 2 len(L) k``. The recursion is kept
+    M-orthonormal among itself, so its blocks remain a Krylov sequence; the shifted vectors
+    are M-orthogonalised against it (a dependent one is replaced by a further recursion
+    vector). Since ``X_s`` lies in the basis, the Galerkin-reduced model
     reproduces the full model's response to every start load at every shift *exactly*,
     damping included (the dashpots are non-proportional, so the undamped shift-invert
     ``(K - w_s^2 M)^-1`` would not): a rational Krylov space, i.e. multi-point moment
@@ -186,8 +188,8 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
         The 0 Hz recursion gets at least ``2 len(L)`` of them: the shifts above the
         ``(n_vectors - 2 len(L)) // (2 len(L))`` lowest are left out (``info["omitted_shifts_hz"]``).
     stop : "count": exactly ``n_vectors`` (fewer only if the Krylov space is exhausted);
-        "participation": the shifted vectors, then the 0 Hz recursion up to the first vector
-        where the cumulative x mass participation reaches ``participation_target``.
+        "participation": the 0 Hz recursion up to the first vector where the cumulative x
+        mass participation reaches ``participation_target``, then the shifted vectors.
     participation_target : in (0, 1].
     extra_loads : optional (n, k) further starting load patterns.
     damping_vectors : also take ``K^-1 C X_j`` into each block of the 0 Hz recursion
@@ -231,58 +233,95 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
     per = 2 * start.shape[1]
     n_fit = max(0, (n_vectors - per) // per)
     shifts, omitted = shifts[:n_fit], shifts[n_fit:]
-    V = np.zeros((n, n_vectors), order="F")      # the M-orthonormal vectors
+    V = np.zeros((n, n_vectors), order="F")      # the M-orthonormal basis
     MV = np.zeros((n, n_vectors), order="F")     # M @ V, kept to save products
     state = {"m": 0, "dropped": 0, "captured": 0.0}  # captured: participation of span(V), rotation-invariant
 
-    def add(block: np.ndarray) -> list[int]:
-        """M-orthonormalise the columns of ``block`` into V; the indices of the ones kept."""
-        new = []
-        for x in block.T:
-            m = state["m"]
-            if m == n_vectors or (stop == "participation" and state["captured"] >= participation_target):
-                break
-            x = np.array(x)
-            norm0 = np.sqrt(abs(x @ (M @ x)))
-            for _ in range(2):        # classical Gram-Schmidt twice
-                if m:
-                    x -= V[:, :m] @ (MV[:, :m].T @ x)
-            Mx = M @ x
-            norm = np.sqrt(max(x @ Mx, 0.0))
-            if not norm > DEPENDENCE_TOL * norm0:
-                state["dropped"] += 1
-                continue
-            V[:, m], MV[:, m] = x / norm, Mx / norm
-            state["captured"] += float(MV[:, m] @ model.iota) ** 2 / total
-            new.append(m)
-            state["m"] = m + 1
-            report("Ritz vectors", state["m"] / n_vectors)
-        return new
+    def target_reached() -> bool:
+        return stop == "participation" and state["captured"] >= participation_target
 
-    def full() -> bool:
-        return state["m"] == n_vectors or (stop == "participation" and state["captured"] >= participation_target)
+    def add(x: np.ndarray) -> bool:
+        """M-orthogonalise ``x`` against V (classical Gram-Schmidt twice) and append it unless dependent."""
+        m = state["m"]
+        x = np.array(x)
+        norm0 = np.sqrt(abs(x @ (M @ x)))
+        for _ in range(2):
+            if m:
+                x -= V[:, :m] @ (MV[:, :m].T @ x)
+        Mx = M @ x
+        norm = np.sqrt(max(x @ Mx, 0.0))
+        if not norm > DEPENDENCE_TOL * norm0:
+            state["dropped"] += 1
+            return False
+        V[:, m], MV[:, m] = x / norm, Mx / norm
+        state["captured"] += float(MV[:, m] @ model.iota) ** 2 / total
+        state["m"] = m + 1
+        report("Ritz vectors", state["m"] / n_vectors)
+        return True
 
+    def recursion():
+        """The 0 Hz recursion's vectors, M-orthonormal among themselves: kept apart from the
+        shifted ones so that its blocks stay a Krylov sequence of K^-1 M (and K^-1 C)."""
+        solve = factorize_spd(model.K, model.fill_order)
+        W = np.zeros((n, n_vectors), order="F")
+        MW = np.zeros((n, n_vectors), order="F")
+        k = 0
+        block = solve(start)
+        while k < n_vectors:
+            new = []
+            for x in block.T:
+                x = np.array(x)
+                norm0 = np.sqrt(abs(x @ (M @ x)))
+                for _ in range(2):
+                    if k:
+                        x -= W[:, :k] @ (MW[:, :k].T @ x)
+                Mx = M @ x
+                norm = np.sqrt(max(x @ Mx, 0.0))
+                if not norm > DEPENDENCE_TOL * norm0:
+                    state["dropped"] += 1
+                    continue
+                W[:, k], MW[:, k] = x / norm, Mx / norm
+                new.append(k)
+                yield W[:, k]
+                k += 1
+                if k == n_vectors:
+                    return
+            if not new:
+                return                    # Krylov space exhausted
+            head = new[: len(loads)]
+            rhs = MW[:, new] if not damping_vectors else np.column_stack([MW[:, head], model.C @ W[:, head]])
+            block = solve(rhs)
+
+    report("factorising K", 0.0)
+    static = recursion()
+    n_static = 0
+    # the 0 Hz recursion first (its share), then the shifted vectors, then the recursion again
+    # for any shifted vector dropped as dependent
+    for x in static:
+        n_static += add(x)
+        if state["m"] >= n_vectors - per * len(shifts) or target_reached():
+            break
     per_shift = []
     for k, shift in enumerate(shifts):
-        report(f"factorising K - w^2 M + i w C at {shift:g} Hz", k / (len(shifts) + 1))
+        if state["m"] == n_vectors:
+            per_shift.append(0)
+            continue
+        report(f"factorising K - w^2 M + i w C at {shift:g} Hz", state["m"] / n_vectors)
         X = factorize_dynamic(model, shift)(start)
-        # the static-like real parts first: dropped ones are the (nearly) dependent imaginary parts
-        per_shift.append(len(add(np.column_stack([X.real, X.imag]))))
-    report("factorising K", len(shifts) / (len(shifts) + 1))
-    solve = factorize_spd(model.K, model.fill_order)
-    block = solve(start)
-    first = state["m"]
-    while not full():
-        new = add(block)
-        if not new:
-            break                     # Krylov space exhausted
-        if not full():
-            head = new[: len(loads)]
-            rhs = MV[:, new] if not damping_vectors else np.column_stack(
-                [MV[:, head], model.C @ V[:, head]])
-            block = solve(rhs)
-    del solve
+        kept = 0
+        for x in np.column_stack([X.real, X.imag]).T:
+            if state["m"] == n_vectors:
+                break
+            kept += add(x)
+        per_shift.append(kept)
+    if not target_reached():
+        for x in static:
+            if state["m"] == n_vectors:
+                break
+            n_static += add(x)
+    static.close()
     m = state["m"]
+    first = m - n_static
     V = V[:, :m]
     report("reduced eigenproblem", 0.99)
     Kr = V.T @ (model.K @ V)
