@@ -5,8 +5,14 @@ counts SuperLU's C allocations that tracemalloc misses) is its own.
 
     python bench/model_build.py            # default mesh and a 1.5x finer one (see FINER)
     python bench/model_build.py --quick    # a coarse mesh only: smoke run
+    python bench/model_build.py --reduction   # what the reduction is worth (default model)
 
-Prints a table and writes bench/results/model_build.json.
+Prints a table and writes bench/results/model_build.json. ``--reduction`` compares, on the
+default model, the full soil with 60 shifted Ritz vectors (the default ``reduction``), 60
+classic 0 Hz Ritz vectors (the former default) and 60 exact eigenmodes: foundation-centre
+peak and NRMS under El Centro (minor and medium levels of intensity VIII, first 8 s,
+Newmark dt 10 ms) and the transfer functions per band; it writes
+bench/results/model_build_reduction.json.
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "python"))
 
-from rtdsst.config.schema import FoundationSpec, MeshSpec, SoilSpec  # noqa: E402
+from rtdsst.config.schema import FoundationSpec, MeshSpec, ReductionSpec, SoilSpec  # noqa: E402
 
 # Halving the element size (8x the nodes, ~200k DOFs) would need a factorisation with
 # ~16x the fill of the default one and eigsh with ~hundreds of solves of it: well over
@@ -53,7 +59,7 @@ def run_case(name: str, transfer: bool, n_freq: int) -> dict:
     model = build_soil_model(soil, FoundationSpec(), **options)
     t_build = time.perf_counter() - t0
     rss_build = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    ritz = load_dependent_ritz(model, N_VECTORS)
+    ritz = load_dependent_ritz(model, N_VECTORS, shifts_hz=ReductionSpec().shifts_hz)   # the default
     classic = load_dependent_ritz(model, N_VECTORS, damping_vectors=False)
     rss_ritz = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     modes = exact_modes(model, N_VECTORS)
@@ -63,7 +69,7 @@ def run_case(name: str, transfer: bool, n_freq: int) -> dict:
         "case": name, "n_dofs": model.n_dofs, "n_elements": meta["n_elements"], "n_nodes": meta["n_nodes"],
         "grid_shape": meta["grid_shape"], "claimed_frequency_hz": meta["claimed_frequency_hz"],
         "distinct_element_matrices": meta["n_distinct_element_matrices"],
-        "build_s": t_build, "ritz_s": ritz.generation_time_s, "ritz_classic_s": classic.generation_time_s,
+        "build_s": t_build, "ritz_s": ritz.generation_time_s, "ritz_shifts_hz": ritz.info["shifts_hz"], "ritz_classic_s": classic.generation_time_s,
         "eigsh_s": modes.solve_time_s, "eigsh_over_ritz": modes.solve_time_s / ritz.generation_time_s,
         "peak_rss_mb_after_build": rss_build, "peak_rss_mb_after_ritz": rss_ritz,
         "peak_rss_mb_after_eigsh": rss_eig,
@@ -75,7 +81,8 @@ def run_case(name: str, transfer: bool, n_freq: int) -> dict:
         "first_mode_participation": float(modes.participation[np.argmax(modes.participation > 1e-3)]),
         "ritz_frequencies_hz": [float(f) for f in ritz.frequencies_hz],
         "ritz_participation": [float(p) for p in ritz.participation],
-        "ritz_table": format_ritz_table(ritz_table(classic, modes), min_participation=5e-3),
+        "ritz_table": format_ritz_table(ritz_table(ritz, modes), min_participation=5e-3),
+        "ritz_classic_table": format_ritz_table(ritz_table(classic, modes), min_participation=5e-3),
     }
     if transfer:
         freqs = np.linspace(0.5, 15.0, n_freq)
@@ -93,13 +100,95 @@ def run_case(name: str, transfer: bool, n_freq: int) -> dict:
     return out
 
 
+ELCENTRO = ROOT.parent / "shared" / "groundmotions" / "elcentro_1940_NS_chopra_dt0.02.csv"
+LEVELS = {"minor": 0.70, "medium": 2.00}   # m/s^2, GB 50011 intensity VIII frequent / design
+
+
+def reduction_study(n_freq: int) -> dict:
+    """Full vs reduced soil (+ ES) on the default model: time histories and transfer functions."""
+    from rtdsst.config import load_config
+    from rtdsst.constants import STANDARD_GRAVITY
+    from rtdsst.models.coupling import SoilBlock
+    from rtdsst.models.es import ESModel
+    from rtdsst.models.frequency_response import (band_errors, coupled_foundation_transfer, foundation_transfer,
+                                                  full_interface_transfer, reduced_interface_transfer)
+    from rtdsst.models.ritz import exact_modes, load_dependent_ritz
+    from rtdsst.models.soil_fe import build_soil_model
+    from rtdsst.sim.integrated import simulate
+
+    config = load_config()
+    model = build_soil_model(config.soil, config.foundation)
+    es = ESModel.from_spec(config.structure)
+    data = np.loadtxt(ELCENTRO, delimiter=",", skiprows=1)
+    acc = data[:, 1] * STANDARD_GRAVITY
+    acc, dt_rec = acc / np.abs(acc).max(), float(data[1, 0] - data[0, 0])
+    kw = dict(dt=0.01, duration=8.0)
+    t = time.perf_counter()
+    full = {lvl: simulate("full", es, a * acc, dt_rec, soil=SoilBlock.full(model), **kw).foundation_abs_acc
+            for lvl, a in LEVELS.items()}
+    out = {"n_dofs": model.n_dofs, "full_simulation_s": (time.perf_counter() - t) / len(LEVELS),
+           "integration": kw, "levels_m_s2": LEVELS, "reduction": dataclasses.asdict(config.reduction)}
+    freqs = np.linspace(15.0 / n_freq, 15.0, n_freq)
+    t = time.perf_counter()
+    G_full = full_interface_transfer(model, freqs)
+    out["full_transfer_s"] = time.perf_counter() - t
+    H_soil, H_ess = foundation_transfer(G_full, freqs), coupled_foundation_transfer(G_full, freqs, es)
+    out["frequencies_hz"] = freqs.tolist()
+    out["full_soil_abs"] = np.abs(H_soil).tolist()
+    out["full_ess_abs"] = np.abs(H_ess).tolist()
+    bases = {}
+    t = time.perf_counter()
+    b = load_dependent_ritz(model, N_VECTORS, shifts_hz=config.reduction.shifts_hz)
+    bases["ritz_shifted"] = (b.Phi, time.perf_counter() - t, b.frequencies_hz, b.info)
+    t = time.perf_counter()
+    b = load_dependent_ritz(model, N_VECTORS)
+    bases["ritz_classic"] = (b.Phi, time.perf_counter() - t, b.frequencies_hz, b.info)
+    e = exact_modes(model, N_VECTORS)
+    bases["exact_modes"] = (e.shapes, e.solve_time_s, e.frequencies_hz, {})
+    for name, (Phi, seconds, f_basis, info) in bases.items():
+        block = SoilBlock.reduced(model, Phi)
+        res = {"basis_s": seconds, "highest_frequency_hz": float(f_basis[-1]),
+               "info": {k: v for k, v in info.items() if k != "n_dofs"}}
+        for lvl, a in LEVELS.items():
+            y = simulate("ess", es, a * acc, dt_rec, soil=block, **kw).foundation_abs_acc
+            f = full[lvl]
+            res[lvl] = {"peak_full": float(np.abs(f).max()), "peak_reduced": float(np.abs(y).max()),
+                        "peak_error_pct": 100.0 * (np.abs(y).max() / np.abs(f).max() - 1.0),
+                        "nrms_pct": 100.0 * float(np.sqrt(np.mean((y - f) ** 2)) / np.sqrt(np.mean(f ** 2)))}
+        G = reduced_interface_transfer(model, Phi, freqs)
+        res["transfer_soil_band_error_pct"] = {k: 100 * v for k, v in band_errors(freqs, H_soil, foundation_transfer(G, freqs)).items()}
+        res["transfer_ess_band_error_pct"] = {k: 100 * v for k, v in band_errors(
+            freqs, H_ess, coupled_foundation_transfer(G, freqs, es)).items()}
+        out[name] = res
+    return out
+
+
+def print_study(r: dict) -> None:
+    print(f"reduced vs full soil+ES ({r['n_dofs']} soil DOFs), El Centro first 8 s, foundation-centre abs. acc.:")
+    print(f"{'basis (60)':14} {'build s':>8} {'minor peak':>11} {'NRMS':>6} {'medium peak':>12} {'NRMS':>6}"
+          f"   transfer error soil+ES per band [%]")
+    for name in ("ritz_shifted", "ritz_classic", "exact_modes"):
+        x = r[name]
+        bands = "  ".join(f"{k} {v:6.2f}" for k, v in x["transfer_ess_band_error_pct"].items())
+        print(f"{name:14} {x['basis_s']:8.1f} {x['minor']['peak_error_pct']:+10.2f}% {x['minor']['nrms_pct']:5.2f}%"
+              f" {x['medium']['peak_error_pct']:+11.2f}% {x['medium']['nrms_pct']:5.2f}%   {bands}")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="coarse mesh only (smoke run)")
     parser.add_argument("--case", help=argparse.SUPPRESS)
     parser.add_argument("--transfer", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--n-freq", type=int, default=30, help=argparse.SUPPRESS)
+    parser.add_argument("--reduction", action="store_true", help="full vs reduced soil study (default model)")
     args = parser.parse_args(argv)
+    if args.reduction:
+        result = reduction_study(15)
+        out = ROOT / "bench" / "results" / "model_build_reduction.json"
+        out.write_text(json.dumps(result, indent=2))
+        print_study(result)
+        print(f"\nwritten {out}")
+        return 0
     if args.case:
         print(json.dumps(run_case(args.case, args.transfer, args.n_freq)))
         return 0
@@ -133,8 +222,10 @@ def main(argv=None) -> int:
                     f"  0.5-{top} Hz {e[f'0.5-{top}Hz']['max_abs_rel_to_peak']:.4f}" for top in (3, 5, 10, 15)))
     for r in results:
         if r["case"] == "default" or args.quick:
-            print(f"\nRitz table ({r['case']} mesh, classic WYD vectors vs 60 exact modes; rows with p >= 0.005):")
+            print(f"\nRitz table ({r['case']} mesh, default shifted vectors vs 60 exact modes; rows with p >= 0.005):")
             print(r["ritz_table"])
+            print(f"\nRitz table ({r['case']} mesh, classic WYD vectors vs 60 exact modes; rows with p >= 0.005):")
+            print(r["ritz_classic_table"])
     print(f"\nwritten {out}")
     return 0
 

@@ -18,6 +18,13 @@ With ``damping_vectors`` (default) each block also holds ``K^-1 C X_j`` for the
 newest vectors, so the space follows the damped (non-proportional: boundary dashpots)
 response too.
 
+With ``shifts_hz`` (the default reduction: 3, 6, 9, 12, 15 Hz) the basis also holds,
+for each shift frequency w_s, the real and imaginary parts of the damped response
+``(K - w_s^2 M + i w_s C)^-1 [M iota, e_h, e_phi]``: the reduced model then reproduces the
+full model's foundation response exactly at the shifts (multi-point moment matching,
+rational Krylov), which the 0 Hz recursion alone does not reach above ~5 Hz on the
+default soil (docs/reduction.md).
+
 Mass participation in x of vector i: ``(phi_i^T M iota)^2 / (iota^T M iota)``.
 """
 
