@@ -1,6 +1,7 @@
 """The paper's system (default soil mesh, 60 Ritz vectors) under El Centro: slow checks.
 
-Builds the default soil model and its reduction once (about a minute), then runs the
+Builds the default soil model and its reduction once (one to two minutes: five damped
+frequency shifts), then runs the
 integrated simulation of the reduced and the unreduced (sparse, ~23k DOFs) systems.
 """
 
@@ -50,20 +51,29 @@ def test_paper_model_summary(model):
     assert s["h_bar"] == pytest.approx(1.622, abs=5e-4)
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="measured with the current soil model (22998 DOFs, 60 Ritz vectors, first 2.48 Hz): "
-    "reduced/full foundation-centre peak -23 % (dt 10 ms), -24 % (dt 5 ms); 150 vectors: -14 %. "
-    "The reduction, not the coupling, misses the foundation's 4-15 Hz response",
-)
-def test_reduced_vs_full_foundation_peak_within_5_percent(model, cache, elcentro):
+@pytest.fixture(scope="module")
+def full_minor(model, cache, elcentro):
+    """The unreduced soil + ES under El Centro at the minor level, first 8 s (the strong part)."""
     acc, dt_rec = elcentro
     soil = SoilBlock.full(cached_soil_model(load_config(), cache_dir=cache))
-    kw = dict(dt=0.01, duration=8.0)  # the strong part of the record; peak before 3 s
-    full = simulate("full", model.es, MINOR * acc, dt_rec, soil=soil, **kw).peaks()
-    red = simulate("ess", model.es, MINOR * acc, dt_rec, soil=model.soil_block, **kw).peaks()
-    # the systems are linear: the medium level scales both peaks by 2.00 / 0.70, ratio unchanged
-    assert red["foundation_abs_acc"] == pytest.approx(full["foundation_abs_acc"], rel=0.05)
+    return simulate("full", model.es, MINOR * acc, dt_rec, soil=soil, dt=0.01, duration=8.0)
+
+
+@pytest.mark.parametrize("level", [MINOR, MEDIUM], ids=["minor", "medium"])
+def test_reduced_vs_full_foundation_peak_within_5_percent(model, full_minor, elcentro, level):
+    """Paper §3.3: 60 Ritz vectors vs the complete soil model, foundation-centre peak acceleration
+    within 5 % (the paper: 2.4 % minor, 3.7 % medium). The default reduction (damped shifts at
+    3-15 Hz plus the 0 Hz recursion) gives about 0.2 %; the classic 0 Hz recursion alone was
+    off by 11 % and 60 exact eigenmodes by 30 % (bench/results/model_build_reduction.json)."""
+    acc, dt_rec = elcentro
+    red = simulate("ess", model.es, level * acc, dt_rec, soil=model.soil_block, dt=0.01, duration=8.0)
+    # the systems are linear: the full response at the medium level is the minor one x 2.00 / 0.70
+    # (test_soil_changes_el_centro_peaks_linearly_with_intensity checks the reduced model's linearity)
+    full = full_minor.foundation_abs_acc * (level / MINOR)
+    y = red.foundation_abs_acc
+    assert np.abs(y).max() == pytest.approx(np.abs(full).max(), rel=0.05)
+    nrms = np.sqrt(np.mean((y - full) ** 2)) / np.sqrt(np.mean(full ** 2))
+    assert nrms < 0.05
 
 
 def test_soil_changes_el_centro_peaks_linearly_with_intensity(model, elcentro):
