@@ -1,8 +1,8 @@
 """The paper's system (default soil mesh, 60 Ritz vectors) under El Centro: slow checks.
 
 Builds the default soil model and its reduction once (one to two minutes: five damped
-frequency shifts), then runs the
-integrated simulation of the reduced and the unreduced (sparse, ~23k DOFs) systems.
+frequency shifts), then runs the integrated simulation of the reduced and the unreduced
+(sparse, ~23k DOFs) systems.
 """
 
 from pathlib import Path
