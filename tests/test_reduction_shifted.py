@@ -1,7 +1,7 @@
 """Damped frequency-shifted Ritz blocks (reduction.shifts_hz) against independent references.
 
-References: scipy's complex sparse solver on ``K - w^2 M + i w C`` (not the real-equivalent
-factorisation the code uses), scipy.linalg.eigh of the full small model, and the dense
+References: a dense complex solve (LAPACK) of ``K - w^2 M + i w C`` (not the sparse
+real-equivalent factorisation the code uses), scipy.linalg.eigh of the full small model, and the dense
 coupled ESS matrices of eq. [5] (coupling.coupled_matrices).
 """
 
@@ -11,8 +11,8 @@ import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from rtdsst.config import load_config, replace_in
-from rtdsst.config.schema import FoundationSpec, MeshSpec, ReductionSpec, SoilLayer, SoilSpec, StructureSpec
+from rtdsst.config import load_config, parse_config, replace_in
+from rtdsst.config.schema import ReductionSpec, StructureSpec
 from rtdsst.errors import ModelError
 from rtdsst.models.coupling import SoilBlock, coupled_matrices
 from rtdsst.models.es import ESModel
@@ -21,16 +21,16 @@ from rtdsst.models.frequency_response import (band_errors, coupled_foundation_tr
 from rtdsst.models.pipeline import cached_soil_model, reduction_digest
 from rtdsst.models.ritz import load_dependent_ritz, ritz_basis_from_spec
 from rtdsst.models.soil_fe import build_soil_model
+from _small_case import SMALL_SOIL_TOML
 
-SHIFTS = (4.0, 7.0, 10.0)
+SHIFTS = (8.0, 12.0, 16.0)   # the small box's first x mode is at 6.9 Hz
 
 
 @pytest.fixture(scope="module")
 def model():
-    layers = (SoilLayer("a", 2.0, 2.0e7, 1800.0, 0.3), SoilLayer("b", 4.0, 8.0e7, 1900.0, 0.35))
-    soil = SoilSpec(length_x=12.0, width_y=8.0, layers=layers, rayleigh_frequencies=(3.0, 15.0),
-                    mesh=MeshSpec(max_frequency=8.0, max_element_size=2.0))
-    return build_soil_model(soil, FoundationSpec(length_x=2.0, width_y=2.0, height=0.5))
+    """The small box of the pipeline tests (2430 DOFs): scipy's complex LU takes < 1 s."""
+    config = parse_config(SMALL_SOIL_TOML)
+    return build_soil_model(config.soil, config.foundation)
 
 
 @pytest.fixture(scope="module")
@@ -39,15 +39,15 @@ def basis(model):
 
 
 def _scipy_interface_transfer(model, f):
-    """G(w) (2 x 3) by scipy's complex sparse LU: the independent reference."""
+    """G(w) (2 x 3) by LAPACK's dense complex solve (no SuperLU): the independent reference."""
     w = 2 * np.pi * f
-    Z = sp.csc_matrix(model.K - w * w * model.M + 1j * w * model.C)
+    Z = (model.K - w * w * model.M + 1j * w * model.C).toarray()
     n = model.n_dofs
     L = np.zeros((n, 3), dtype=complex)
     L[:, 0] = -(model.M @ model.iota)
     L[model.dof_h, 1] = 1.0
     L[model.dof_phi, 2] = 1.0
-    X = sla.splu(Z).solve(L)
+    X = np.linalg.solve(Z, L)
     return X[[model.dof_h, model.dof_phi]]
 
 
@@ -68,7 +68,7 @@ def test_reduced_transfer_equals_full_at_the_shifts_damping_included(model, basi
         G = _scipy_interface_transfer(model, f)
         assert np.abs(G_r[k] - G).max() < 1e-8 * np.abs(G).max()
     # between the shifts it is not exact, but close; the classic 30 vectors are not
-    off = np.array([5.5, 8.5])
+    off = np.array([10.0, 14.0])
     G_off = np.array([_scipy_interface_transfer(model, f) for f in off])
     H = foundation_transfer(G_off, off)
     err_new = np.abs(foundation_transfer(reduced_interface_transfer(model, basis.Phi, off), off) - H) / np.abs(H)
@@ -78,8 +78,8 @@ def test_reduced_transfer_equals_full_at_the_shifts_damping_included(model, basi
     assert err_new.max() < err_old.max()
 
 
-def test_code_full_transfer_matches_scipy_complex_solve(model):
-    f = np.array([3.0, 9.0])
+def test_code_full_transfer_matches_dense_complex_solve(model):
+    f = np.array([5.0, 11.0])
     G = full_interface_transfer(model, f)
     ref = np.array([_scipy_interface_transfer(model, x) for x in f])
     assert np.abs(G - ref).max() < 1e-9 * np.abs(ref).max()
@@ -141,7 +141,7 @@ def test_coupled_foundation_transfer_matches_the_dense_ess_matrices(model, basis
 
 def test_shifts_that_do_not_fit_are_left_out_and_bad_shifts_refused(model):
     b = load_dependent_ritz(model, 14, shifts_hz=SHIFTS)   # (14 - 6) // 6 = 1 shift fits
-    assert b.n_vectors == 14 and b.info["shifts_hz"] == [4.0] and b.info["omitted_shifts_hz"] == [7.0, 10.0]
+    assert b.n_vectors == 14 and b.info["shifts_hz"] == [8.0] and b.info["omitted_shifts_hz"] == [12.0, 16.0]
     assert load_dependent_ritz(model, 12, shifts_hz=(0.0,)).info["shifts_hz"] == []
     for bad in ((5.0, 5.0), (-1.0,), (float("nan"),)):
         with pytest.raises(ModelError, match="shifts_hz"):
@@ -159,9 +159,6 @@ def test_reduction_digest_includes_the_method(tmp_path):
 
 
 def test_soil_cache_keeps_the_fill_order(tmp_path):
-    from rtdsst.config import parse_config
-    from _small_case import SMALL_SOIL_TOML
-
     config = parse_config(SMALL_SOIL_TOML)
     built = cached_soil_model(config, cache_dir=tmp_path)
     loaded = cached_soil_model(config, cache_dir=tmp_path)
