@@ -148,8 +148,11 @@ class Up:
 
     def __init__(self, args, off_critical: bool = False):
         self.off_critical = off_critical  # keep this process and its Zenoh threads off the critical core
+        from rtdsst.rt.settings import critical_core
+
         self.args = args
         self.config = apply_overrides(read_config(args.config_opt or args.config), args)
+        self.critical_core = critical_core(self.config.realtime)  # now: before this process leaves that core
         self.run_dir = Path(args.out) if args.out else _default_run_dir()
         self.names = LOOP_NODES + (() if args.no_recorder else ("recorder",))
         self.procs: dict[str, subprocess.Popen] = {}
@@ -195,6 +198,7 @@ class Up:
 
                 apply_off_critical(self.config.realtime, "rtdsst-up", nice=0)
             self._wait_ready()
+            self._start_warm_core()
             self._start(n_steps)
             if self.interrupted:
                 self.fault = UpFault("rtdsst-up", wire.AbortCause.SIGNAL, f"interrupted ({self.interrupted})")
@@ -538,8 +542,30 @@ class Up:
             raise UpFailure(f"process recorder (pid {proc.pid}) {self._exit_text(proc.returncode)}: "
                             f"{self._last_log_line('recorder')}")
 
+    def _start_warm_core(self) -> None:
+        """The SCHED_IDLE busy loop on the critical core (``realtime.keep_warm``, :mod:`rtdsst.rt.warm`)."""
+        spec = self.config.realtime
+        core = self.critical_core
+        if not spec.keep_warm or core is None or self.config.loop.mode != "realtime":
+            return
+        self.warm_proc = subprocess.Popen(
+            [sys.executable, "-m", "rtdsst.rt.warm", str(core)], stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+            preexec_fn=_die_with_parent,
+        )
+
+    def _stop_warm_core(self) -> None:
+        proc = getattr(self, "warm_proc", None)
+        if proc is not None and proc.poll() is None:
+            proc.kill()  # holds nothing: no grace needed
+            try:
+                proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                pass
+
     def _shutdown(self) -> None:
         """STOP on the bus, then SIGTERM, then SIGKILL: no process left behind."""
+        self._stop_warm_core()
         alive = [p for p in self.procs.values() if p.poll() is None]
         if alive and self.session is not None:
             try:

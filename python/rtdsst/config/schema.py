@@ -327,6 +327,8 @@ class RealtimeSpec:
     lock_memory: bool = param(True, doc="mlockall once the model is built (no page faults in the loop)")
     timer_slack_ns: int = param(1000, ge=0, doc="0: leave the kernel default (50 us)")
     wait: str = param("block", choices=("block", "sleep", "spin"), doc="how a node waits for its inputs")
+    keep_warm: bool = param(True, doc="a SCHED_IDLE busy loop on the critical core keeps the (virtual) CPU from "
+                                      "halting between messages; it only uses the core's idle time")
     pacer: str = param("auto", choices=("auto", "sleep", "hybrid"),
                        doc="how the soil waits for its deadline: sleep, or hybrid (sleep, then spin the last quarter "
                            "period, at most 200 us); auto: hybrid under fifo/rr, sleep otherwise")
