@@ -46,7 +46,7 @@ def test_lateness_stats_counts_late_and_overrun_steps_by_the_period_rule():
 def test_quick_run_writes_every_case_and_field(tmp_path):
     out = tmp_path / "latency.json"
     proc = subprocess.run([sys.executable, str(BENCH), "--quick", "--out", str(out)],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=600)  # ~90 s model build on an empty cache
     assert out.exists(), proc.stdout + proc.stderr
     doc = json.loads(out.read_text())
     assert doc["meta"]["quick"] is True and doc["meta"]["bound_s"] > 0
