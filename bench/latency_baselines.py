@@ -68,8 +68,6 @@ RATES = (500.0, 1000.0, 2000.0, 4096.0)
 PLACEMENTS = ("unpinned", "core", "core-fifo", "core-fifo-main")
 FIFO_PRIORITY = 10
 RING_HOPS = 3
-MESSAGE = struct.Struct("<qq6d")  # seq, send time [ns], six float64 values: 64 bytes
-assert MESSAGE.size == 64
 MAX_PAYLOAD = 256  # bytes; a hop's payload is 16 + 8 n bytes (n float64 values)
 
 

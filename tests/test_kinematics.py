@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
-from scipy.optimize import brentq
 
 from rtdsst.config.schema import BoundarySpec, FoundationSpec, MeshSpec, SoilLayer, SoilSpec
 from rtdsst.models.boundaries import viscoelastic_boundary
 from rtdsst.models.constraints import dof_selection
 from rtdsst.models.soil_fe import build_soil_model, material_table
 from rtdsst.models.soil_mesh import FOUNDATION_ID, build_grid
+
+from _column import layered_column_f1
 
 LAYERS = (SoilLayer("a", 2.0, 2.0e7, 1800.0, 0.3), SoilLayer("b", 4.0, 8.0e7, 1900.0, 0.35))
 
@@ -31,23 +32,6 @@ def soil_spec(kinematics="3d", kind="viscoelastic", tie="none", source_distance=
 
 
 FOUNDATION = FoundationSpec(length_x=2.0, width_y=2.0, height=0.5)
-
-
-def column_f1(layers) -> float:
-    """First root of the 1-D layered shear column (free top, fixed base) [Hz]: transfer matrices."""
-    def base_u(f):
-        w = 2 * np.pi * f
-        u, tau = 1.0, 0.0
-        for layer in layers:
-            G = layer.youngs_modulus / (2 * (1 + layer.poisson_ratio))
-            k = w / np.sqrt(G / layer.density)
-            c, s = np.cos(k * layer.thickness), np.sin(k * layer.thickness)
-            u, tau = c * u + s / (G * k) * tau, -G * k * s * u + c * tau
-        return u
-    fs = np.linspace(0.1, 30.0, 3000)
-    v = [base_u(f) for f in fs]
-    i = next(i for i in range(len(fs) - 1) if v[i] * v[i + 1] < 0)
-    return brentq(base_u, fs[i], fs[i + 1])
 
 
 def lowest(model, k=4):
@@ -181,7 +165,7 @@ def test_x_only_free_sides_is_the_1d_column():
     The embedded foundation perturbs the mode locally; on a 40 m x 20 m plan its effect on the
     first frequency is far below the mesh error. Refining the mesh converges to the analytic root.
     """
-    f_exact = column_f1(LAYERS)
+    f_exact = layered_column_f1(LAYERS)
     errors = []
     for mesh in (MeshSpec(max_frequency=8.0, max_element_size=2.0), MeshSpec(max_frequency=16.0, max_element_size=1.0)):
         model = build_soil_model(soil_spec("x-only", "free", mesh=mesh, length_x=40.0, width_y=20.0), FOUNDATION)
@@ -194,7 +178,7 @@ def test_x_only_free_sides_is_the_1d_column():
 
 def test_tie_does_not_constrain_the_free_field_mode():
     """Lateral nodes of one depth share u_x: the uniform shear mode of the column is unchanged."""
-    f_exact = column_f1(LAYERS)
+    f_exact = layered_column_f1(LAYERS)
     spec = soil_spec("x-only", "free", tie="x-per-depth", length_x=40.0, width_y=20.0)
     f, _ = lowest(build_soil_model(spec, FOUNDATION), 2)
     assert f[0] == pytest.approx(f_exact, rel=0.01)
@@ -202,7 +186,7 @@ def test_tie_does_not_constrain_the_free_field_mode():
 
 def test_free_sides_3d_box_is_softer_than_the_column_and_springs_stiffen(models):
     """Free sides let the box bend (3-D) below the 1-D column; springs to the bedrock stiffen it."""
-    f_exact = column_f1(LAYERS)
+    f_exact = layered_column_f1(LAYERS)
     f_free, p_free = lowest(models["3d-free"], 6)
     f_visco, p_visco = lowest(models["3d"], 6)
     fx_free = f_free[np.argmax(p_free > 0.3)]

@@ -33,7 +33,7 @@ import ctypes.util
 import logging
 import os
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from rtdsst.config.schema import RealtimeSpec
@@ -372,8 +372,7 @@ def lab_spec(cpu: int | None = None) -> RealtimeSpec:
             cpu = max(os.sched_getaffinity(0))
         except (AttributeError, OSError):
             cpu = (os.cpu_count() or 1) - 1
-    return RealtimeSpec(pin=True, cpu=cpu, policy="fifo", priority=10, lock_memory=True, timer_slack_ns=1000,
-                        wait="block")
+    return replace(RealtimeSpec(), pin=True, cpu=cpu)  # the schema's defaults are these settings
 
 
 def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
