@@ -20,7 +20,24 @@ key expression                              layout        publisher             
 ``rtdsst/<run>/abort``                      abort         any process                on a fault
 ``rtdsst/<run>/table/ramp``                 measurement   emulator                   safe ramp-down
 ``rtdsst/<run>/node/<name>/event``          UTF-8 JSON    any process                on demand
+``rtdsst/<run>/node/<name>/tap``            batch         soil, compensator,         ~100 Hz
+                                                          emulator
 ==========================================  ============  =========================  ==========
+
+Recording tap (``recorder.tap``, default on): the loop's data messages reach the
+recorder in batches, not one by one. Each loop node appends every data message it
+publishes or consumes (the exact bytes) to a buffer and puts the buffer on its ``tap`` key
+every :data:`TAP_PERIOD_NS` or when it holds :data:`TAP_CAPACITY` messages, and
+once more at its end. A *batch* is complete messages back to back (each sized by
+its own header). Every message is thus in two taps, its sender's and its
+receiver's: a process killed before its last batch went out loses nothing from
+the record (the recorder keeps the first copy of each step). The recorder then does not subscribe to the data keys, so each
+step's messages go only to the loop process that needs them: on one host, a
+delivery to the recorder's core costs the sending core a wake-up of the other CPU
+per message (measured: cycle p50 -26 %, p99 -37 % at 2 kHz without those
+deliveries, docs/timing.md). With ``recorder.tap = false`` (a lab's own process in
+the loop that does not tap) the recorder subscribes to the data keys directly.
+During the handshake the nodes probe their tap key too.
 
 Faults (``rtdsst.safety``): the first process that sees a fault (a limit with
 ``on_limit = "abort"``, a diverged value, a lost peer, a signal) publishes one
@@ -76,7 +93,8 @@ import struct
 from dataclasses import dataclass
 
 #: Version of every layout below; bump it on any change of this table.
-LAYOUT_VERSION = 1
+#: 2: ``reference`` carries ``a_table`` of measurement k-1 (the compensator's feedback).
+LAYOUT_VERSION = 2
 
 #: Header: version, type_id, n_fields, reserved (u16 each), step (u64),
 #: sample_time_ns, send_time_ns (i64 each). Little-endian, no padding.
@@ -307,6 +325,8 @@ REFERENCE = Layout(
         Field("uphi_ddot", "rad/s^2", "foundation rocking acceleration"),
         Field("V", "N", "interface shear used: absolute inertia force sum m_i a_i of measurement k-1 (0 at k=0)"),
         Field("M", "N m", "interface moment used: sum m_i h_i a_i of measurement k-1 (0 at k=0)"),
+        Field("a_table", "m/s^2", "measured table acceleration of measurement k-1, as the soil received it "
+              "(0 at k=0): the compensator's feedback, so that only the soil needs the measurement"),
     ),
     "soil output at step k: the table's reference and the inputs that produced it",
 )
@@ -378,7 +398,7 @@ ABORT = Layout(
     "a fault: every node goes to its safe state (the emulator ramps the table down)",
 )
 
-#: The layouts of the loop and its control, by name (version-1 set, pinned by the tests).
+#: The layouts of the loop and its control, by name (the set of LAYOUT_VERSION, pinned by the tests).
 LAYOUTS: dict[str, Layout] = {lay.name: lay for lay in (REFERENCE, COMMAND, MEASUREMENT, STATUS, CONTROL, PROBE)}
 #: Every layout including the fault messages (``abort``), by name.
 ALL_LAYOUTS: dict[str, Layout] = dict(LAYOUTS, abort=ABORT)
@@ -435,6 +455,33 @@ CHANNELS: dict[str, Channel] = {
 }
 
 
+#: Recording tap: a node puts its batch at least this often [ns] ...
+TAP_PERIOD_NS = 10_000_000
+#: ... or when it holds this many messages (the buffer is preallocated for them).
+TAP_CAPACITY = 64
+
+
+def split_batch(data) -> list[bytes]:
+    """The messages of a tap batch, in order (each sized by its header's ``n_fields``).
+
+    Raises :class:`WireError` for a truncated batch or a message of another version.
+    """
+    view = memoryview(data)
+    out, offset = [], 0
+    while offset < len(view):
+        if len(view) - offset < HEADER.size:
+            raise WireError(f"tap batch: {len(view) - offset} trailing bytes, shorter than a header")
+        version, _type_id, n_fields = struct.unpack_from("<HHH", view, offset)
+        if version != LAYOUT_VERSION:
+            raise WireError(f"tap batch: a message of layout version {version}; expected {LAYOUT_VERSION}")
+        size = HEADER.size + 8 * n_fields
+        if offset + size > len(view):
+            raise WireError(f"tap batch: a message of {size} bytes cut at {len(view) - offset}")
+        out.append(bytes(view[offset:offset + size]))
+        offset += size
+    return out
+
+
 def node_index(name: str) -> int:
     """Index of a process name in :data:`NODES` (-1 for rtdsst-up or an unknown name)."""
     return NODES.index(name) if name in NODES else -1
@@ -447,7 +494,7 @@ def node_name(index: int) -> str:
 #: The data channels each node subscribes to and publishes (probes go on the outputs).
 NODE_INPUTS = {
     "soil": ("measurement",),
-    "compensator": ("reference", "measurement"),
+    "compensator": ("reference",),  # a_table of measurement k-1 comes inside reference k
     "emulator": ("command",),
     "recorder": ("reference", "command", "measurement"),
 }
@@ -506,6 +553,17 @@ class Keys:
     def status(self, name: str = "*") -> str:
         """Status key of node ``name`` (``*``: every node)."""
         return CHANNELS["status"].key(self.run, name)
+
+    def tap(self, name: str = "*") -> str:
+        """Recording-tap key of node ``name`` (``*``: every node): batches of its data messages."""
+        return f"{PREFIX}/{self.run}/node/{name}/tap"
+
+    def recorded(self, tap: bool = True) -> tuple[str, ...]:
+        """Key expressions the recorder subscribes to: every message of the run, the
+        loop's data from the taps when ``tap`` (never the data keys themselves)."""
+        if not tap:
+            return (self.all(),)
+        return (f"{PREFIX}/{self.run}/node/**", self.control, self.abort, self.ramp)
 
     def data(self, channel: str) -> str:
         """Key of a data channel by name (reference, command, measurement)."""

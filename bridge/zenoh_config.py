@@ -1,6 +1,6 @@
 """Zenoh configuration profiles of rtdsst (``bridge/zenoh/*.json5``), see README.md.
 
-``ZenohSpec.profile`` is ``local``, ``multihost`` or a path to a JSON5 file.
+``ZenohSpec.profile`` is ``mesh``, ``local``, ``multihost`` or a path to a JSON5 file.
 """
 
 from __future__ import annotations
@@ -13,7 +13,10 @@ from pathlib import Path
 
 from rtdsst.errors import ConfigError
 
-PROFILES = ("local", "multihost")
+PROFILES = ("mesh", "local", "multihost")
+#: Profiles whose endpoints rtdsst-up assigns per run: ``local`` one TCP rendezvous,
+#: ``mesh`` one unix socket per process (:func:`mesh_plan`).
+LAUNCHER_PROFILES = ("mesh", "local")
 
 
 class ZenohProfileError(ConfigError):
@@ -116,6 +119,29 @@ def check_listen_endpoint(endpoint: str) -> None:
                 "machine and a port you may open"
             ) from None
     # socket.gaierror (a host name) and the rest: left to Zenoh.
+
+
+def mesh_plan(names, directory) -> dict[str, tuple[list[str], list[str]]]:
+    """Endpoints of a full mesh of ``names`` over unix sockets in ``directory``.
+
+    Every process listens on ``DIRECTORY/NAME.sock`` and connects to the sockets of
+    every process before it in ``names``: each pair is linked once, by the later one.
+
+    Returns
+    -------
+    dict
+        ``name -> (listen, connect)`` endpoint lists.
+    """
+    names = list(names)
+    if len(set(names)) != len(names):
+        raise ValueError(f"mesh: found repeated process names in {names}; expected each once")
+    sockets = [f"unixsock-stream/{Path(directory).resolve() / f'{name}.sock'}" for name in names]
+    # Linux: a unix socket path has at most 107 bytes
+    longest = max((len(s) - len("unixsock-stream/") for s in sockets), default=0)
+    if longest > 107:
+        raise ZenohProfileError(f"zenoh mesh: socket directory {directory} is too long for a unix socket "
+                                f"({longest} > 107 bytes); expected a short path such as /tmp/rtdsst-XXXX")
+    return {name: ([sockets[i]], sockets[:i]) for i, name in enumerate(names)}
 
 
 def free_loopback_endpoint() -> str:

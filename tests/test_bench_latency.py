@@ -50,6 +50,8 @@ def test_quick_run_writes_every_case_and_field(tmp_path):
     assert out.exists(), proc.stdout + proc.stderr
     doc = json.loads(out.read_text())
     assert doc["meta"]["quick"] is True and doc["meta"]["bound_s"] > 0
+    # the built-in test keeps its critical core warm, so do its baselines (same placement)
+    assert doc["meta"]["baselines_warm_core"] is True
     (entry,) = doc["rates"]
     assert entry["rate_hz"] == 1000.0
     project = entry["project"]
@@ -72,8 +74,9 @@ def test_quick_run_writes_every_case_and_field(tmp_path):
         assert rec["status"] == "ok", (kind, rec.get("reason"))
         field = "lateness_us" if kind == "idle" else "cycle_us"
         assert set(PERCENTILES) <= set(rec[field]), kind
+        assert rec["warm_core"] is True, kind
         if kind != "idle":  # the rings carry the project's payloads
-            assert rec["payloads"] == [80, 64, 160], kind
+            assert rec["payloads"] == [88, 64, 160], kind  # reference 32 + 7 x 8, command 32 + 4 x 8, ...
     assert "cycle p99 / zenoh ring p99" in entry["ratios"]
     assert "late fraction - idle hybrid late fraction" in entry["ratios"]
     # the nodes' own traces: compute, put and transit of every node and hop

@@ -53,7 +53,8 @@ def test_soil_step_forms_the_equivalent_acceleration():
     block.step(1, 1000.0, -2000.0, out)
     uh = 0.1 * -0.5 + 1e-5 * 1000.0 + 2e-6 * -2000.0
     uphi = 0.3 * -0.5 - 3e-6 * 1000.0 + 4e-6 * -2000.0
-    assert out[1:] == pytest.approx([-0.5, uh, uphi, 1000.0, -2000.0])
+    assert out[1:6] == pytest.approx([-0.5, uh, uphi, 1000.0, -2000.0])
+    assert out[6] == 0.0  # a_table: written by the soil node (and run_blocks), not the block
     assert out[0] == pytest.approx(-0.5 + uh + 1.5 * uphi)
 
 

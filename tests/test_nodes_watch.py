@@ -15,7 +15,7 @@ import test_loop_standin as standin
 
 pytestmark = pytest.mark.slow
 
-# Written from bridge/wire.py's docstring only: header "<HHHHQqq" (32 bytes), then float64s.
+# Written from bridge/wire.py's docstring only: header "<HHHHQqq" (32 bytes, layout version 2), then float64s.
 WATCHER = textwrap.dedent(
     """
     import json, struct, sys, time, zenoh
@@ -38,7 +38,7 @@ WATCHER = textwrap.dedent(
     def on_sample(sample):
         data = sample.payload.to_bytes()
         version, type_id, n, _r, step, t_ns, send_ns = struct.unpack_from("<HHHHQqq", data)
-        if version == 1 and type_id == 3 and n == 16:
+        if version == 2 and type_id == 3 and n == 16:
             rows[step] = struct.unpack_from("<16d", data, 32)
     sub = session.declare_subscriber(key, on_sample)
     print("subscribed", flush=True)
@@ -51,12 +51,13 @@ WATCHER = textwrap.dedent(
 )
 
 
-def test_an_independent_subscriber_sees_the_measurements(tmp_path):
+def test_an_independent_subscriber_sees_the_measurements(tmp_path, profile="local"):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
     up = subprocess.Popen(
-        standin.up_command(tmp_path, "--duration", "2", "--mode", "realtime", "--no-recorder", "--endpoint", endpoint),
+        standin.up_command(tmp_path, "--duration", "2", "--mode", "realtime", "--no-recorder", "--endpoint", endpoint,
+                          "--zenoh", profile),
         env=standin.subprocess_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )
     watcher = subprocess.Popen(
@@ -78,3 +79,21 @@ def test_an_independent_subscriber_sees_the_measurements(tmp_path):
     measured = np.load(tmp_path / "emulator.npz")["measurement"]
     for step, values in rows.items():
         assert np.array_equal(np.array(values), measured[int(step)])
+
+
+def test_the_mesh_profile_runs_the_loop_over_unix_sockets(tmp_path):
+    """zenoh.profile = "mesh": one unix socket per process, a full mesh, no discovery; same loop, nothing lost."""
+    done = subprocess.run(
+        standin.up_command(tmp_path, "--duration", "1", "--mode", "realtime", "--zenoh", "mesh", "--quiet"),
+        env=standin.subprocess_env(), capture_output=True, text=True, timeout=180,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["lost_total"] == 0
+    measured = np.load(tmp_path / "emulator.npz")["measurement"]
+    assert summary["steps"] == summary["n_steps"] == len(measured)
+    refused = subprocess.run(
+        standin.up_command(tmp_path / "refused", "--duration", "1", "--zenoh", "mesh", "--endpoint", "tcp/127.0.0.1:7447"),
+        env=standin.subprocess_env(), capture_output=True, text=True, timeout=60,
+    )
+    assert refused.returncode == 2 and "only with zenoh.profile" in refused.stderr

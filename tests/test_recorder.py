@@ -25,12 +25,15 @@ WAIT_S = 20.0  # bound of every wait below
 class FakeNodes:
     """Stands in for soil, compensator and emulator: probes, data, START/STOP; listens to the recorder."""
 
-    def __init__(self, run: str, endpoint: str):
+    def __init__(self, run: str, endpoint: str, tap: bool = False):
         self.keys = wire.Keys(run)
+        self.tap = tap  # publish the data as the nodes' recording taps do (batches), not one by one
         # This session is the rendezvous (as rtdsst-up is): it listens, the recorder connects.
         self.session = zenoh.open(load_zenoh_config("local", listen=[endpoint], connect=[]))
         block = dict(congestion_control=zenoh.CongestionControl.BLOCK)
         self.pubs = {ch: self.session.declare_publisher(self.keys.data(ch), **block) for ch in DATA}
+        self.taps = {ch: self.session.declare_publisher(self.keys.tap(wire.CHANNELS[ch].publisher), **block)
+                     for ch in DATA}
         self.control = self.session.declare_publisher(self.keys.control, **block)
         self.states: list[int] = []
         self._sub = self.session.declare_subscriber(self.keys.status("recorder"), self._on_status)
@@ -45,7 +48,7 @@ class FakeNodes:
             if time.monotonic() > end:
                 pytest.fail(f"recorder never reported state {wire.NodeState(state).name}; seen {set(self.states)}")
             if probe:
-                for pub in self.pubs.values():
+                for pub in (self.taps if self.tap else self.pubs).values():
                     pub.put(probe_bytes)
             time.sleep(0.02)
 
@@ -58,11 +61,19 @@ class FakeNodes:
     def publish(self, values: dict, skip: dict | None = None) -> None:
         skip = skip or {}
         n = len(next(iter(values.values())))
+        batches = {ch: b"" for ch in DATA}
         for k in range(n):
             for ch in DATA:
                 if k in skip.get(ch, ()):
                     continue
-                self.pubs[ch].put(wire.CHANNELS[ch].layout.pack(k, k * 1_000_000, time.time_ns(), values[ch][k]))
+                data = wire.CHANNELS[ch].layout.pack(k, k * 1_000_000, time.time_ns(), values[ch][k])
+                if not self.tap:
+                    self.pubs[ch].put(data)
+                    continue
+                batches[ch] += data
+                if k % 7 == 3 or k == n - 1:  # batches of 1 to 7 messages
+                    self.taps[ch].put(batches[ch])
+                    batches[ch] = b""
             if k % 50 == 49:
                 time.sleep(0.005)  # a paced sender, as the loop is
 
@@ -75,8 +86,8 @@ def _values(n: int, seed: int = 0) -> dict:
     return {ch: rng.standard_normal((n, len(wire.CHANNELS[ch].layout.fields))) * 10.0 ** rng.integers(-8, 8) for ch in DATA}
 
 
-def _config(run: str):
-    return replace_in(load_config(), "zenoh.run_id", run)
+def _config(run: str, tap: bool = False):
+    return replace_in(replace_in(load_config(), "zenoh.run_id", run), "recorder.tap", tap)
 
 
 def _assert_recorded(topic, values: np.ndarray, layout, steps: np.ndarray) -> None:
@@ -85,15 +96,16 @@ def _assert_recorded(topic, values: np.ndarray, layout, steps: np.ndarray) -> No
         np.testing.assert_array_equal(topic.fields[f.name].view(np.uint64), values[steps, i].view(np.uint64))
 
 
-def test_live_recorder_holds_exactly_what_was_published(tmp_path):
+@pytest.mark.parametrize("tap", [False, True], ids=["bus", "tap"])
+def test_live_recorder_holds_exactly_what_was_published(tmp_path, tap):
     n = 400
     endpoint = free_loopback_endpoint()
-    nodes = FakeNodes("live", endpoint)
+    nodes = FakeNodes("live", endpoint, tap=tap)
     result: dict = {}
 
     def record():
         result["report"] = recorder_node.run_recorder(
-            _config("live"), tmp_path, connect=[endpoint], timeout=WAIT_S, flush_interval=0.2
+            _config("live", tap), tmp_path, connect=[endpoint], timeout=WAIT_S, flush_interval=0.2
         )
 
     thread = threading.Thread(target=record, daemon=True)
@@ -126,7 +138,12 @@ def test_live_recorder_holds_exactly_what_was_published(tmp_path):
     assert report.state == "done" and report.reason == "control STOP"
     assert report.messages[keys.reference] == n and report.messages[keys.command] == n - 1
     assert report.lost == {keys.command: 1}
-    assert all(report.probes[keys.data(ch)] > 0 for ch in DATA)  # heard, counted, not recorded
+    probed = [keys.tap(wire.CHANNELS[ch].publisher) if tap else keys.data(ch) for ch in DATA]
+    assert all(report.probes[key] > 0 for key in probed)  # heard, counted, not recorded
+    if tap:  # a batch's messages are logged at their own send times
+        for ch in DATA:
+            topic = run[keys.data(ch)]
+            np.testing.assert_array_equal(topic.receive_time_ns, topic.send_time_ns)
     assert run.malformed == {}
     control = run[keys.control]
     np.testing.assert_array_equal(control.fields["code"], [wire.ControlCode.START] * 2 + [wire.ControlCode.STOP])
@@ -147,7 +164,7 @@ def test_killed_recorder_leaves_a_readable_file(tmp_path):
     """SIGKILL: no footer, but every message flushed before the kill reads back exactly."""
     n = 300
     endpoint = free_loopback_endpoint()
-    nodes = FakeNodes("killed", endpoint)
+    nodes = FakeNodes("killed", endpoint, tap=True)  # the recorder's default: recorder.tap
     argv = [str(tmp_path), "--connect", endpoint, "--run-id", "killed", "--timeout", str(WAIT_S), "--flush-interval", "0.1"]
     process = multiprocessing.get_context("spawn").Process(target=recorder_node.main, args=(argv,), daemon=True)
     process.start()
@@ -183,7 +200,7 @@ def test_killed_recorder_leaves_a_readable_file(tmp_path):
 def test_sigterm_closes_the_file_cleanly(tmp_path):
     """rtdsst-up's shutdown path: SIGTERM stops the recorder with a complete file and exit code 0."""
     endpoint = free_loopback_endpoint()
-    nodes = FakeNodes("term", endpoint)
+    nodes = FakeNodes("term", endpoint, tap=True)
     argv = [str(tmp_path), "--connect", endpoint, "--run-id", "term", "--timeout", str(WAIT_S)]
     process = multiprocessing.get_context("spawn").Process(target=_exit_with_main, args=(argv,), daemon=True)
     process.start()

@@ -9,10 +9,10 @@ import pytest
 
 from rtdsst.bridge import wire
 
-# reference, step 3, t = 3 ms, sent at 42 ns, fields 1..6, written out by hand:
-# version 1 | type 1 | 6 fields | reserved 0 | step 3 | 3_000_000 ns | 42 ns | 1.0 2.0 3.0 4.0 5.0 6.0
+# reference, step 3, t = 3 ms, sent at 42 ns, fields 1..7, written out by hand:
+# version 2 | type 1 | 7 fields | reserved 0 | step 3 | 3_000_000 ns | 42 ns | 1.0 2.0 3.0 4.0 5.0 6.0 7.0
 REFERENCE_VECTOR = (
-    b"\x01\x00" b"\x01\x00" b"\x06\x00" b"\x00\x00"
+    b"\x02\x00" b"\x01\x00" b"\x07\x00" b"\x00\x00"
     b"\x03\x00\x00\x00\x00\x00\x00\x00"
     b"\xc0\xc6\x2d\x00\x00\x00\x00\x00"
     b"\x2a\x00\x00\x00\x00\x00\x00\x00"
@@ -22,11 +22,12 @@ REFERENCE_VECTOR = (
     b"\x00\x00\x00\x00\x00\x00\x10\x40"  # 4.0
     b"\x00\x00\x00\x00\x00\x00\x14\x40"  # 5.0
     b"\x00\x00\x00\x00\x00\x00\x18\x40"  # 6.0
+    b"\x00\x00\x00\x00\x00\x00\x1c\x40"  # 7.0
 )
 
 # control START, t0 = 1 s epoch in sample_time_ns, fields code 1.0, n_steps 2000.0 (0x409F400000000000)
 CONTROL_VECTOR = (
-    b"\x01\x00" b"\x05\x00" b"\x02\x00" b"\x00\x00"
+    b"\x02\x00" b"\x05\x00" b"\x02\x00" b"\x00\x00"
     b"\x00\x00\x00\x00\x00\x00\x00\x00"
     b"\x00\xca\x9a\x3b\x00\x00\x00\x00"
     b"\xff\xff\xff\xff\xff\xff\xff\xff"  # send time -1 ns (signed)
@@ -36,12 +37,12 @@ CONTROL_VECTOR = (
 
 
 def test_reference_bytes_match_the_hand_written_vector():
-    assert wire.REFERENCE.pack(3, 3_000_000, 42, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]) == REFERENCE_VECTOR
+    assert wire.REFERENCE.pack(3, 3_000_000, 42, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]) == REFERENCE_VECTOR
 
 
 def test_pack_into_writes_the_same_bytes_without_allocating_a_new_buffer():
     buf = bytearray(wire.REFERENCE.size)
-    wire.REFERENCE.pack_into(buf, 3, 3_000_000, 42, (1.0, 2.0, 3.0, 4.0, 5.0, 6.0))
+    wire.REFERENCE.pack_into(buf, 3, 3_000_000, 42, (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0))
     assert bytes(buf) == REFERENCE_VECTOR
 
 
@@ -67,7 +68,7 @@ def test_every_layout_is_header_plus_float64s_and_round_trips(name):
     assert len(data) == 32 + 8 * len(lay.fields) == lay.size
     # independent decoding with struct alone, as an outside tool would
     head = struct.unpack_from("<HHHHQqq", data)
-    assert head == (1, int(lay.type_id), len(lay.fields), 0, 2**40 + 7, -5, 2**62)
+    assert head == (2, int(lay.type_id), len(lay.fields), 0, 2**40 + 7, -5, 2**62)
     assert list(struct.unpack_from("<" + "d" * len(lay.fields), data, 32)) == values
     assert list(lay.unpack(data).values) == values
 
@@ -81,7 +82,7 @@ def test_measurement_field_order_is_pinned():
 
 def test_bad_messages_are_rejected_with_a_reason():
     with pytest.raises(wire.WireError, match="version"):
-        wire.unpack(b"\x02\x00" + REFERENCE_VECTOR[2:])
+        wire.unpack(b"\x01\x00" + REFERENCE_VECTOR[2:])  # version 1: the layouts before a_table
     with pytest.raises(wire.WireError, match="shorter"):
         wire.unpack(REFERENCE_VECTOR[:10])
     with pytest.raises(wire.WireError, match="bytes"):
@@ -89,7 +90,7 @@ def test_bad_messages_are_rejected_with_a_reason():
     with pytest.raises(wire.WireError, match="expected a command"):
         wire.COMMAND.unpack(REFERENCE_VECTOR)
     with pytest.raises(wire.WireError, match="unknown message type"):
-        wire.unpack(b"\x01\x00\x63\x00" + REFERENCE_VECTOR[4:])
+        wire.unpack(b"\x02\x00\x63\x00" + REFERENCE_VECTOR[4:])
 
 
 def test_layouts_description_has_units_and_makes_a_json_schema():
@@ -115,3 +116,38 @@ def test_keys_and_channel_lookup():
         wire.Keys("a/b")
     with pytest.raises(wire.WireError):
         wire.channel_for_key("other/lab1/soil/reference")
+
+
+def test_a_tap_batch_splits_back_into_its_messages():
+    msgs = [wire.REFERENCE.pack(k, k * 1000, 7 + k, tuple(float(i + k) for i in range(len(wire.REFERENCE.fields))))
+            for k in range(3)] + [wire.MEASUREMENT.pack(9, 0, 1, tuple(range(len(wire.MEASUREMENT.fields))))]
+    batch = b"".join(msgs)
+    assert wire.split_batch(batch) == msgs
+    assert wire.split_batch(b"") == []
+    with pytest.raises(wire.WireError, match="cut"):
+        wire.split_batch(batch[:-8])
+    with pytest.raises(wire.WireError, match="shorter than a header"):
+        wire.split_batch(batch + b"\0" * 8)
+    other = bytearray(msgs[0])
+    other[0] = wire.LAYOUT_VERSION + 1
+    with pytest.raises(wire.WireError, match="version"):
+        wire.split_batch(bytes(other))
+
+
+def test_mesh_plan_links_every_pair_of_processes_once(tmp_path):
+    from rtdsst.bridge.zenoh_config import ZenohProfileError, mesh_plan
+
+    names = ("up", "soil", "compensator", "emulator", "recorder")
+    plan = mesh_plan(names, tmp_path)
+    links = set()
+    for name, (listen, connect) in plan.items():
+        assert listen == [f"unixsock-stream/{tmp_path.resolve()}/{name}.sock"]
+        for endpoint in connect:
+            other = endpoint.rsplit("/", 1)[1].removesuffix(".sock")
+            assert names.index(other) < names.index(name)  # only to processes started before it
+            links.add(frozenset((name, other)))
+    assert len(links) == len(names) * (len(names) - 1) // 2  # every pair, once
+    with pytest.raises(ZenohProfileError, match="too long"):
+        mesh_plan(names, tmp_path / ("x" * 120))
+    with pytest.raises(ValueError, match="repeated"):
+        mesh_plan(("soil", "soil"), tmp_path)

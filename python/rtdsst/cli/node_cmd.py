@@ -38,6 +38,8 @@ def _add_arguments(p) -> None:
     add_override_arguments(p)
     p.add_argument("--connect", action="append", metavar="ENDPOINT",
                    help="Zenoh endpoint to connect to (replaces the profile's; repeatable)")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT",
+                   help="Zenoh endpoint to listen on (replaces the profile's; repeatable)")
     p.add_argument("--out", type=Path, help="run directory for the node's trace and counters")
     p.add_argument("--timeout", type=float, default=20.0, help="longest wait for one input or the handshake [s]")
     p.add_argument("--start-timeout", type=float, default=300.0, help="longest wait for the start handshake [s]")
@@ -85,6 +87,7 @@ def run(args) -> int:
         config=config,
         profile=config.zenoh.profile,
         connect=tuple(args.connect) if args.connect else None,
+        listen=tuple(args.listen) if args.listen else None,
         out_dir=args.out,
         timeout=args.timeout,
         start_timeout=args.start_timeout,

@@ -35,6 +35,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from datetime import datetime, timezone
@@ -42,10 +43,11 @@ from pathlib import Path
 
 
 from rtdsst.bridge import wire
-from rtdsst.bridge.zenoh_config import free_loopback_endpoint, load_zenoh_config
-from rtdsst.errors import OutputError, RtdsstError
+from rtdsst.bridge.zenoh_config import free_loopback_endpoint, load_zenoh_config, mesh_plan
+from rtdsst.errors import ConfigError, OutputError, RtdsstError
 from rtdsst.json_io import json_default
 from rtdsst.loop.options import add_override_arguments, apply_overrides, read_config, write_config_json
+from rtdsst.nodes.base import UP_NAME
 from rtdsst.nodes.common import blocks_module
 
 LOOP_NODES = ("soil", "compensator", "emulator")
@@ -94,7 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
         add_motion_arguments(p)
     p.add_argument("--out", type=Path, help="run directory (default runs/<UTC timestamp>)")
     p.add_argument("--endpoint", help="rendezvous endpoint of the local profile (default: a free loopback TCP port), "
-                   "e.g. tcp/127.0.0.1:7447 so that outside tools can connect and watch")
+                   "e.g. tcp/127.0.0.1:7447 so that outside tools can connect and watch (local profile only)")
     p.add_argument("--no-recorder", action="store_true", help="do not start the recorder (no run.mcap)")
     p.add_argument("--timeout", type=float, default=20.0, help="longest wait for one message once running [s]")
     p.add_argument("--start-timeout", type=float, default=300.0,
@@ -153,6 +155,10 @@ class Up:
         self.args = args
         self.config = apply_overrides(read_config(args.config_opt or args.config), args)
         self.critical_core = critical_core(self.config.realtime)  # now: before this process leaves that core
+        if args.endpoint and self.config.zenoh.profile != "local":
+            raise ConfigError(f"--endpoint {args.endpoint}: only with zenoh.profile = \"local\" (found "
+                              f"{self.config.zenoh.profile!r}); the rendezvous that outside tools can join is "
+                              "the local profile's")
         self.run_dir = Path(args.out) if args.out else _default_run_dir()
         self.names = LOOP_NODES + (() if args.no_recorder else ("recorder",))
         self.procs: dict[str, subprocess.Popen] = {}
@@ -255,9 +261,17 @@ class Up:
         import zenoh
 
         profile = self.config.zenoh.profile
-        self.endpoint = (self.args.endpoint or free_loopback_endpoint()) if profile == "local" else None
-        listen = [self.endpoint] if self.endpoint else None
-        conf = load_zenoh_config(profile, listen=listen, connect=[] if self.endpoint else None)
+        self.endpoint = None
+        self.mesh = None
+        listen = connect = None
+        if profile == "mesh":  # one unix socket per process, in a short private directory
+            self._mesh_dir = tempfile.mkdtemp(prefix="rtdsst-")
+            self.mesh = mesh_plan((UP_NAME,) + self.names, self._mesh_dir)
+            listen, connect = self.mesh[UP_NAME]
+        elif profile == "local":
+            self.endpoint = self.args.endpoint or free_loopback_endpoint()
+            listen, connect = [self.endpoint], []
+        conf = load_zenoh_config(profile, listen=listen, connect=connect)
         self.session = zenoh.open(conf)
         self.status_queue: queue.SimpleQueue = queue.SimpleQueue()
         self._sub = self.session.declare_subscriber(
@@ -300,7 +314,10 @@ class Up:
             cmd = [sys.executable, "-m", "rtdsst.cli.node_cmd", name, "--config", str(config_path),
                    "--out", str(self.run_dir), "--timeout", str(self.args.timeout),
                    "--start-timeout", str(self.args.start_timeout), "--blocks", self.args.blocks]
-            if self.endpoint:
+            if self.mesh:
+                listen, connect = self.mesh[name]
+                cmd += [f"--listen={e}" for e in listen] + [f"--connect={e}" for e in connect]
+            elif self.endpoint:
                 cmd += ["--connect", self.endpoint]
             log = open(self.run_dir / "logs" / f"{name}.log", "wb")
             self.procs[name] = subprocess.Popen(
@@ -566,6 +583,13 @@ class Up:
     def _shutdown(self) -> None:
         """STOP on the bus, then SIGTERM, then SIGKILL: no process left behind."""
         self._stop_warm_core()
+        try:
+            self._shutdown_processes()
+        finally:
+            if getattr(self, "_mesh_dir", None):
+                shutil.rmtree(self._mesh_dir, ignore_errors=True)
+
+    def _shutdown_processes(self) -> None:
         alive = [p for p in self.procs.values() if p.poll() is None]
         if alive and self.session is not None:
             try:

@@ -38,6 +38,8 @@ N_REFERENCE = len(wire.REFERENCE.fields)
 N_COMMAND = len(wire.COMMAND.fields)
 N_MEASUREMENT = len(wire.MEASUREMENT.fields)
 N_FLOORS = wire.N_FLOORS
+#: In a reference row: the measured table acceleration of measurement k-1 (the soil forwards it).
+I_REF_A_TABLE = wire.REFERENCE.field_names.index("a_table")
 _A = slice(1, 1 + N_FLOORS)  # a1..a5 in a measurement row
 _D = slice(1 + N_FLOORS, 1 + 2 * N_FLOORS)  # d1..d5
 I_X_TABLE, I_V_TABLE, I_BASE_SHEAR, I_CMD_APPLIED, I_CMD_STEP = range(1 + 2 * N_FLOORS, N_MEASUREMENT)

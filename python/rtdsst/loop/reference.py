@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rtdsst.loop.blocks import N_COMMAND, N_MEASUREMENT, N_REFERENCE, LoopBlocks
+from rtdsst.loop.blocks import I_REF_A_TABLE, N_COMMAND, N_MEASUREMENT, N_REFERENCE, LoopBlocks
 from rtdsst.loop.trace import LoopTrace
 
 
@@ -23,7 +23,8 @@ def run_blocks(blocks: LoopBlocks, n_steps: int | None = None) -> LoopTrace:
     a_table = 0.0
     for k in range(n):
         blocks.soil.step(k, V, M, ref[k])
-        blocks.compensator.step(k, ref[k, 0], a_table, cmd[k])
+        ref[k, I_REF_A_TABLE] = a_table  # forwarded by the soil with reference k (wire.REFERENCE)
+        blocks.compensator.step(k, ref[k, 0], ref[k, I_REF_A_TABLE], cmd[k])
         blocks.emulator.step(k, cmd[k, 0], meas[k])
         V, M = blocks.soil.interface_load(meas[k])
         a_table = meas[k, 0]

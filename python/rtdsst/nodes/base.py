@@ -65,7 +65,10 @@ class NodeOptions:
     profile : str
         Zenoh profile (``ZenohSpec.profile`` unless overridden).
     connect : tuple of str
-        Endpoints replacing the profile's ``connect`` (rtdsst-up's rendezvous).
+        Endpoints replacing the profile's ``connect`` (rtdsst-up's rendezvous, or the
+        sockets of the processes started before this one in a ``mesh``).
+    listen : tuple of str
+        Endpoints replacing the profile's ``listen`` (this process's socket in a ``mesh``).
     out_dir : Path or None
         Where the node writes its trace/stats at the end (``RUN_DIR``).
     timeout : float
@@ -84,6 +87,7 @@ class NodeOptions:
     config: object
     profile: str = "local"
     connect: tuple[str, ...] | None = None
+    listen: tuple[str, ...] | None = None
     out_dir: Path | None = None
     timeout: float = 20.0
     start_timeout: float = 300.0
@@ -162,7 +166,7 @@ class NodeRuntime:
         self._buffers = {ch: bytearray(wire.CHANNELS[ch].layout.size) for ch in self.outputs}
         self._install_signals()
 
-        conf = load_zenoh_config(options.profile, connect=options.connect)
+        conf = load_zenoh_config(options.profile, listen=options.listen, connect=options.connect)
         # Real-time settings now: the model is built (mlockall and FIFO would slow the
         # build > 10x) and Zenoh's threads, started by open(), inherit them.
         self.applied = self._apply_settings()
@@ -183,9 +187,45 @@ class NodeRuntime:
                            for ch in self.outputs + tuple(extra_outputs)}
         self._buffers.update({ch: bytearray(wire.CHANNELS[ch].layout.size) for ch in extra_outputs})
         self.status_publisher = self.session.declare_publisher(self.keys.status(self.name), **pub)
+        self._init_tap(pub)
         self.abort_publisher = self.session.declare_publisher(self.keys.abort, **pub)
         self.event_publisher = self.session.declare_publisher(self.keys.event(self.name), **pub)
         self.state = wire.NodeState.WAITING
+
+    def _init_tap(self, pub: dict) -> None:
+        """The recording tap (``recorder.tap``): this node's data messages, batched for the recorder.
+
+        It holds the messages this node publishes *and* the ones it consumes, so that
+        every data message is in two taps (its sender's and its receiver's): a process
+        killed before its batch went out loses nothing from the record.
+        """
+        recorder = getattr(self.config, "recorder", None)
+        self.tap_publisher = None
+        self._tap_len = 0
+        self._tap_due_ns = 0
+        if recorder is None or not recorder.tap or not self.outputs:
+            return
+        largest = max(wire.CHANNELS[ch].layout.size for ch in self.outputs + self.inputs)
+        self._tap = bytearray(wire.TAP_CAPACITY * largest)
+        self._tap_room = len(self._tap) - largest  # flush before a message could not fit
+        self.tap_publisher = self.session.declare_publisher(self.keys.tap(self.name), **pub)
+
+    def _to_tap(self, buf, now_ns: int) -> None:
+        n = len(buf)
+        end = self._tap_len + n
+        self._tap[self._tap_len:end] = buf
+        self._tap_len = end
+        if end > self._tap_room or now_ns >= self._tap_due_ns:
+            self.flush_tap(now_ns)
+
+    def flush_tap(self, now_ns: int | None = None) -> None:
+        """Put the batch of data messages held for the recorder (no-op when empty or tap off)."""
+        if self.tap_publisher is None:
+            return
+        self._tap_due_ns = (time.time_ns() if now_ns is None else now_ns) + wire.TAP_PERIOD_NS
+        if self._tap_len:
+            self.tap_publisher.put(bytes(self._tap[:self._tap_len]))
+            self._tap_len = 0
 
     def _apply_settings(self):
         spec = getattr(self.config, "realtime", None)
@@ -240,6 +280,7 @@ class NodeRuntime:
 
     def close(self) -> None:
         try:
+            self.flush_tap()  # before the final status: the recorder has every message once it sees it
             self.publish_status(force=True)
             for sub in self._subscribers:
                 sub.undeclare()
@@ -263,6 +304,8 @@ class NodeRuntime:
         while True:
             for pub in self.publishers.values():
                 pub.put(probe)
+            if self.tap_publisher is not None:  # the recorder's route to the tap exists before START
+                self.tap_publisher.put(probe)
             for ch, inbox in self.inboxes.items():
                 while (data := inbox.get_nowait()) is not None:
                     if data and wire.unpack_header(data).type_id == wire.MessageType.PROBE:
@@ -332,6 +375,8 @@ class NodeRuntime:
         if self._t_send is not None and channel == self.outputs[0] and 0 <= step < len(self._t_send):
             self._t_send[step] = now
             self._t_done[step] = time.time_ns()
+        if self.tap_publisher is not None and channel in self.outputs:
+            self._to_tap(buf, now)
         return now
 
     def receive(self, channel: str, step: int, timeout: float | None = None) -> wire.Message:
@@ -361,6 +406,8 @@ class NodeRuntime:
                     self.counts["lost"] += head.step - step
                     raise Fault(wire.AbortCause.SEQUENCE, f"{self.name}: {channel} message {step} lost "
                                 f"(got {head.step} next)", step)
+                if self.tap_publisher is not None:  # inputs too: a killed sender's last messages survive
+                    self._to_tap(data, time.time_ns())
                 return layout.unpack(data)
             self.poll_control()
             self.publish_status()  # keep the heartbeat while blocked on an input
@@ -393,6 +440,8 @@ class NodeRuntime:
                 continue
             if head.step <= max_step:
                 best = layout.unpack(data)
+                if self.tap_publisher is not None:
+                    self._to_tap(data, time.time_ns())
             else:
                 keep.append(data)
         for data in keep:

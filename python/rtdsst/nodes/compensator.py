@@ -1,8 +1,10 @@
 """Compensator node: command k from reference k and the table acceleration of measurement k-1.
 
-Event driven: it waits for reference k, then for measurement k-1 (never reuses an
-older one). In realtime mode a measurement k-1 that was not yet there when
-reference k arrived is counted *late* (the compensator had to wait for it).
+Event driven: it waits for reference k, which carries the table acceleration of
+measurement k-1 as the soil received it (``a_table``, wire layout version 2). The
+soil cannot send reference k before it has measurement k-1, so this costs the
+loop nothing, and each measurement wakes one process (the soil) instead of two on
+the critical core (measured at 2 kHz: measurement transit p50 197 -> 147 us).
 
 Safety: the command path enforces the table's limits
 (:class:`rtdsst.safety.CommandLimiter`: stroke, velocity and acceleration of the
@@ -19,7 +21,7 @@ import time
 import numpy as np
 
 from rtdsst.bridge import wire
-from rtdsst.loop.blocks import N_COMMAND
+from rtdsst.loop.blocks import I_REF_A_TABLE, N_COMMAND
 from rtdsst.nodes.base import leave, NodeOptions, NodeRuntime, NodeStopped, end_with, fail
 from rtdsst.nodes.common import blocks_module, dt_ns, write_node_files
 from rtdsst.safety.divergence import check_values, row_bounds
@@ -45,15 +47,9 @@ def run_node(options: NodeOptions) -> int:
         if hasattr(block, "compensator"):  # see the raw drive, before the block clips it
             block.compensator = CheckedCompensator(block.compensator, amax, runtime.counts)
         block.reset()
-        realtime = config.loop.mode == "realtime"
-        a_table = 0.0
-        meas = runtime.inboxes["measurement"]
         for k in range(n):
             ref = runtime.receive("reference", k)
-            if k > 0:
-                if realtime and meas._q.empty():
-                    runtime.counts["late"] += 1
-                a_table = runtime.receive("measurement", k - 1).values[0]
+            a_table = ref.values[I_REF_A_TABLE]
             t_in[k] = time.time_ns()
             check_values((ref.values[0], a_table), ("reference", "measured a_table"), (amax, amax),
                          "compensator input", k)

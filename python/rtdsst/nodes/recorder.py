@@ -7,8 +7,12 @@ time)`` to a deque. The calling thread drains the deque in batches and writes MC
 
 Lifecycle (the handshake of :mod:`rtdsst.bridge.wire`):
 
-1. subscribe to ``rtdsst/<run>/**``; status ``WAITING`` every 20 ms;
-2. ``READY`` once a probe was heard on every key of ``wire.NODE_INPUTS["recorder"]``;
+1. subscribe to every message of the run (``wire.Keys.recorded``): with
+   ``recorder.tap`` (default) the loop's data messages come in batches on the
+   nodes' tap keys and are written as if received one by one (same bytes, same
+   topics; log time = the message's send time); status ``WAITING`` every 20 ms;
+2. ``READY`` once a probe was heard on every tap key of the loop nodes (without the
+   tap: on every key of ``wire.NODE_INPUTS["recorder"]``);
 3. ``RUNNING`` at control START (recorded with the rest);
 4. stop at control STOP (after a short linger for messages already on their way),
    SIGINT/SIGTERM, ``stop_event``, when no START came within ``start_timeout``, or
@@ -58,6 +62,7 @@ NODE_FLUSH_INTERVAL_S = 0.1
 
 _PREFIX = struct.Struct("<HH")  # version, type_id
 _STEP = struct.Struct("<Q")
+_SEND = struct.Struct("<q")  # send_time_ns at offset 24
 
 
 @dataclass
@@ -119,8 +124,15 @@ class _Recorder:
         self.report = RecorderReport(path=str(self.writer.path))
         self.flush_interval = flush_interval
         self.state = wire.NodeState.WAITING
-        self.inputs = {self.keys.data(ch): False for ch in wire.NODE_INPUTS["recorder"]}
-        self.next_step: dict[str, int] = {key: 0 for key in self.inputs}
+        self.tap = bool(config.recorder.tap)
+        data_keys = [self.keys.data(ch) for ch in wire.NODE_INPUTS["recorder"]]
+        if self.tap:  # key of a tap -> the data key of each message type it carries
+            self.inputs = {self.keys.tap(wire.CHANNELS[ch].publisher): False for ch in wire.NODE_INPUTS["recorder"]}
+            self.tapped = {int(wire.CHANNELS[ch].layout.type_id): self.keys.data(ch)
+                           for ch in wire.NODE_INPUTS["recorder"]}
+        else:
+            self.inputs = {key: False for key in data_keys}
+        self.next_step: dict[str, int] = {key: 0 for key in data_keys}
         self.n_steps = 0
         self.last_data_step = -1
         self.stop_at: float | None = None
@@ -154,6 +166,9 @@ class _Recorder:
         if key.startswith(self.status_prefix) and key.endswith("/event"):
             self._event(key, data, t_ns)
             return
+        if self.tap and key in self.inputs and len(data) >= 4 and _PREFIX.unpack_from(data)[1] != wire.MessageType.PROBE:
+            self._batch(key, data, t_ns)
+            return
         type_id = _PREFIX.unpack_from(data)[1] if len(data) >= 4 else -1
         if type_id == wire.MessageType.PROBE:
             self.report.probes[key] = self.report.probes.get(key, 0) + 1
@@ -180,6 +195,28 @@ class _Recorder:
             self._control(data, t_ns)
         elif key == self.keys.abort and type_id == wire.MessageType.ABORT:
             self.aborted = True
+
+    def _batch(self, key: str, data: bytes, t_ns: int) -> None:
+        """A tap batch: each message to its data topic, logged at its own send time.
+
+        Every data message comes twice (in its sender's and its receiver's tap);
+        each tap is in step order, so a step below the next one expected is a copy.
+        """
+        try:
+            messages = wire.split_batch(data)
+        except wire.WireError as exc:
+            self.writer.write_wire(key, data, t_ns)  # kept raw, counted as malformed
+            self.writer.log_event(f"{key}: {exc} (kept raw)", "warning", time_ns=t_ns)
+            return
+        for msg in messages:
+            type_id = _PREFIX.unpack_from(msg)[1]
+            topic = self.tapped.get(type_id)
+            if topic is None:
+                self.writer.write_wire(key, msg, t_ns)
+                continue
+            if _STEP.unpack_from(msg, 8)[0] < self.next_step[topic]:
+                continue  # already recorded from the other tap (its sender's or its receiver's)
+            self._handle(topic, msg, _SEND.unpack_from(msg, 24)[0])
 
     def _control(self, data: bytes, t_ns: int) -> None:
         message = wire.CONTROL.unpack(data)
@@ -306,7 +343,8 @@ def run_recorder(
     recorder = _Recorder(config, Path(run_dir), argv, flush_interval)
     stop_event = stop_event or threading.Event()
     restore = _install_signal_handlers(recorder)
-    session = subscriber = status_pub = None
+    session = status_pub = None
+    subscribers = []
     state = wire.NodeState.FAILED
     failed = False
     try:
@@ -316,11 +354,12 @@ def run_recorder(
             from rtdsst.rt.settings import apply_off_critical
 
             apply_off_critical(config.realtime, "recorder")
-        subscriber = session.declare_subscriber(recorder.keys.all(), recorder.callback)
+        recorded = recorder.keys.recorded(recorder.tap)
+        subscribers = [session.declare_subscriber(key, recorder.callback) for key in recorded]
         status_pub = session.declare_publisher(
             recorder.keys.status("recorder"), express=True, congestion_control=zenoh.CongestionControl.BLOCK
         )
-        recorder.writer.log_event(f"recorder subscribed to {recorder.keys.all()}")
+        recorder.writer.log_event(f"recorder subscribed to {', '.join(recorded)}")
         _loop(recorder, status_pub, stop_event, timeout, start_timeout, flush_interval)
         state = recorder.final_state()
     except OSError as exc:
@@ -345,7 +384,7 @@ def run_recorder(
                 try:
                     if status_pub is not None:  # the last status: the file is complete
                         _publish_status(recorder, status_pub)
-                    if subscriber is not None:
+                    for subscriber in subscribers:
                         subscriber.undeclare()
                 except Exception:  # closing must not mask the recorder's own error
                     pass
@@ -419,6 +458,7 @@ def run_node(options) -> int:
         out_dir,
         profile=options.profile,
         connect=list(options.connect) if options.connect else None,
+        listen=list(options.listen) if getattr(options, "listen", None) else None,
         timeout=options.timeout,
         start_timeout=getattr(options, "start_timeout", 300.0),
         flush_interval=NODE_FLUSH_INTERVAL_S,

@@ -5,7 +5,8 @@ Modes (``loop.mode``): ``lockstep`` runs as fast as the inputs arrive (determini
 t0 + k dt (:class:`rtdsst.rt.Pacer`, ``realtime.pacer``).
 
 Step k: wait for measurement k-1 (never stale data: at most the node timeout),
-compute reference k, *then* wait for the deadline and publish, so that the
+compute reference k (it carries measurement k-1's table acceleration on to the
+compensator, which then needs no measurement subscription of its own), *then* wait for the deadline and publish, so that the
 reference leaves on the grid and the compute time is not part of its lateness.
 Rule for a late step (the measurement came after the deadline): it is published
 at once and counted *late* when more than 10 % of a period behind; a step a full
@@ -29,7 +30,7 @@ import time
 import numpy as np
 
 from rtdsst.bridge import wire
-from rtdsst.loop.blocks import N_REFERENCE
+from rtdsst.loop.blocks import I_REF_A_TABLE, N_REFERENCE
 from rtdsst.rt.clock import Pacer, epoch_to_monotonic_ns, pacer_wait_for
 from rtdsst.nodes.base import leave, NodeOptions, NodeRuntime, NodeStopped, end_with, fail
 from rtdsst.nodes.common import blocks_module, dt_ns, write_node_files
@@ -59,7 +60,7 @@ def run_node(options: NodeOptions) -> int:
         sent = np.zeros(n, dtype=np.int64)
         recv = np.zeros(n, dtype=np.int64)
         block.reset()
-        V = M = 0.0
+        V = M = a_table = 0.0
         counts = runtime.counts
         bounds = row_bounds(wire.REFERENCE, config.safety)
         names = wire.REFERENCE.field_names
@@ -70,10 +71,12 @@ def run_node(options: NodeOptions) -> int:
                 msg = runtime.receive("measurement", k - 1)
                 recv[k - 1] = now = time.time_ns()
                 V, M = block.interface_load(msg.values)
+                a_table = msg.values[0]
                 _cycle(runtime, now - sent[k - 1])
             row = rows[k]
             t_in[k] = time.time_ns()
             block.step(k, V, M, row)
+            row[I_REF_A_TABLE] = a_table  # the compensator's feedback travels with the reference
             check_values(row, names, bounds, "soil reference", k)
             t_computed[k] = time.time_ns()
             if pacer is not None:
