@@ -84,6 +84,7 @@ except ImportError:  # running from a checkout without an install
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/ itself: the baselines module
 
 import latency_baselines as base  # noqa: E402
+from rtdsst.bridge import wire  # noqa: E402
 from rtdsst.config.schema import RealtimeSpec  # noqa: E402
 from rtdsst.json_io import json_default  # noqa: E402
 from rtdsst.rt import LatencyHistogram, apply_off_critical  # noqa: E402
@@ -94,7 +95,7 @@ COMPUTE_PARTS = ("soil kernel", "soil bookkeeping", "compensator", "emulator")
 BASELINE_CASES = (("zenoh", base.ZENOH_RATE_SWEEP), ("udp", ""), ("unix", ""), ("shm", ""), ("idle", "sleep"),
                   ("idle", "hybrid"))
 #: Payload of each hop of the baseline rings: the project's reference, command and measurement [bytes].
-PROJECT_PAYLOADS = (80, 64, 160)
+PROJECT_PAYLOADS = tuple(wire.CHANNELS[ch].layout.size for ch in ("reference", "command", "measurement"))
 LATE_FRACTION = 0.1  # of the period: the idle loop's (Pacer's) rule
 #: Edges of the overrun histogram, lateness in periods: [0.1, 0.5), [0.5, 1), ..., [100, inf).
 OVERRUN_EDGES = (0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 100.0)
@@ -404,19 +405,25 @@ def project_case(rate_hz: float, seconds: float, workdir: Path, config: str | No
     return record
 
 
-def baseline_cases(rate_hz: float, seconds: float, placement: str) -> list[dict]:
-    """The four rings and the idle loop at one rate, one after the other."""
+def baseline_cases(rate_hz: float, seconds: float, placement: str, warm: bool = False) -> list[dict]:
+    """The four rings and the idle loop at one rate, one after the other.
+
+    ``warm``: with the warm-core loop on the critical core during each case, as
+    rtdsst-up runs it beside the project's loop (``realtime.keep_warm``): the same placement.
+    """
     out = []
     for kind, variant in BASELINE_CASES:
         t = time.monotonic()
-        if kind == "idle":
-            rec = base.idle_case(rate_hz, seconds, variant, placement)
-        elif kind == "shm" and placement.startswith("core-fifo"):
-            # a spinning ring is refused under FIFO (RT throttle): the floor on the same core, SCHED_OTHER
-            rec = base.ring(kind, rate_hz, seconds, "core", variant, payloads=PROJECT_PAYLOADS)
-        else:
-            rec = base.ring(kind, rate_hz, seconds, placement, variant, payloads=PROJECT_PAYLOADS)
+        with base.warm_core(base.critical_cpu() if warm else None):
+            if kind == "idle":
+                rec = base.idle_case(rate_hz, seconds, variant, placement)
+            elif kind == "shm" and placement.startswith("core-fifo"):
+                # a spinning ring is refused under FIFO (RT throttle): the floor on the same core, SCHED_OTHER
+                rec = base.ring(kind, rate_hz, seconds, "core", variant, payloads=PROJECT_PAYLOADS)
+            else:
+                rec = base.ring(kind, rate_hz, seconds, placement, variant, payloads=PROJECT_PAYLOADS)
         rec["wall_s"] = round(time.monotonic() - t, 2)
+        rec["warm_core"] = warm
         out.append(rec)
     return out
 
@@ -603,6 +610,8 @@ def main(argv=None) -> int:
     except Exception as exc:
         parser.error(f"--config {args.config}: {exc}")
     placement = placement_of(spec) if args.placement == "config" else args.placement
+    # The baselines get the warm-core loop whenever the project's loop has it (same placement).
+    warm = placement != "unpinned" and (spec.keep_warm if args.placement == "config" else RealtimeSpec().keep_warm)
     # The orchestrator is off the critical path: keep it off the critical core.
     apply_off_critical(RealtimeSpec(cpu=base.critical_cpu()), "bench", nice=0)
     info = base.machine_info()
@@ -622,7 +631,7 @@ def main(argv=None) -> int:
         prebuild_model(config)
         for rate in rates:
             project = project_case(rate, seconds, Path(tmp), config)
-            baselines = baseline_cases(rate, baseline_seconds, placement)
+            baselines = baseline_cases(rate, baseline_seconds, placement, warm=warm)
             entry = {"rate_hz": rate, "placement": placement, "project": project, "baselines": baselines}
             entry["ratios"] = ratios(project, baselines)
             entries.append(entry)
@@ -632,7 +641,8 @@ def main(argv=None) -> int:
     doc = {
         "meta": info | {
             "seconds": seconds, "baseline_seconds": baseline_seconds, "quick": args.quick, "rates": rates,
-            "placement": placement, "config": args.config or "built-in default", "bound_s": round(bound),
+            "placement": placement, "baselines_warm_core": warm, "config": args.config or "built-in default",
+            "bound_s": round(bound),
             "definitions": {
                 "hops": "differences of time.time_ns() send stamps (MCAP headers) and the soil's receive times [us]",
                 "cycle": "reference k sent by the soil -> measurement k received by the soil [us]",

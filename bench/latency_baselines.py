@@ -94,7 +94,9 @@ class ZenohVariant:
     (``try_recv()`` + ``sched_yield``), ``sleep`` (``try_recv()`` + 50 us sleeps) or
     ``callback`` (every hop, the driver too: a Python subscriber callback on Zenoh's
     thread puts the payload into a ``queue.SimpleQueue`` that the main thread waits on
-    with a timeout: how the project's nodes received before issue 6).
+    with a timeout: how the project's nodes received before issue 6) or ``inline``
+    (the forwarding hops do their whole step inside the subscriber callback, on
+    Zenoh's thread: no hand-off to a main thread; the driver blocks in ``recv()``).
     """
 
     endpoint: str
@@ -111,6 +113,7 @@ ZENOH_VARIANTS = {
     "tuned-unix-spin": ZenohVariant("unix", True, True, "spin"),
     "tuned-unix-sleep": ZenohVariant("unix", True, True, "sleep"),
     "tuned-unix-callback": ZenohVariant("unix", True, True, "callback"),
+    "tuned-unix-inline": ZenohVariant("unix", True, True, "inline"),
 }
 ZENOH_RATE_SWEEP = "tuned-unix"  # the variant run at every rate; the others at 1 kHz
 RING_KINDS = ("zenoh", "udp", "unix", "shm")
@@ -204,10 +207,16 @@ class _ZenohHop:
         # the driver always blocks (or uses the callback queue, like every hop of that variant)
         self.wait = variant.wait if index or variant.wait == "callback" else "block"
         base = f"rtdsst/bench/{plan.tag}/hop"
+        if self.wait == "inline":
+            self.wait = "block" if index == 0 else "inline"
+        self.forwarder = None
         if self.wait == "callback":
             self.queue = queue.SimpleQueue()
             self.sub = self.session.declare_subscriber(f"{base}{index}",
                                                        lambda sample: self.queue.put(sample.payload.to_bytes()))
+        elif self.wait == "inline":
+            self.forwarder = _InlineForwarder(self, plan, index)
+            self.sub = self.session.declare_subscriber(f"{base}{index}", self.forwarder.on_sample)
         else:
             self.sub = self.session.declare_subscriber(f"{base}{index}")
         kw = {}
@@ -364,8 +373,42 @@ def _open_hop(plan: RingPlan, index: int):
 # ---------------------------------------------------------------------------
 
 
+class _InlineForwarder:
+    """The forwarding step of a hop run inside Zenoh's subscriber callback (variant ``inline``)."""
+
+    def __init__(self, hop, plan: RingPlan, index: int):
+        import threading
+
+        self.hop = hop
+        self.inbound, self.outbound = message(plan.payloads[index - 1]), message(plan.payloads[index])
+        self.out = bytearray(self.outbound.size)
+        self.width = self.outbound.size // 8 - 2
+        self.n = 0
+        self.last = time.monotonic()
+        self.stopped = threading.Event()
+
+    def on_sample(self, sample) -> None:
+        fields = self.inbound.unpack(sample.payload.to_bytes())
+        values = [v + 1.0 for v in fields[2:2 + self.width]]
+        values += [0.0] * (self.width - len(values))
+        self.outbound.pack_into(self.out, 0, fields[0], fields[1], *values)
+        self.hop.pub.put(bytes(self.out))
+        self.n += 1
+        self.last = time.monotonic()
+        if fields[0] == STOP:
+            self.stopped.set()
+
+    def wait(self) -> int:
+        while not self.stopped.wait(SOCKET_TIMEOUT_S):
+            if time.monotonic() - self.last > STARTUP_BOUND_S:
+                break  # the driver is gone: never hang
+        return self.n
+
+
 def _forward(hop, plan: RingPlan, index: int) -> int:
     """Hops 1..n-1: unpack, modify, repack, forward, until STOP. Returns messages forwarded."""
+    if getattr(hop, "forwarder", None) is not None:
+        return hop.forwarder.wait()
     inbound, outbound = message(plan.payloads[index - 1]), message(plan.payloads[index])
     out = bytearray(outbound.size)
     width = outbound.size // 8 - 2
@@ -533,6 +576,28 @@ def _idle_process(rate_hz: float, seconds: float, variant: str, placement: str, 
 # ---------------------------------------------------------------------------
 
 
+class warm_core:
+    """Context manager: the warm-core loop (:mod:`rtdsst.rt.warm`) on ``cpu`` for the block; ``None``: nothing."""
+
+    def __init__(self, cpu: int | None):
+        self.cpu = cpu
+        self.proc = None
+
+    def __enter__(self):
+        if self.cpu is not None:
+            import subprocess
+
+            self.proc = subprocess.Popen([sys.executable, "-m", "rtdsst.rt.warm", str(self.cpu),
+                                          "--seconds", "3600"], stdin=subprocess.DEVNULL)
+        return self
+
+    def __exit__(self, *exc):
+        if self.proc is not None:
+            self.proc.kill()  # our own child, by its handle
+            self.proc.wait(timeout=10)
+        return False
+
+
 def _ctx():
     return mp.get_context("spawn")  # never fork a process that may hold Zenoh threads
 
@@ -590,7 +655,7 @@ def ring(kind: str, rate_hz: float, seconds: float, placement: str = "unpinned",
         For ``zenoh``: one of :data:`ZENOH_VARIANTS` (default ``tuned-unix``).
     payloads : tuple of int
         Bytes sent by hop 0, 1 and 2 (``bench/latency.py`` passes the project's
-        reference, command and measurement sizes: 80, 64, 160).
+        reference, command and measurement sizes: 88, 64, 160).
     """
     if kind not in RING_KINDS:
         raise ValueError(f"ring kind: found {kind!r}; expected one of {', '.join(RING_KINDS)}")
