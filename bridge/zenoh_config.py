@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import errno
 import json
+import os
 import socket
 from importlib import resources
 from pathlib import Path
@@ -14,6 +15,12 @@ from pathlib import Path
 from rtdsst.errors import ConfigError
 
 PROFILES = ("mesh", "local", "multihost")
+#: ``ZENOH_RUNTIME`` for ``realtime.zenoh_threads = "single"``: Zenoh's rx, tx, network and
+#: acceptor runtimes handed over to one application worker thread. With the default pools
+#: each message woke ~6 threads per process (perf sched); one thread measured at 2 kHz:
+#: late steps 49 -> 18 %, cycle p50 422 -> 354 us (medians of 3 interleaved runs, docs/timing.md).
+SINGLE_THREAD_RUNTIME = ("(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), "
+                         "net: (handover: app), acc: (handover: app))")
 #: Profiles whose endpoints rtdsst-up assigns per run: ``local`` one TCP rendezvous,
 #: ``mesh`` one unix socket per process (:func:`mesh_plan`).
 LAUNCHER_PROFILES = ("mesh", "local")
@@ -119,6 +126,19 @@ def check_listen_endpoint(endpoint: str) -> None:
                 "machine and a port you may open"
             ) from None
     # socket.gaierror (a host name) and the rest: left to Zenoh.
+
+
+def set_zenoh_threads(mode: str) -> None:
+    """Choose Zenoh's runtime threads for this process and the processes it starts.
+
+    Call before the process opens its first Zenoh session (Zenoh reads ``ZENOH_RUNTIME``
+    once, when it creates its runtimes). ``mode``: ``single`` (:data:`SINGLE_THREAD_RUNTIME`)
+    or ``default`` (Zenoh's own). A ``ZENOH_RUNTIME`` already set by the user is kept.
+    """
+    if mode == "single":
+        os.environ.setdefault("ZENOH_RUNTIME", SINGLE_THREAD_RUNTIME)
+    elif mode != "default":
+        raise ValueError(f"zenoh threads: found {mode!r}; expected single or default")
 
 
 def mesh_plan(names, directory) -> dict[str, tuple[list[str], list[str]]]:

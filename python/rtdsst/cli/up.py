@@ -43,7 +43,7 @@ from pathlib import Path
 
 
 from rtdsst.bridge import wire
-from rtdsst.bridge.zenoh_config import free_loopback_endpoint, load_zenoh_config, mesh_plan
+from rtdsst.bridge.zenoh_config import free_loopback_endpoint, load_zenoh_config, mesh_plan, set_zenoh_threads
 from rtdsst.errors import ConfigError, OutputError, RtdsstError
 from rtdsst.json_io import json_default
 from rtdsst.loop.options import add_override_arguments, apply_overrides, read_config, write_config_json
@@ -272,6 +272,7 @@ class Up:
             self.endpoint = self.args.endpoint or free_loopback_endpoint()
             listen, connect = [self.endpoint], []
         conf = load_zenoh_config(profile, listen=listen, connect=connect)
+        set_zenoh_threads(self.config.realtime.zenoh_threads)  # this process and the nodes it starts
         self.session = zenoh.open(conf)
         self.status_queue: queue.SimpleQueue = queue.SimpleQueue()
         self._sub = self.session.declare_subscriber(

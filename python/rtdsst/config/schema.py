@@ -329,6 +329,10 @@ class RealtimeSpec:
     wait: str = param("block", choices=("block", "sleep", "spin"), doc="how a node waits for its inputs")
     keep_warm: bool = param(True, doc="a SCHED_IDLE busy loop on the critical core keeps the (virtual) CPU from "
                                       "halting between messages; it only uses the core's idle time")
+    zenoh_threads: str = param("single", choices=("single", "default"),
+                               doc="single: all of a process's Zenoh runtimes on one worker thread (ZENOH_RUNTIME), so "
+                                   "a message wakes fewer threads; default: Zenoh's own pools. A ZENOH_RUNTIME "
+                                   "already in the environment wins")
     pacer: str = param("auto", choices=("auto", "sleep", "hybrid"),
                        doc="how the soil waits for its deadline: sleep, or hybrid (sleep, then spin the last quarter "
                            "period, at most 200 us); auto: hybrid under fifo/rr, sleep otherwise")

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from rtdsst.bridge import wire
-from rtdsst.bridge.zenoh_config import load_zenoh_config
+from rtdsst.bridge.zenoh_config import load_zenoh_config, set_zenoh_threads
 from rtdsst.errors import RtdsstError
 from rtdsst.safety.faults import Fault
 from rtdsst.safety.sequence import Arrival, SequenceCounter
@@ -167,6 +167,7 @@ class NodeRuntime:
         self._install_signals()
 
         conf = load_zenoh_config(options.profile, listen=options.listen, connect=options.connect)
+        set_zenoh_threads(self.config.realtime.zenoh_threads)
         # Real-time settings now: the model is built (mlockall and FIFO would slow the
         # build > 10x) and Zenoh's threads, started by open(), inherit them.
         self.applied = self._apply_settings()

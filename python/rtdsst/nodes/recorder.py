@@ -338,7 +338,7 @@ def run_recorder(
     """
     import zenoh
 
-    from rtdsst.bridge.zenoh_config import load_zenoh_config
+    from rtdsst.bridge.zenoh_config import load_zenoh_config, set_zenoh_threads
 
     recorder = _Recorder(config, Path(run_dir), argv, flush_interval)
     stop_event = stop_event or threading.Event()
@@ -349,6 +349,7 @@ def run_recorder(
     failed = False
     try:
         zconf = load_zenoh_config(profile or config.zenoh.profile, listen=listen, connect=connect)
+        set_zenoh_threads(config.realtime.zenoh_threads)
         session = zenoh.open(zconf)
         if off_critical:  # after open: Zenoh's threads exist and are moved too
             from rtdsst.rt.settings import apply_off_critical
