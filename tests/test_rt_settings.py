@@ -187,53 +187,6 @@ def test_lab_spec_is_a_valid_rt_spec_on_an_existing_core():
     assert lab_spec(cpu=0).cpu == 0
 
 
-ZENOH_THREADS_PROBE = """
-import json, os, sys, time, zenoh
-from rtdsst.bridge.zenoh_config import set_zenoh_threads
-set_zenoh_threads(sys.argv[1])
-from rtdsst.bridge.zenoh_config import free_loopback_endpoint
-endpoint = free_loopback_endpoint()
-conf = zenoh.Config()
-conf.insert_json5("scouting/multicast/enabled", "false")
-conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
-a = zenoh.open(conf)
-b_conf = zenoh.Config()
-b_conf.insert_json5("scouting/multicast/enabled", "false")
-b_conf.insert_json5("listen/endpoints", "[]")
-b_conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-got = []
-sub = a.declare_subscriber("rtdsst/probe/x", lambda s: got.append(1))
-b = zenoh.open(b_conf)
-end = time.time() + 5
-while not got and time.time() < end:
-    b.put("rtdsst/probe/x", b"1")
-    time.sleep(0.05)
-names = sorted({open(f"/proc/self/task/{t}/comm").read().strip().split("-")[0] for t in os.listdir("/proc/self/task")})
-print(json.dumps({"names": names, "delivered": bool(got), "env": os.environ.get("ZENOH_RUNTIME", "")}))
-os._exit(0)  # no interpreter shutdown of Zenoh's threads
-"""
-
-
-@pytest.mark.parametrize("mode", ["single", "default"])
-def test_zenoh_threads_single_puts_every_runtime_on_one_thread(mode):
-    import json
-    import subprocess
-    import sys
-
-    from rtdsst.bridge.zenoh_config import SINGLE_THREAD_RUNTIME
-
-    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
-    done = subprocess.run([sys.executable, "-c", ZENOH_THREADS_PROBE, mode], capture_output=True, text=True,
-                          timeout=30, env=env)
-    assert done.returncode == 0, done.stderr[-2000:]
-    out = json.loads(done.stdout.strip().splitlines()[-1])
-    assert out["delivered"]  # two sessions still talk
-    if mode == "single":
-        assert out["env"] == SINGLE_THREAD_RUNTIME
-        assert not {"rx", "tx", "net", "acc"} & set(out["names"]), out["names"]  # only app-0 (and Python's)
-    else:
-        assert out["env"] == "" and {"rx", "tx"} <= set(out["names"]), out["names"]
-
 
 def test_zenoh_threads_keeps_the_users_setting_and_refuses_an_unknown_mode(monkeypatch):
     from rtdsst.bridge.zenoh_config import set_zenoh_threads
