@@ -21,9 +21,6 @@ PROFILES = ("mesh", "local", "multihost")
 #: late steps 49 -> 18 %, cycle p50 422 -> 354 us (medians of 3 interleaved runs, docs/timing.md).
 SINGLE_THREAD_RUNTIME = ("(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), "
                          "net: (handover: app), acc: (handover: app))")
-#: Profiles whose endpoints rtdsst-up assigns per run: ``local`` one TCP rendezvous,
-#: ``mesh`` one unix socket per process (:func:`mesh_plan`).
-LAUNCHER_PROFILES = ("mesh", "local")
 
 
 class ZenohProfileError(ConfigError):
