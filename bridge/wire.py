@@ -7,7 +7,8 @@ only the standard library (``struct``).
 
 Key expressions
 ---------------
-``<run>`` is :attr:`rtdsst.config.schema.ZenohSpec.run_id`.
+``<run>`` is :attr:`rtdsst.config.schema.ZenohSpec.run_id`; its default
+:data:`AUTO_RUN_ID` makes ``rtdsst-up`` pick a new one per launch (:func:`new_run_id`).
 
 ==========================================  ============  =========================  ==========
 key expression                              layout        publisher                  rate
@@ -89,8 +90,12 @@ Units are SI: m, s, m/s, m/s^2, rad, rad/s^2, N, N m.
 from __future__ import annotations
 
 import enum
+import os
+import secrets
 import struct
+import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 #: Version of every layout below; bump it on any change of this table.
 #: 2: ``reference`` carries ``a_table`` of measurement k-1 (the compensator's feedback).
@@ -177,6 +182,7 @@ class Layout:
     def __post_init__(self) -> None:
         object.__setattr__(self, "_body", struct.Struct("<" + "d" * len(self.fields)))
         object.__setattr__(self, "_whole", struct.Struct("<HHHHQqq" + "d" * len(self.fields)))
+        object.__setattr__(self, "_head", (LAYOUT_VERSION, int(self.type_id), len(self.fields), 0))
 
     @property
     def size(self) -> int:
@@ -195,11 +201,11 @@ class Layout:
         raise KeyError(f"layout {self.name!r} has no field {name!r}; fields: {', '.join(self.field_names)}")
 
     def pack_into(self, buffer, step: int, sample_time_ns: int, send_time_ns: int, values) -> None:
-        """Write one message into ``buffer`` (at least :attr:`size` bytes) without allocating."""
-        self._whole.pack_into(
-            buffer, 0, LAYOUT_VERSION, int(self.type_id), len(self.fields), 0,
-            step, sample_time_ns, send_time_ns, *values,
-        )
+        """Write one message into ``buffer`` (at least :attr:`size` bytes) without allocating.
+
+        ``values``: fastest as a list of floats (``row.tolist()``); a numpy row works too.
+        """
+        self._whole.pack_into(buffer, 0, *self._head, step, sample_time_ns, send_time_ns, *values)
 
     def pack(self, step: int, sample_time_ns: int, send_time_ns: int, values) -> bytes:
         """One message as ``bytes``; ``values`` in field order."""
@@ -211,17 +217,18 @@ class Layout:
         )
 
     def unpack(self, data) -> "Message":
-        """Decode and check one message of this layout."""
-        header = unpack_header(data)
+        """Decode and check one message of this layout (one ``struct`` call on the hot path)."""
+        if len(data) == self.size:
+            version, type_id, n_fields, _reserved, step, t_ns, send_ns = HEADER.unpack_from(data, 0)
+            if version == LAYOUT_VERSION and type_id == self.type_id and n_fields == len(self.fields):
+                return Message(type_id, step, t_ns, send_ns, self._body.unpack_from(data, HEADER_SIZE))
+        header = unpack_header(data)  # says what is wrong
         if header.type_id != self.type_id:
             raise WireError(f"expected a {self.name} message (type {int(self.type_id)}), got type {header.type_id}")
-        if len(data) != self.size or header.n_fields != len(self.fields):
-            raise WireError(
-                f"{self.name} message of {len(data)} bytes with {header.n_fields} fields; "
-                f"expected {self.size} bytes with {len(self.fields)} fields"
-            )
-        values = self._body.unpack_from(data, HEADER_SIZE)
-        return Message(header.type_id, header.step, header.sample_time_ns, header.send_time_ns, values)
+        raise WireError(
+            f"{self.name} message of {len(data)} bytes with {header.n_fields} fields; "
+            f"expected {self.size} bytes with {len(self.fields)} fields"
+        )
 
     def describe(self) -> dict:
         """Plain-data description (for JSON schemas, docs and recorders)."""
@@ -276,8 +283,9 @@ HEADER_FIELDS = (
 )
 
 
-@dataclass(frozen=True)
-class Header:
+class Header(NamedTuple):
+    """A decoded header (a named tuple: built on every received message, so it must be cheap)."""
+
     version: int
     type_id: int
     n_fields: int
@@ -286,9 +294,12 @@ class Header:
     send_time_ns: int
 
 
-@dataclass(frozen=True)
-class Message:
-    """A decoded message: header values and the float64 fields (tuple, field order)."""
+class Message(NamedTuple):
+    """A decoded message: header values and the float64 fields (tuple, field order).
+
+    A named tuple rather than a frozen dataclass: it is built for every message on the
+    real-time path, and a frozen dataclass costs ~1.5 us to build against ~0.3 us here.
+    """
 
     type_id: int
     step: int
@@ -504,6 +515,20 @@ NODE_OUTPUTS = {
     "emulator": ("measurement",),
     "recorder": (),
 }
+
+
+#: ``zenoh.run_id`` value that rtdsst-up replaces by a new, unique id at every launch.
+AUTO_RUN_ID = "auto"
+
+
+def new_run_id(now_s: float | None = None) -> str:
+    """A run id unique to one launch: start time (UTC, to the second), pid and 32 random bits.
+
+    Two launches on one host then never share key expressions, so a stray process of
+    one run (a recorder, a node left from a killed test) cannot talk to the other.
+    """
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(time.time() if now_s is None else now_s))
+    return f"{stamp}-{os.getpid()}-{secrets.token_hex(4)}"
 
 
 def check_run_id(run: str) -> str:

@@ -238,14 +238,34 @@ class ESStepper:
             self._nm = NewmarkNewton(model.M, model.C, np.zeros((n, n)), model.T, model.springs(), h)
             self._load = np.zeros(n)
         else:
-            A, B, Cout, _ = model.state_space()
-            Ad, G0, G1 = foh_discretise(A, B, self.dt)
-            self._Ad, self._G0, self._G1 = Ad, G0[:, 0].copy(), G1[:, 0].copy()
-            self._x = np.zeros(2 * n)
-            self._tmp = np.zeros(2 * n)
-            self._buf = np.zeros(2 * n)
-            self._Cabs = Cout[2 * n : 3 * n].copy()
+            self._init_linear(model, n)
         self._started = False
+
+    def _init_linear(self, model: ESModel, n: int) -> None:
+        """The exact FOH step as one C++ kernel call (a dozen numpy calls cost ~15 us per sample).
+
+        u = [a_start, a_end]; x_(k+1) = Ad x_k + [G0 G1] u. The outputs are wanted at
+        the END of the sample, y = P x_(k+1) + Q u = (P Ad) x_k + (P [G0 G1] + Q) u,
+        which is the kernel's y_k = Cd x_k + Dd u_k; y = [q; q_dot; absolute acc;
+        relative acc = absolute - a_end; base shear] and the output attributes are views of it.
+        """
+        from rtdsst.kernel import StateSpaceKernel
+
+        A, B, Cout, _ = model.state_space()
+        Ad, G0, G1 = foh_discretise(A, B, self.dt)
+        Bd = np.hstack([G0, G1])
+        Cabs = Cout[2 * n : 3 * n]
+        P = np.vstack([np.eye(2 * n), Cabs, Cabs, self._masses @ Cabs])
+        Q = np.zeros((4 * n + 1, 2))
+        Q[3 * n : 4 * n, 1] = -1.0
+        self._kernel = StateSpaceKernel.from_discrete(Ad, Bd, P @ Ad, P @ Bd + Q, self.dt, on_unstable="raise")
+        self._u = np.zeros(2)
+        self._y = np.zeros(4 * n + 1)
+        self.displacement = self._y[:n]
+        self.velocity = self._y[n : 2 * n]
+        self.absolute_acceleration = self._y[2 * n : 3 * n]
+        self.relative_acceleration = self._y[3 * n : 4 * n]
+        self.base_shear = self._y[4 * n :]
 
     def reset(self) -> None:
         """At rest, springs unloaded."""
@@ -255,12 +275,11 @@ class ESStepper:
         if self.nonlinear:
             self._nm.reset()
         else:
-            self._x.fill(0.0)
+            self._kernel.reset()
         self._started = False
 
     def step(self, base_acc_start: float, base_acc_end: float) -> None:
         """Advance one sample with the base acceleration linear from start to end [m/s^2]."""
-        n = self.model.n_dofs
         if self.nonlinear:
             nm = self._nm
             if not self._started:
@@ -275,15 +294,8 @@ class ESStepper:
             self.velocity[:] = nm.v
             self.relative_acceleration[:] = nm.a
             np.add(nm.a, base_acc_end, out=self.absolute_acceleration)
-        else:
-            np.matmul(self._Ad, self._x, out=self._tmp)
-            np.multiply(self._G0, base_acc_start, out=self._buf)
-            self._tmp += self._buf
-            np.multiply(self._G1, base_acc_end, out=self._buf)
-            self._tmp += self._buf
-            self._x, self._tmp = self._tmp, self._x
-            self.displacement[:] = self._x[:n]
-            self.velocity[:] = self._x[n:]
-            np.matmul(self._Cabs, self._x, out=self.absolute_acceleration)
-            np.subtract(self.absolute_acceleration, base_acc_end, out=self.relative_acceleration)
-        self.base_shear[0] = self._masses @ self.absolute_acceleration
+            self.base_shear[0] = self._masses @ self.absolute_acceleration
+        else:  # every output attribute is a view of the kernel's output row
+            u = self._u
+            u[0], u[1] = base_acc_start, base_acc_end
+            self._kernel.step_into(u, self._y)

@@ -158,6 +158,7 @@ class NodeRuntime:
         safety = getattr(self.config, "safety", None)
         period = safety.heartbeat_period if safety is not None else STATUS_PERIOD_NS * 1e-9
         self.status_period_ns = int(round(period * 1e9))
+        self._wait_slice_s = min(0.1, period)  # a blocked receive keeps the heartbeat at this pace
         limit = (safety.watchdog_periods if safety is not None else 20) * period
         self.watchdog = PeerWatchdog([n for n in wire.NODES + (UP_NAME,) if n != self.name], limit)
         self._next_status_ns = 0
@@ -187,6 +188,7 @@ class NodeRuntime:
         self.publishers = {ch: self.session.declare_publisher(self.keys.data(ch), **pub)
                            for ch in self.outputs + tuple(extra_outputs)}
         self._buffers.update({ch: bytearray(wire.CHANNELS[ch].layout.size) for ch in extra_outputs})
+        self._layouts = {ch: wire.CHANNELS[ch].layout for ch in self._buffers}
         self.status_publisher = self.session.declare_publisher(self.keys.status(self.name), **pub)
         self._init_tap(pub)
         self.abort_publisher = self.session.declare_publisher(self.keys.abort, **pub)
@@ -366,12 +368,14 @@ class NodeRuntime:
     def publish(self, channel: str, step: int, sample_time_ns: int, values) -> int:
         """Pack and put one message; returns its send time [ns].
 
+        ``values`` in field order, fastest as a list of floats (``row.tolist()``).
+
         The step's send and put-done times go into the timing trace (when allocated
         and ``channel`` is the node's first output).
         """
         buf = self._buffers[channel]
         now = time.time_ns()
-        wire.CHANNELS[channel].layout.pack_into(buf, step, sample_time_ns, now, values)
+        self._layouts[channel].pack_into(buf, step, sample_time_ns, now, values)
         self.publishers[channel].put(bytes(buf))
         if self._t_send is not None and channel == self.outputs[0] and 0 <= step < len(self._t_send):
             self._t_send[step] = now
@@ -388,35 +392,41 @@ class NodeRuntime:
         the node fails with a SEQUENCE fault (the loop cannot be completed correctly
         without it). While it waits it keeps its heartbeat and watches its peers'.
         """
-        timeout = self.options.timeout if timeout is None else timeout
         layout = wire.CHANNELS[channel].layout
         inbox = self.inboxes[channel]
         seq = self.sequence[channel]
-        slice_s = min(0.1, self.status_period_ns * 1e-9)
-        end = time.monotonic() + timeout
+        limit = self.options.timeout if timeout is None else timeout
+        data = inbox.get_nowait()  # hot path: no clock read when the message is already there
+        end = None
         while True:
-            data = inbox.get(min(slice_s, max(0.0, end - time.monotonic())))
+            if data is None:
+                if end is None:
+                    end = time.monotonic() + limit
+                data = inbox.get(min(self._wait_slice_s, max(0.0, end - time.monotonic())))
             if data:
-                head = wire.unpack_header(data)
-                if head.type_id == wire.MessageType.PROBE:
+                if len(data) != layout.size and wire.unpack_header(data).type_id == wire.MessageType.PROBE:
+                    data = inbox.get_nowait()
                     continue
-                kind = seq.classify(head.step)
-                if head.step < step or kind is Arrival.DUPLICATE or kind is Arrival.OLD:
+                msg = layout.unpack(data)  # one struct call; a message that breaks the contract raises
+                kind = seq.classify(msg.step)
+                if msg.step < step or kind is Arrival.DUPLICATE or kind is Arrival.OLD:
+                    data = inbox.get_nowait()
                     continue
-                if head.step > step:
-                    self.counts["lost"] += head.step - step
+                if msg.step > step:
+                    self.counts["lost"] += msg.step - step
                     raise Fault(wire.AbortCause.SEQUENCE, f"{self.name}: {channel} message {step} lost "
-                                f"(got {head.step} next)", step)
+                                f"(got {msg.step} next)", step)
                 if self.tap_publisher is not None:  # inputs too: a killed sender's last messages survive
                     self._to_tap(data, time.time_ns())
-                return layout.unpack(data)
+                return msg
+            data = None
             self.poll_control()
             self.publish_status()  # keep the heartbeat while blocked on an input
             self.check_safety()
             if self.stop_requested:
                 raise NodeStopped(self.reason)
-            if time.monotonic() >= end:
-                raise Fault(wire.AbortCause.PEER_LOST, f"{self.name}: no {channel} message {step} within {timeout:g} s",
+            if end is not None and time.monotonic() >= end:
+                raise Fault(wire.AbortCause.PEER_LOST, f"{self.name}: no {channel} message {step} within {limit:g} s",
                             step)
 
     def latest(self, channel: str, max_step: int):

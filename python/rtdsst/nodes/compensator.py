@@ -55,9 +55,9 @@ def run_node(options: NodeOptions) -> int:
                          "compensator input", k)
             row = rows[k]
             block.step(k, ref.values[0], a_table, row)
-            check_values(row, names, bounds, "compensator command", k)
+            check_values(row.tolist(), names, bounds, "compensator command", k)
             limiter.apply(k, row)
-            runtime.publish("command", k, ref.sample_time_ns, row)
+            runtime.publish("command", k, ref.sample_time_ns, row.tolist())
             runtime.tick(k + 1)
         runtime.state = wire.NodeState.DONE
     except NodeStopped as exc:

@@ -219,9 +219,10 @@ def _run_sample(runtime, block, rows, t0, step_ns, realtime, guard=None) -> None
         row = rows[k]
         drive = cmd.values[0]
         block.step(k, drive, row, k)
+        values = row.tolist()  # floats: checked and packed at half the cost of numpy scalars
         if guard is not None:
-            guard.after_step(k, drive, row)
-        runtime.publish("measurement", k, k * step_ns, row)
+            guard.after_step(k, drive, values)
+        runtime.publish("measurement", k, k * step_ns, values)
         runtime.tick(k + 1)
 
 
@@ -252,7 +253,8 @@ def _run_wall(runtime, block, rows, t0, step_ns, wait, sleep=sleep_until, guard=
             run = 0
         row = rows[k]
         block.step(k, drive, row, drive_step)
+        values = row.tolist()
         if guard is not None:
-            guard.after_step(k, drive, row)
-        runtime.publish("measurement", k, k * step_ns, row)
+            guard.after_step(k, drive, values)
+        runtime.publish("measurement", k, k * step_ns, values)
         runtime.tick(k + 1)

@@ -77,14 +77,15 @@ def run_node(options: NodeOptions) -> int:
             t_in[k] = time.time_ns()
             block.step(k, V, M, row)
             row[I_REF_A_TABLE] = a_table  # the compensator's feedback travels with the reference
-            check_values(row, names, bounds, "soil reference", k)
+            values = row.tolist()  # floats: checked and packed at half the cost of numpy scalars
+            check_values(values, names, bounds, "soil reference", k)
             t_computed[k] = time.time_ns()
             if pacer is not None:
                 lateness[k] = pacer.wait_next()
                 if k:  # step 0 waits for START's t0; it cannot be late
                     counts["late"] = pacer.late
                     counts["overruns"] = pacer.overruns
-            sent[k] = runtime.publish("reference", k, k * step_ns, row)
+            sent[k] = runtime.publish("reference", k, k * step_ns, values)
             runtime.tick(k + 1)
         if n:
             runtime.receive("measurement", n - 1)
