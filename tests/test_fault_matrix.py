@@ -55,6 +55,11 @@ def _read_mcap(out):
     return read_run(out / "run.mcap")
 
 
+def _run_id(out):
+    """The run id rtdsst-up chose for this launch (zenoh.run_id = "auto"), from the run's config.json."""
+    return json.loads((out / "config.json").read_text())["zenoh"]["run_id"]
+
+
 def _topic(rec, run, channel):
     key = f"rtdsst/{run}/" + {"reference": "soil/reference", "command": "table/command",
                               "measurement": "table/measurement", "ramp": "table/ramp"}[channel]
@@ -65,8 +70,10 @@ def _check_recording(out, killed):
     """Every data message up to the fault: contiguous steps; all a survivor sent; all the killed one's used."""
     rec = _read_mcap(out)
     n = {}
+    run = _run_id(out)
+    assert run != "auto"
     for ch in DATA:
-        topic = _topic(rec, "default", ch)
+        topic = _topic(rec, run, ch)
         steps = np.asarray(topic.steps) if topic is not None else np.zeros(0, dtype=np.uint64)
         assert np.array_equal(steps, np.arange(steps.size)), f"{ch}: steps not contiguous from 0"
         n[ch] = int(steps.size)
@@ -88,7 +95,7 @@ def _check_recording(out, killed):
     return rec, n, sent
 
 
-def _check_ramp(out, summary, rec, run="default"):
+def _check_ramp(out, summary, rec):
     """The emulator's ramp: started at the fault, smooth, at rest within limits.ramp_down, recorded."""
     ramp = summary["ramp"]
     assert ramp is not None, "no ramp-down"
@@ -104,7 +111,7 @@ def _check_ramp(out, summary, rec, run="default"):
     assert np.max(np.abs(np.diff(a))) <= 0.1 * scale + 1e-6
     assert np.max(np.abs(np.diff(v))) <= scale * dt * 1.5 + 1e-9
     assert abs(v[-1]) < 1e-3 and abs(a_cmd[-1]) == 0.0
-    topic = _topic(rec, run, "ramp") if rec is not None else None
+    topic = _topic(rec, _run_id(out), "ramp") if rec is not None else None
     if topic is not None:
         assert len(topic) == rows.shape[0]
     if rec is not None:
@@ -183,7 +190,7 @@ def test_a_divergence_aborts_safely_and_is_named(tmp_path, block, kind):
     rec, n, _ = _check_recording(tmp_path, None)
     # the diverged value never went out: every recorded data value is finite
     for ch in DATA:
-        topic = _topic(rec, "default", ch)
+        topic = _topic(rec, _run_id(tmp_path), ch)
         assert all(np.all(np.isfinite(v)) for v in topic.fields.values())
     assert n["measurement"] <= fault_step + 1
     _check_ramp(tmp_path, summary, rec)
@@ -205,7 +212,7 @@ def test_a_limit_with_on_limit_abort_stops_the_test_at_the_compensator(tmp_path)
     assert summary["fault"]["cause"] == "limit"
     rec, n, _ = _check_recording(out, None)
     _check_ramp(out, summary, rec)
-    commands = _topic(rec, "default", "command")
+    commands = _topic(rec, _run_id(out), "command")
     assert np.max(np.abs(commands.fields["drive"])) <= 0.3  # nothing beyond the limit was sent
     assert np.max(np.abs(np.load(out / "emulator.npz")["ramp"][:, 14])) <= 0.3  # nor by the ramp
 

@@ -15,6 +15,10 @@ from rtdsst.loop.options import read_config
 pytestmark = pytest.mark.slow  # each run starts 4 processes (~10 s on a busy 2-core machine)
 
 
+def config_run_id(out):
+    return read_config(out / "config.json").zenoh.run_id
+
+
 def _run(out, *extra):
     proc = subprocess.run(standin.up_command(out, "--duration", "2", *extra), env=standin.subprocess_env(),
                           capture_output=True, text=True, timeout=180)
@@ -51,7 +55,9 @@ def test_lockstep_summary_reports_peaks_latency_and_error(lockstep):
     assert np.isfinite(cmp["nrms_pct"]) and cmp["unit"] == "m/s^2"
     if (out / "recorder.json").exists():
         rec = json.loads((out / "recorder.json").read_text())
-        assert rec["messages"]["rtdsst/default/table/measurement"] == 2001
+        run = summary["run_id"]
+        assert run == config_run_id(out) and run != "auto"  # a new id per launch, given to every process
+        assert rec["messages"][f"rtdsst/{run}/table/measurement"] == 2001
         assert (out / "run.mcap").stat().st_size > 0
 
 

@@ -57,11 +57,11 @@ def test_an_independent_subscriber_sees_the_measurements(tmp_path, profile="loca
         endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
     up = subprocess.Popen(
         standin.up_command(tmp_path, "--duration", "2", "--mode", "realtime", "--no-recorder", "--endpoint", endpoint,
-                          "--zenoh", profile),
+                          "--zenoh", profile, "--run-id", "watched"),  # a known id: the watcher needs it
         env=standin.subprocess_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )
     watcher = subprocess.Popen(
-        [sys.executable, "-c", WATCHER, endpoint, "rtdsst/default/table/measurement", "60"],
+        [sys.executable, "-c", WATCHER, endpoint, "rtdsst/watched/table/measurement", "60"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:

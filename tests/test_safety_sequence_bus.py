@@ -24,19 +24,19 @@ def bus():
     peer = zenoh.open(load_zenoh_config("local", listen=[endpoint], connect=[]))
     handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     runtime = NodeRuntime(NodeOptions("emulator", TestConfig(), connect=(endpoint,), timeout=5.0))
-    keys = wire.Keys("default")
+    keys = runtime.keys  # the runtime's own run id
     command = peer.declare_publisher(keys.command)
     abort = peer.declare_publisher(keys.abort)
-    # wait until the route exists: probes through, as in the handshake
-    end = time.monotonic() + 10.0
-    while time.monotonic() < end:
-        command.put(wire.PROBE.pack(0, 0, 0, ()))
-        data = runtime.inboxes["command"].get(0.05)
-        if data and wire.unpack_header(data).type_id == wire.MessageType.PROBE:
-            break
-    else:
-        pytest.fail("no route between the test peer and the node in 10 s")
-    try:
+    try:  # closed whatever happens: a live session and the node's SIGTERM handler would hang pytest's exit
+        # wait until the route exists: probes through, as in the handshake
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            command.put(wire.PROBE.pack(0, 0, 0, ()))
+            data = runtime.inboxes["command"].get(0.05)
+            if data and wire.unpack_header(data).type_id == wire.MessageType.PROBE:
+                break
+        else:
+            pytest.fail("no route between the test peer and the node in 10 s")
         yield runtime, command, abort
     finally:
         runtime.close()

@@ -6,7 +6,7 @@ import importlib
 from pathlib import Path
 
 from rtdsst.errors import ConfigError
-from rtdsst.loop.options import add_override_arguments, apply_overrides, read_config
+from rtdsst.loop.options import add_override_arguments, apply_overrides, read_config, require_run_id
 from rtdsst.nodes import NODE_MODULES
 
 
@@ -77,7 +77,7 @@ def run(args) -> int:
 
     # The real-time settings are applied by the node itself once its model is built
     # (NodeRuntime, before zenoh.open): mlockall/FIFO during the build made it > 10x slower.
-    config = apply_overrides(read_config(args.config), args)
+    config = require_run_id(apply_overrides(read_config(args.config), args), f"rtdsst node {args.name}")
     try:
         module = importlib.import_module(NODE_MODULES[args.name])
     except ModuleNotFoundError as exc:

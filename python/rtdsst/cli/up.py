@@ -46,7 +46,8 @@ from rtdsst.bridge import wire
 from rtdsst.bridge.zenoh_config import free_loopback_endpoint, load_zenoh_config, mesh_plan, set_zenoh_threads
 from rtdsst.errors import ConfigError, OutputError, RtdsstError
 from rtdsst.json_io import json_default
-from rtdsst.loop.options import add_override_arguments, apply_overrides, read_config, write_config_json
+from rtdsst.loop.options import (add_override_arguments, apply_overrides, read_config, resolve_run_id,
+                                 write_config_json)
 from rtdsst.nodes.base import UP_NAME
 from rtdsst.nodes.common import blocks_module
 
@@ -153,7 +154,8 @@ class Up:
         from rtdsst.rt.settings import critical_core
 
         self.args = args
-        self.config = apply_overrides(read_config(args.config_opt or args.config), args)
+        # a new run id per launch (zenoh.run_id = "auto"): two tests on one host never share keys
+        self.config = resolve_run_id(apply_overrides(read_config(args.config_opt or args.config), args))
         self.critical_core = critical_core(self.config.realtime)  # now: before this process leaves that core
         if args.endpoint and self.config.zenoh.profile != "local":
             raise ConfigError(f"--endpoint {args.endpoint}: only with zenoh.profile = \"local\" (found "
@@ -192,6 +194,8 @@ class Up:
         if self.args.blocks == DEFAULT_BLOCKS:
             self.config = self._materialise_motion()
         config_path = write_config_json(self.config, self.run_dir / "config.json")
+        print(f"rtdsst-up: run {self.config.zenoh.run_id} (keys {self.keys.all}) in {self.run_dir}",
+              file=sys.stderr, flush=True)
         module = blocks_module(self.args.blocks)
         n_steps = int(module.loop_steps(self.config))
         previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -635,6 +639,7 @@ class Up:
         summary = build_summary(self.run_dir, self.config, module, self.names, n_steps)
         summary.update(
             exit_code=code,
+            run_id=self.config.zenoh.run_id,
             interrupted=self.interrupted,
             wall_time_s=wall_s,
             processes={n: {"pid": p.pid, "exit_code": p.returncode} for n, p in self.procs.items()},

@@ -308,7 +308,9 @@ class SafetySpec:
 @dataclass(frozen=True)
 class ZenohSpec:
     profile: str = param("local", doc="local, multihost, or a path to a Zenoh JSON5 config")
-    run_id: str = param("default", doc="the <run> part of every key expression")
+    run_id: str = param("auto", doc="the <run> part of every key expression; auto: rtdsst-up picks a new, unique "
+                        "one per launch (printed, and in the run's config.json); a process started on its "
+                        "own needs the run's id")
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from rtdsst.bridge.wire import AUTO_RUN_ID, new_run_id
 from rtdsst.config import config_from_dict, config_to_dict, load_config, replace_in
 from rtdsst.errors import ConfigError, OutputError
 
@@ -39,7 +40,8 @@ def add_override_arguments(parser, motion: bool = True) -> None:
         g.add_argument("--motion", help="motion.source: a file, a built-in name or synth:...")
         g.add_argument("--pga", help="motion.pga: m/s^2, or with suffix g or gal")
     g.add_argument("--clock", choices=("sample", "wall"), help="emulator.clock")
-    g.add_argument("--run-id", help="zenoh.run_id: the <run> part of the key expressions")
+    g.add_argument("--run-id", help="zenoh.run_id: the <run> part of the key expressions (default auto: a new id "
+                   "per launch of rtdsst-up; a process started on its own needs the run's id)")
     g.add_argument("--zenoh", help="zenoh.profile: local, multihost or a JSON5 file")
 
 
@@ -54,4 +56,25 @@ def apply_overrides(config, args):
     for dotted, value in pairs:
         if value is not None:
             config = replace_in(config, dotted, value, source=f"--{dotted.split('.')[-1]}")
+    return config
+
+
+def resolve_run_id(config):
+    """``config`` with ``zenoh.run_id = "auto"`` replaced by a new, unique id (rtdsst-up, once per launch)."""
+    if config.zenoh.run_id != AUTO_RUN_ID:
+        return config
+    return replace_in(config, "zenoh.run_id", new_run_id(), source="rtdsst-up")
+
+
+def require_run_id(config, what: str):
+    """``config`` unchanged, or a ConfigError if its run id is still ``auto`` (a process started on its own).
+
+    Only rtdsst-up resolves ``auto``; a process started by hand cannot guess the id
+    the others use, and the literal "auto" would join every other such process.
+    """
+    if config.zenoh.run_id == AUTO_RUN_ID:
+        raise ConfigError(
+            f"{what}: zenoh.run_id is \"{AUTO_RUN_ID}\", which only rtdsst-up resolves (a new id per launch); "
+            "a process started on its own needs the run's id: --run-id ID, the same on every process of the "
+            "test (or the run's config.json, which holds it)")
     return config

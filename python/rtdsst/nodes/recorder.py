@@ -497,6 +497,9 @@ def main(argv: list[str] | None = None) -> int:
         from rtdsst.config import replace_in
 
         config = replace_in(config, "zenoh.run_id", args.run_id)
+    from rtdsst.loop.options import require_run_id
+
+    config = require_run_id(config, "python -m rtdsst.nodes.recorder")
     report = run_recorder(
         config, args.run_dir, profile=args.profile, connect=args.connect, listen=args.listen,
         timeout=args.timeout, start_timeout=args.start_timeout, flush_interval=args.flush_interval,
