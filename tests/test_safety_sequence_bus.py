@@ -3,27 +3,31 @@ a gap is a SEQUENCE fault, an abort message wakes a blocked wait at once."""
 
 from __future__ import annotations
 
+import os
 import signal
+import threading
 import time
 
 import pytest
 
 from rtdsst.bridge import wire
 from rtdsst.bridge.zenoh_config import free_loopback_endpoint, load_zenoh_config
-from rtdsst.config import TestConfig
+from rtdsst.config import TestConfig, replace_in
 from rtdsst.safety import Fault
 
 zenoh = pytest.importorskip("zenoh")
 
 
-@pytest.fixture
-def bus():
+@pytest.fixture(params=["block", "callback"])
+def bus(request):
+    """A node runtime (emulator) and a peer publishing its command; both ways of waiting for inputs."""
     from rtdsst.nodes.base import NodeOptions, NodeRuntime
 
     endpoint = free_loopback_endpoint()
     peer = zenoh.open(load_zenoh_config("local", listen=[endpoint], connect=[]))
     handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    runtime = NodeRuntime(NodeOptions("emulator", TestConfig(), connect=(endpoint,), timeout=5.0))
+    config = replace_in(TestConfig(), "realtime.wait", request.param)
+    runtime = NodeRuntime(NodeOptions("emulator", config, connect=(endpoint,), timeout=5.0))
     keys = runtime.keys  # the runtime's own run id
     command = peer.declare_publisher(keys.command)
     abort = peer.declare_publisher(keys.abort)
@@ -37,6 +41,7 @@ def bus():
                 break
         else:
             pytest.fail("no route between the test peer and the node in 10 s")
+        runtime.peer_for_test = peer
         yield runtime, command, abort
     finally:
         runtime.close()
@@ -74,3 +79,56 @@ def test_an_abort_message_wakes_a_blocked_receive_and_names_the_process(bus):
     with pytest.raises(Fault, match="process died in soil") as info:
         runtime.receive("command", 0, timeout=5.0)
     assert info.value.node == "soil" and getattr(info.value, "external", False)
+
+
+def test_a_silent_input_times_out_with_peer_lost_and_keeps_the_heartbeat(bus):
+    runtime, _command_pub, _abort = bus
+    runtime._next_status_ns = 0
+    t0 = time.monotonic()
+    with pytest.raises(Fault, match="no command message 0 within 0.3 s") as info:
+        runtime.receive("command", 0, timeout=0.3)
+    waited = time.monotonic() - t0
+    assert info.value.cause == wire.AbortCause.PEER_LOST
+    # a blocked recv() is ended by the waker within one wait slice (the heartbeat period) of the timeout
+    assert 0.3 <= waited < 0.3 + 2 * runtime._wait_slice_s + 0.5
+    assert runtime._next_status_ns > 0  # the heartbeat went on while it waited
+
+
+def test_a_signal_wakes_a_blocked_receive(bus):
+    runtime, _command_pub, _abort = bus
+    from rtdsst.nodes.base import NodeStopped
+
+    timer = threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGTERM))
+    timer.start()
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(NodeStopped, match="SIGTERM"):
+            runtime.receive("command", 0, timeout=5.0)
+    finally:
+        timer.cancel()
+    assert time.monotonic() - t0 < 2.0  # not the 5 s timeout
+
+
+def test_a_wake_stays_in_the_node_s_own_session(bus):
+    runtime, _command, _abort = bus
+    inbox = runtime.inboxes["command"]
+    seen = []
+    other = runtime.peer_for_test  # another process's session: it subscribes to the node's input key
+    sub = other.declare_subscriber(runtime.keys.command, lambda sample: seen.append(sample.payload.to_bytes()))
+    probe = runtime.session.declare_publisher(runtime.keys.command)
+    try:
+        end = time.monotonic() + 10.0
+        while not seen and time.monotonic() < end:  # the route node -> other exists
+            probe.put(b"route")
+            time.sleep(0.05)
+        assert seen, "no route from the node to the other session"
+        inbox.wake()
+        data = inbox.get(1.0)
+        while data == b"route":
+            data = inbox.get(1.0)
+        assert data == b""  # the node's own wait ends ...
+        time.sleep(0.3)
+    finally:
+        sub.undeclare()
+        probe.undeclare()
+    assert b"" not in seen  # ... and nobody else sees the wake

@@ -328,7 +328,9 @@ class RealtimeSpec:
     priority: int = param(10, ge=0, le=99, doc="1-99 with fifo/rr; 10: above normal tasks, below IRQ threads")
     lock_memory: bool = param(True, doc="mlockall once the model is built (no page faults in the loop)")
     timer_slack_ns: int = param(1000, ge=0, doc="0: leave the kernel default (50 us)")
-    wait: str = param("block", choices=("block", "sleep", "spin"), doc="how a node waits for its inputs")
+    wait: str = param("block", choices=("block", "callback", "sleep", "spin"),
+                      doc="how a node waits for its inputs: block in Zenoh's channel (no callback thread), "
+                          "callback (a Python callback thread queues each payload), or poll it (sleep, spin)")
     keep_warm: bool = param(True, doc="a SCHED_IDLE busy loop on the critical core keeps the (virtual) CPU from "
                                       "halting between messages; it only uses the core's idle time")
     zenoh_threads: str = param("single", choices=("single", "default"),

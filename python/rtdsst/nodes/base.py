@@ -19,10 +19,12 @@ A node is a read -> update -> write loop around one block of :mod:`rtdsst.loop`.
 
 from __future__ import annotations
 
+import collections
 import json
 import queue
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -133,6 +135,100 @@ class Inbox:
         except queue.Empty:
             return None
 
+    def push_back(self, data) -> None:
+        """Return a payload taken too early (it goes behind those already queued)."""
+        self._q.put(data)
+
+
+class ChannelInbox:
+    """Payloads of one subscription read from Zenoh's own FIFO channel: no callback thread.
+
+    The indirect Python callback of :class:`Inbox` costs every message a hand-over
+    between two threads (measured on the bare ring, warm core, one Zenoh thread,
+    2 kHz: cycle p50 180 vs 164 us with ``recv()``). ``recv()`` has no timeout, so a
+    blocked :meth:`get` is ended by an empty payload put on the same key by this
+    session only (``Locality.SESSION_LOCAL``: no other process sees it): by
+    :meth:`wake` (an abort, a signal) or by the runtime's :class:`Waker` once the wait
+    is longer than asked.
+    """
+
+    #: Messages held before Zenoh's receiving thread would wait (a stalled node; ~10 MB at most).
+    CAPACITY = 1 << 16
+
+    def __init__(self, session, key: str, wait: str = "block"):
+        import zenoh
+
+        self.wait = wait
+        self._pending: collections.deque = collections.deque()  # pushed back by latest() / the handshake
+        self.blocked_since_ns = 0  # monotonic time a get() entered recv(); 0 when not blocked
+        self.wake_after_ns = 0
+        self.subscriber = session.declare_subscriber(key, zenoh.handlers.FifoChannel(self.CAPACITY))
+        self._wake = session.declare_publisher(key, allowed_destination=zenoh.Locality.SESSION_LOCAL)
+
+    def wake(self) -> None:
+        """Make a blocked :meth:`get` return at once (with :data:`WAKE`)."""
+        self._wake.put(WAKE)
+
+    def push_back(self, data) -> None:
+        """Return a payload taken too early; the next gets see it first."""
+        self._pending.append(data)
+
+    def get_nowait(self):
+        if self._pending:
+            return self._pending.popleft()
+        sample = self.subscriber.try_recv()
+        return None if sample is None else sample.payload.to_bytes()
+
+    def get(self, timeout: float):
+        """Next payload, :data:`WAKE`, or ``None`` after ``timeout`` seconds (polling waits)."""
+        data = self.get_nowait()
+        if data is not None:
+            return data
+        if self.wait == "block":  # the Waker ends it about timeout later (within its period)
+            self.wake_after_ns = int(timeout * 1e9)
+            self.blocked_since_ns = time.monotonic_ns()
+            try:
+                return self.subscriber.recv().payload.to_bytes()
+            finally:
+                self.blocked_since_ns = 0
+        end = time.monotonic() + timeout
+        while True:
+            sample = self.subscriber.try_recv()
+            if sample is not None:
+                return sample.payload.to_bytes()
+            if time.monotonic() >= end:
+                return None
+            if self.wait == "sleep":
+                time.sleep(50e-6)
+
+
+class Waker(threading.Thread):
+    """Ends the blocked waits of :class:`ChannelInbox` es that last longer than asked.
+
+    It wakes every ``period`` seconds (the heartbeat's pace, not the loop's: a few
+    tens of wake-ups per second on the critical core, each a few microseconds).
+    """
+
+    def __init__(self, inboxes, period: float):
+        super().__init__(name="rtdsst-waker", daemon=True)
+        self.inboxes = [i for i in inboxes if isinstance(i, ChannelInbox) and i.wait == "block"]
+        self.period = float(period)
+        self._halt = threading.Event()
+
+    def run(self) -> None:
+        while not self._halt.wait(self.period):
+            now = time.monotonic_ns()
+            for inbox in self.inboxes:
+                since = inbox.blocked_since_ns
+                if since and now - since >= inbox.wake_after_ns:
+                    try:
+                        inbox.wake()
+                    except Exception:  # a closing session: nothing left to wake
+                        return
+
+    def stop(self) -> None:
+        self._halt.set()
+
 
 class NodeRuntime:
     """Session, keys, inboxes and counters of one node; use as a context manager."""
@@ -177,9 +273,16 @@ class NodeRuntime:
         self.inboxes = {}
         self._subscribers = []
         for ch in self.inputs + tuple(extra_inputs):
-            inbox = Inbox(wait)
+            if wait == "callback":  # a Python callback thread hands every payload to a queue
+                inbox = Inbox("block")
+                self._subscribers.append(self.session.declare_subscriber(self.keys.data(ch), inbox.callback))
+            else:  # read from Zenoh's channel itself
+                inbox = ChannelInbox(self.session, self.keys.data(ch), wait)
+                self._subscribers.append(inbox.subscriber)
             self.inboxes[ch] = inbox
-            self._subscribers.append(self.session.declare_subscriber(self.keys.data(ch), inbox.callback))
+        self._waker = Waker(self.inboxes.values(), self._wait_slice_s)
+        if self._waker.inboxes:
+            self._waker.start()
         self.control = Inbox("block")
         self._subscribers.append(self.session.declare_subscriber(self.keys.control, self.control.callback))
         self._subscribers.append(self.session.declare_subscriber(self.keys.status("*"), self._on_status))
@@ -282,6 +385,8 @@ class NodeRuntime:
         self.close()
 
     def close(self) -> None:
+        if getattr(self, "_waker", None) is not None:
+            self._waker.stop()
         try:
             self.flush_tap()  # before the final status: the recorder has every message once it sees it
             self.publish_status(force=True)
@@ -345,7 +450,7 @@ class NodeRuntime:
                 if data and wire.unpack_header(data).type_id != wire.MessageType.PROBE:
                     pending.append(data)
             for data in pending:
-                inbox._q.put(data)
+                inbox.push_back(data)
 
     # --- data -------------------------------------------------------------------------
     def allocate_timing(self, n: int) -> None:
@@ -456,7 +561,7 @@ class NodeRuntime:
             else:
                 keep.append(data)
         for data in keep:
-            inbox._q.put(data)
+            inbox.push_back(data)
         return best
 
     # --- control and status -----------------------------------------------------------
