@@ -612,6 +612,12 @@ def main(argv=None) -> int:
     placement = placement_of(spec) if args.placement == "config" else args.placement
     # The baselines get the warm-core loop whenever the project's loop has it (same placement).
     warm = placement != "unpinned" and (spec.keep_warm if args.placement == "config" else RealtimeSpec().keep_warm)
+    # The Zenoh ring gets the project's Zenoh threads too (ZENOH_RUNTIME, inherited by the hops; rtdsst-up
+    # sets the same for its nodes): with one thread the bare ring is ~10 % faster, the honest baseline.
+    from rtdsst.bridge.zenoh_config import set_zenoh_threads
+
+    set_zenoh_threads(spec.zenoh_threads)
+    baseline_zenoh_runtime = os.environ.get("ZENOH_RUNTIME", "")
     # The orchestrator is off the critical path: keep it off the critical core.
     apply_off_critical(RealtimeSpec(cpu=base.critical_cpu()), "bench", nice=0)
     info = base.machine_info()
@@ -642,6 +648,7 @@ def main(argv=None) -> int:
         "meta": info | {
             "seconds": seconds, "baseline_seconds": baseline_seconds, "quick": args.quick, "rates": rates,
             "placement": placement, "baselines_warm_core": warm, "config": args.config or "built-in default",
+            "baselines_zenoh_runtime": baseline_zenoh_runtime or "zenoh default",
             "bound_s": round(bound),
             "definitions": {
                 "hops": "differences of time.time_ns() send stamps (MCAP headers) and the soil's receive times [us]",
@@ -649,7 +656,7 @@ def main(argv=None) -> int:
                 "soil turnaround": "reference k+1 sent - max(measurement k received, deadline k+1) [us]",
                 "lateness": "reference k sent - (t0 + k dt) [us]; late > 10 % of the period, overrun >= 1 period",
                 "compute": "in-process perf_counter_ns per block call over the run's steps [us]",
-                "baselines": "bench/latency_baselines.py: ring cycle (64-byte message) and idle-loop lateness",
+                "baselines": "bench/latency_baselines.py: ring cycle (the project's payloads and Zenoh threads) and idle-loop lateness",
             }},
         "rates": entries,
     }

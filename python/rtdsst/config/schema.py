@@ -292,8 +292,10 @@ class LimitsSpec:
 class SafetySpec:
     """Fail-safe behaviour of the split test: heartbeats, watchdogs, divergence bounds, ramp-down."""
 
-    heartbeat_period: float = param(0.05, unit="s", gt=0.0, le=1.0, doc="status (heartbeat) period of every process")
-    watchdog_periods: int = param(20, ge=2, doc="a peer silent for this many heartbeat periods is lost")
+    # 0.2 s x 5 = the same 1 s watchdog as 0.05 s x 20, with a quarter of the status messages, each of
+    # which wakes every process on the critical core (2 kHz: cycle p99 650 -> 555 us, docs/timing.md)
+    heartbeat_period: float = param(0.2, unit="s", gt=0.0, le=1.0, doc="status (heartbeat) period of every process")
+    watchdog_periods: int = param(5, ge=2, doc="a peer silent for this many heartbeat periods is lost")
     max_acceleration: float = param(1.0e3, unit="m/s^2", gt=0.0,
                                     doc="any acceleration beyond this (or non-finite) is a divergence")
     max_displacement: float = param(10.0, unit="m", gt=0.0,
