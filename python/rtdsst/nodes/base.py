@@ -99,11 +99,14 @@ class NodeOptions:
 
 
 class Inbox:
-    """FIFO of raw payloads fed by a Zenoh subscriber callback, with timed waits."""
+    """FIFO of raw payloads fed by a Zenoh subscriber callback, with timed waits.
 
-    def __init__(self, wait: str = "block"):
+    The control channel's inbox, and the data inputs' with ``realtime.wait = "callback"``;
+    the data inputs otherwise read Zenoh's channel (:class:`ChannelInbox`).
+    """
+
+    def __init__(self):
         self._q: queue.SimpleQueue = queue.SimpleQueue()
-        self.wait = wait
 
     def callback(self, sample) -> None:
         self._q.put(sample.payload.to_bytes())
@@ -114,20 +117,10 @@ class Inbox:
 
     def get(self, timeout: float):
         """Next payload, or ``None`` after ``timeout`` seconds."""
-        if self.wait == "block":
-            try:
-                return self._q.get(timeout=timeout)
-            except queue.Empty:
-                return None
-        end = time.monotonic() + timeout
-        while True:
-            try:
-                return self._q.get_nowait()
-            except queue.Empty:
-                if time.monotonic() >= end:
-                    return None
-                if self.wait == "sleep":
-                    time.sleep(50e-6)
+        try:
+            return self._q.get(timeout=timeout)
+        except queue.Empty:
+            return None
 
     def get_nowait(self):
         try:
@@ -203,7 +196,7 @@ class ChannelInbox:
 
 
 class Waker(threading.Thread):
-    """Ends the blocked waits of :class:`ChannelInbox` es that last longer than asked.
+    """Ends every blocked :meth:`ChannelInbox.get` that lasts longer than it asked for.
 
     It wakes every ``period`` seconds (the heartbeat's pace, not the loop's: a few
     tens of wake-ups per second on the critical core, each a few microseconds).
@@ -274,7 +267,7 @@ class NodeRuntime:
         self._subscribers = []
         for ch in self.inputs + tuple(extra_inputs):
             if wait == "callback":  # a Python callback thread hands every payload to a queue
-                inbox = Inbox("block")
+                inbox = Inbox()
                 self._subscribers.append(self.session.declare_subscriber(self.keys.data(ch), inbox.callback))
             else:  # read from Zenoh's channel itself
                 inbox = ChannelInbox(self.session, self.keys.data(ch), wait)
@@ -283,7 +276,7 @@ class NodeRuntime:
         self._waker = Waker(self.inboxes.values(), self._wait_slice_s)
         if self._waker.inboxes:
             self._waker.start()
-        self.control = Inbox("block")
+        self.control = Inbox()
         self._subscribers.append(self.session.declare_subscriber(self.keys.control, self.control.callback))
         self._subscribers.append(self.session.declare_subscriber(self.keys.status("*"), self._on_status))
         self._subscribers.append(self.session.declare_subscriber(self.keys.abort, self._on_abort))
