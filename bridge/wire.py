@@ -467,9 +467,11 @@ CHANNELS: dict[str, Channel] = {
 
 
 #: Recording tap: a node puts its batch at least this often [ns] ...
-TAP_PERIOD_NS = 10_000_000
+#: 50 ms rather than 10 ms: each put wakes the recorder on the other core, a cost paid on the critical
+#: one (2 kHz A/B, 3 interleaved pairs: cycle p50 / p99 409 / 717 -> 394 / 640 us, late 31 -> 17 %).
+TAP_PERIOD_NS = 50_000_000
 #: ... or when it holds this many messages (the buffer is preallocated for them).
-TAP_CAPACITY = 64
+TAP_CAPACITY = 256  # 2 kHz: 100 steps x 2 messages per period fit; 4096 Hz flushes on size (~31 ms)
 
 
 def split_batch(data) -> list[bytes]:
