@@ -182,6 +182,7 @@ class Layout:
     def __post_init__(self) -> None:
         object.__setattr__(self, "_body", struct.Struct("<" + "d" * len(self.fields)))
         object.__setattr__(self, "_whole", struct.Struct("<HHHHQqq" + "d" * len(self.fields)))
+        # the header's constant part (version, type, field count, reserved), for pack and pack_into
         object.__setattr__(self, "_head", (LAYOUT_VERSION, int(self.type_id), len(self.fields), 0))
 
     @property
@@ -211,10 +212,7 @@ class Layout:
         """One message as ``bytes``; ``values`` in field order."""
         if len(values) != len(self.fields):
             raise ValueError(f"layout {self.name!r} takes {len(self.fields)} values, got {len(values)}")
-        return self._whole.pack(
-            LAYOUT_VERSION, int(self.type_id), len(self.fields), 0,
-            step, sample_time_ns, send_time_ns, *values,
-        )
+        return self._whole.pack(*self._head, step, sample_time_ns, send_time_ns, *values)
 
     def unpack(self, data) -> "Message":
         """Decode and check one message of this layout (one ``struct`` call on the hot path)."""

@@ -225,15 +225,15 @@ class ESStepper:
         self.n_substeps = int(n_substeps)
         self.nonlinear = model.is_nonlinear if nonlinear is None else bool(nonlinear)
         n = model.n_dofs
-        self.displacement = np.zeros(n)
-        self.velocity = np.zeros(n)
-        self.relative_acceleration = np.zeros(n)
-        self.absolute_acceleration = np.zeros(n)
-        self.base_shear = np.zeros(1)
         self._masses = np.asarray(model.masses)
         if self.nonlinear:
             from rtdsst.sim.newmark import NewmarkNewton  # sim builds on models, not the reverse
 
+            self.displacement = np.zeros(n)
+            self.velocity = np.zeros(n)
+            self.relative_acceleration = np.zeros(n)
+            self.absolute_acceleration = np.zeros(n)
+            self.base_shear = np.zeros(1)
             h = self.dt / self.n_substeps
             self._nm = NewmarkNewton(model.M, model.C, np.zeros((n, n)), model.T, model.springs(), h)
             self._load = np.zeros(n)
