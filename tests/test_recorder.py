@@ -262,3 +262,45 @@ def test_stop_event_closes_cleanly(tmp_path):
     timer.join()
     assert report.state == "stopped" and report.reason == "stop requested"
     assert not read_run(tmp_path / "run.mcap").truncated
+
+
+@pytest.mark.parametrize("final_status", [True, False], ids=["final-status", "silent"])
+def test_stop_waits_for_a_loop_nodes_last_messages(tmp_path, final_status):
+    """STOP can overtake a loop node's last messages (it comes straight from rtdsst-up):
+    a ramp still arriving after STOP is recorded whole, until the emulator's final status
+    or, for a node that went silent (killed), until it has been quiet a while."""
+    n, run_id = 600, "late"
+    endpoint = free_loopback_endpoint()
+    nodes = FakeNodes(run_id, endpoint, tap=True)
+    ramp = nodes.session.declare_publisher(nodes.keys.ramp, congestion_control=zenoh.CongestionControl.BLOCK)
+    status = nodes.session.declare_publisher(nodes.keys.status("emulator"), congestion_control=zenoh.CongestionControl.BLOCK)
+    result: dict = {}
+
+    def record():
+        result["report"] = recorder_node.run_recorder(
+            _config(run_id, True), tmp_path, connect=[endpoint], timeout=WAIT_S, flush_interval=0.2
+        )
+
+    thread = threading.Thread(target=record, daemon=True)
+    thread.start()
+    rows = _values(n, seed=2)["measurement"]
+    try:
+        nodes.wait_state(wire.NodeState.READY, probe=True)
+        nodes.start(n)
+        nodes.wait_state(wire.NodeState.RUNNING)
+        nodes.stop()
+        # 0.6 s of ramp after STOP: three times the recorder's STOP linger
+        for k in range(n):
+            ramp.put(wire.MEASUREMENT.pack(k, k * 1_000_000, time.time_ns(), rows[k]))
+            time.sleep(0.001)
+        if final_status:
+            values = (float(wire.NodeState.FAILED), n, 0, 0, 0, 0, 0.0, 0.0)
+            status.put(wire.STATUS.pack(n, 0, time.time_ns(), values))
+        nodes.wait_state(wire.NodeState.STOPPED)  # not DONE: no loop data came
+        run = read_run(tmp_path / "run.mcap")
+    finally:
+        thread.join(WAIT_S)
+        nodes.close()
+    assert not thread.is_alive()
+    assert result["report"].reason == "control STOP"
+    _assert_recorded(run[nodes.keys.ramp], rows, wire.MEASUREMENT, np.arange(n))

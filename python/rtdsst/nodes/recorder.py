@@ -14,8 +14,9 @@ Lifecycle (the handshake of :mod:`rtdsst.bridge.wire`):
 2. ``READY`` once a probe was heard on every tap key of the loop nodes (without the
    tap: on every key of ``wire.NODE_INPUTS["recorder"]``);
 3. ``RUNNING`` at control START (recorded with the rest);
-4. stop at control STOP (after a short linger for messages already on their way),
-   SIGINT/SIGTERM, ``stop_event``, when no START came within ``start_timeout``, or
+4. stop at control STOP (after a short linger, and once each loop node's final
+   status was heard or the node has gone quiet: STOP may overtake their last
+   messages), SIGINT/SIGTERM, ``stop_event``, when no START came within ``start_timeout``, or
    when no data message arrived for ``timeout`` seconds after START; drain,
    close the file (index and footer), write ``recorder.json``;
 5. only then publish the last status (``DONE``, or ``STOPPED`` / ``FAILED``), so
@@ -55,8 +56,16 @@ STATUS_PERIOD_S = 0.1
 IDLE_SLEEP_S = 0.002
 STOP_LINGER_S = 0.2
 #: Linger after STOP once a fault was announced: rtdsst-up sends STOP only after the
-#: loop nodes reached their safe state and exited, so their messages are already here.
+#: loop nodes reached their safe state and exited, so their messages are already sent.
 ABORT_LINGER_S = 0.05
+#: Sent is not received: STOP comes straight from rtdsst-up while a loaded recorder may
+#: still be behind on a loop node's last messages (its ramp-down, its last tap). After
+#: the linger it waits until each loop node's final status was heard (a node publishes
+#: it last, on the same route, so everything before it is here) or the node was silent
+#: this long (killed: nothing more is coming), at most ``STOP_WAIT_MAX_S``.
+STOP_QUIET_S = 0.3
+STOP_WAIT_MAX_S = 5.0
+_FINAL_STATES = (wire.NodeState.DONE, wire.NodeState.STOPPED, wire.NodeState.FAILED)
 #: ``rtdsst node recorder`` writes a chunk at least this often: a SIGKILL loses at most this much.
 NODE_FLUSH_INTERVAL_S = 0.1
 
@@ -136,7 +145,12 @@ class _Recorder:
         self.n_steps = 0
         self.last_data_step = -1
         self.stop_at: float | None = None
+        self.stop_by: float | None = None  # the latest the STOP wait may last
         self.aborted = False
+        # loop node -> monotonic time of its last message; the ones whose final status came
+        self.loop_nodes = tuple(dict.fromkeys(wire.CHANNELS[ch].publisher for ch in wire.NODE_INPUTS["recorder"]))
+        self.heard_at = {name: 0.0 for name in self.loop_nodes}
+        self.finished: set[str] = set()
         self.last_data_at = time.monotonic()
         self.status_prefix = f"{wire.PREFIX}/{self.keys.run}/node/"
         self.status_buffer = bytearray(wire.STATUS.size)
@@ -163,9 +177,13 @@ class _Recorder:
             pass
 
     def _handle(self, key: str, data: bytes, t_ns: int) -> None:
-        if key.startswith(self.status_prefix) and key.endswith("/event"):
-            self._event(key, data, t_ns)
-            return
+        if key.startswith(self.status_prefix):
+            self._heard(key, data)
+            if key.endswith("/event"):
+                self._event(key, data, t_ns)
+                return
+        elif key == self.keys.ramp:
+            self.heard_at["emulator"] = time.monotonic()
         if self.tap and key in self.inputs and len(data) >= 4 and _PREFIX.unpack_from(data)[1] != wire.MessageType.PROBE:
             self._batch(key, data, t_ns)
             return
@@ -195,6 +213,28 @@ class _Recorder:
             self._control(data, t_ns)
         elif key == self.keys.abort and type_id == wire.MessageType.ABORT:
             self.aborted = True
+
+    def _heard(self, key: str, data: bytes) -> None:
+        """A message under ``node/<name>/``: when a loop node was last heard, and whether it finished."""
+        name, _, tail = key[len(self.status_prefix):].partition("/")
+        if name not in self.heard_at:
+            return
+        self.heard_at[name] = time.monotonic()
+        if tail == "status" and len(data) == wire.STATUS.size:
+            try:
+                state = int(wire.STATUS.unpack(data).values[0])
+            except wire.WireError:
+                return
+            if state in _FINAL_STATES:
+                self.finished.add(name)
+
+    def stop_due(self, now: float) -> bool:
+        """Whether a requested stop may happen now: past the linger, and nothing more to wait for."""
+        if self.stop_at is None or now < self.stop_at:
+            return False
+        if self.stop_by is None or now >= self.stop_by:
+            return True
+        return all(name in self.finished or now - self.heard_at[name] >= STOP_QUIET_S for name in self.loop_nodes)
 
     def _batch(self, key: str, data: bytes, t_ns: int) -> None:
         """A tap batch: each message to its data topic, logged at its own send time.
@@ -230,7 +270,7 @@ class _Recorder:
             self.writer.log_event(f"control START: {self.n_steps} steps, t0 = {message.sample_time_ns} ns", time_ns=t_ns)
         elif code == wire.ControlCode.STOP:
             self.writer.log_event("control STOP", time_ns=t_ns)
-            self.request_stop("control STOP", linger=ABORT_LINGER_S if self.aborted else STOP_LINGER_S)
+            self.request_stop("control STOP", linger=ABORT_LINGER_S if self.aborted else STOP_LINGER_S, settle=True)
 
     def _event(self, key: str, data: bytes, t_ns: int) -> None:
         source = key[len(self.status_prefix) :].split("/")[0]
@@ -249,10 +289,13 @@ class _Recorder:
                 step = -1
         self.writer.log_event(text, level=level, source=source, step=step, time_ns=t_ns)
 
-    def request_stop(self, reason: str, linger: float = 0.0) -> None:
+    def request_stop(self, reason: str, linger: float = 0.0, settle: bool = False) -> None:
+        """Stop after ``linger`` s; with ``settle`` also wait for the loop nodes' last messages."""
         if self.stop_at is None:
             self.report.reason = reason
             self.stop_at = time.monotonic() + linger
+            if settle:
+                self.stop_by = self.stop_at + STOP_WAIT_MAX_S
 
     def status_values(self) -> tuple:
         lost = sum(self.report.lost.values())
@@ -415,7 +458,7 @@ def _loop(recorder: _Recorder, status_pub, stop_event: threading.Event, timeout,
             elif not waiting and timeout is not None and now - recorder.last_data_at > timeout:
                 recorder.writer.log_event(f"no data message for {timeout:g} s after START", "warning")
                 recorder.request_stop("idle")
-        if recorder.stop_at is not None and now >= recorder.stop_at:
+        if recorder.stop_due(now):
             return
         if now >= next_status:
             period = STATUS_PERIOD_S if recorder.state == wire.NodeState.RUNNING else HANDSHAKE_STATUS_PERIOD_S
