@@ -21,7 +21,7 @@ key expression                              layout        publisher             
 ``rtdsst/<run>/abort``                      abort         any process                on a fault
 ``rtdsst/<run>/table/ramp``                 measurement   emulator                   safe ramp-down
 ``rtdsst/<run>/node/<name>/event``          UTF-8 JSON    any process                on demand
-``rtdsst/<run>/node/<name>/tap``            batch         soil, compensator,         ~100 Hz
+``rtdsst/<run>/node/<name>/tap``            batch         soil, compensator,         20 Hz
                                                           emulator
 ==========================================  ============  =========================  ==========
 
@@ -61,7 +61,8 @@ offset  type   name              meaning
 0       u16    version           :data:`LAYOUT_VERSION`; a reader rejects any other value
 2       u16    type_id           :class:`MessageType` (1 reference ... 6 probe)
 4       u16    n_fields          number of float64 fields that follow (checks the size)
-6       u16    reserved          0
+6       u16    slip              periods the soil's grid has slipped behind the START clock
+                                 by this step (its skipped periods, modulo 65536; 0 if none)
 8       u64    step              control step k (status: steps done; control: 0)
 16      i64    sample_time_ns    simulated time of the sample, k * dt [ns]
 24      i64    send_time_ns      sender's wall clock at send, ``time.time_ns()`` [ns]
@@ -99,9 +100,14 @@ from typing import NamedTuple
 
 #: Version of every layout below; bump it on any change of this table.
 #: 2: ``reference`` carries ``a_table`` of measurement k-1 (the compensator's feedback).
-LAYOUT_VERSION = 2
+#: 3: the header's reserved u16 is ``slip``: the soil's skipped periods, carried on by
+#:    every loop message of the step so the emulator judges lateness on the soil's grid.
+LAYOUT_VERSION = 3
 
-#: Header: version, type_id, n_fields, reserved (u16 each), step (u64),
+#: ``slip`` is a u16 on the wire: readers unwrap it (it never decreases within a run).
+SLIP_MODULUS = 1 << 16
+
+#: Header: version, type_id, n_fields, slip (u16 each), step (u64),
 #: sample_time_ns, send_time_ns (i64 each). Little-endian, no padding.
 HEADER = struct.Struct("<HHHHQqq")
 HEADER_SIZE = HEADER.size  # 32 bytes
@@ -182,8 +188,8 @@ class Layout:
     def __post_init__(self) -> None:
         object.__setattr__(self, "_body", struct.Struct("<" + "d" * len(self.fields)))
         object.__setattr__(self, "_whole", struct.Struct("<HHHHQqq" + "d" * len(self.fields)))
-        # the header's constant part (version, type, field count, reserved), for pack and pack_into
-        object.__setattr__(self, "_head", (LAYOUT_VERSION, int(self.type_id), len(self.fields), 0))
+        # the header's constant part (version, type, field count), for pack and pack_into
+        object.__setattr__(self, "_head", (LAYOUT_VERSION, int(self.type_id), len(self.fields)))
 
     @property
     def size(self) -> int:
@@ -201,25 +207,26 @@ class Layout:
                 return i
         raise KeyError(f"layout {self.name!r} has no field {name!r}; fields: {', '.join(self.field_names)}")
 
-    def pack_into(self, buffer, step: int, sample_time_ns: int, send_time_ns: int, values) -> None:
+    def pack_into(self, buffer, step: int, sample_time_ns: int, send_time_ns: int, values, slip: int = 0) -> None:
         """Write one message into ``buffer`` (at least :attr:`size` bytes) without allocating.
 
         ``values``: fastest as a list of floats (``row.tolist()``); a numpy row works too.
+        ``slip``: the soil's skipped periods so far (written modulo :data:`SLIP_MODULUS`).
         """
-        self._whole.pack_into(buffer, 0, *self._head, step, sample_time_ns, send_time_ns, *values)
+        self._whole.pack_into(buffer, 0, *self._head, slip & 0xFFFF, step, sample_time_ns, send_time_ns, *values)
 
-    def pack(self, step: int, sample_time_ns: int, send_time_ns: int, values) -> bytes:
+    def pack(self, step: int, sample_time_ns: int, send_time_ns: int, values, slip: int = 0) -> bytes:
         """One message as ``bytes``; ``values`` in field order."""
         if len(values) != len(self.fields):
             raise ValueError(f"layout {self.name!r} takes {len(self.fields)} values, got {len(values)}")
-        return self._whole.pack(*self._head, step, sample_time_ns, send_time_ns, *values)
+        return self._whole.pack(*self._head, slip & 0xFFFF, step, sample_time_ns, send_time_ns, *values)
 
     def unpack(self, data) -> "Message":
         """Decode and check one message of this layout (one ``struct`` call on the hot path)."""
         if len(data) == self.size:
-            version, type_id, n_fields, _reserved, step, t_ns, send_ns = HEADER.unpack_from(data, 0)
+            version, type_id, n_fields, slip, step, t_ns, send_ns = HEADER.unpack_from(data, 0)
             if version == LAYOUT_VERSION and type_id == self.type_id and n_fields == len(self.fields):
-                return Message(type_id, step, t_ns, send_ns, self._body.unpack_from(data, HEADER_SIZE))
+                return Message(type_id, step, t_ns, send_ns, self._body.unpack_from(data, HEADER_SIZE), slip)
         header = unpack_header(data)  # says what is wrong
         if header.type_id != self.type_id:
             raise WireError(f"expected a {self.name} message (type {int(self.type_id)}), got type {header.type_id}")
@@ -274,7 +281,7 @@ HEADER_FIELDS = (
     ("version", "uint16", "", "layout version"),
     ("type_id", "uint16", "", "message type id"),
     ("n_fields", "uint16", "", "number of float64 fields after the header"),
-    ("reserved", "uint16", "", "zero"),
+    ("slip", "uint16", "", "soil's skipped periods by this step, modulo 65536 (0 if none)"),
     ("step", "uint64", "", "control step k"),
     ("sample_time_ns", "int64", "ns", "simulated time k*dt (control START: t0, time.time_ns epoch)"),
     ("send_time_ns", "int64", "ns", "sender wall clock at send, time.time_ns epoch"),
@@ -290,6 +297,7 @@ class Header(NamedTuple):
     step: int
     sample_time_ns: int
     send_time_ns: int
+    slip: int = 0
 
 
 class Message(NamedTuple):
@@ -304,6 +312,7 @@ class Message(NamedTuple):
     sample_time_ns: int
     send_time_ns: int
     values: tuple[float, ...]
+    slip: int = 0  # the header's u16 as sent (see :func:`unwrap_slip`)
 
 
 class WireError(ValueError):
@@ -314,10 +323,15 @@ def unpack_header(data) -> Header:
     """Decode and check the header of any message."""
     if len(data) < HEADER_SIZE:
         raise WireError(f"message of {len(data)} bytes is shorter than the {HEADER_SIZE}-byte header")
-    version, type_id, n_fields, _reserved, step, t_ns, send_ns = HEADER.unpack_from(data, 0)
+    version, type_id, n_fields, slip, step, t_ns, send_ns = HEADER.unpack_from(data, 0)
     if version != LAYOUT_VERSION:
         raise WireError(f"message layout version {version}; this build reads version {LAYOUT_VERSION}")
-    return Header(version, type_id, n_fields, step, t_ns, send_ns)
+    return Header(version, type_id, n_fields, step, t_ns, send_ns, slip)
+
+
+def unwrap_slip(previous: int, wire_slip: int) -> int:
+    """The full slip count from the last one known and a header's u16 (the count never decreases)."""
+    return previous + ((wire_slip - previous) & (SLIP_MODULUS - 1))
 
 
 def _floors(prefix: str, unit: str, what: str) -> tuple[Field, ...]:

@@ -67,3 +67,27 @@ def test_realtime_with_the_sample_clock_equals_lockstep_bit_for_bit(lockstep, tm
     assert summary["mode"] == "realtime" and summary["lost_total"] == 0
     for channel in ("reference", "command", "measurement"):
         assert np.array_equal(getattr(trace, channel), getattr(locked, channel)), channel
+
+
+def test_every_message_of_a_step_carries_the_soils_skipped_periods(tmp_path):
+    """Header ``slip`` (layout 3): the soil's skips so far, copied onto command and measurement.
+
+    At 4096 Hz this machine cannot keep up (cycle ~0.4 ms against a 0.24 ms period),
+    so the soil skips; the slips must follow its own per-step lateness exactly.
+    """
+    from rtdsst.recording import read_run
+
+    summary, _trace = _run(tmp_path, "--mode", "realtime", "--clock", "sample", "--rate", "4096", "--duration", "1")
+    assert summary["lost_total"] == 0
+    run = read_run(tmp_path / "run.mcap")
+    rid = summary["run_id"]
+    topics = {ch: run[f"rtdsst/{rid}/{key}"] for ch, key in
+              (("reference", "soil/reference"), ("command", "table/command"), ("measurement", "table/measurement"))}
+    soil = np.load(tmp_path / "soil.npz")
+    period = round(1e9 / 4096)
+    lateness = soil["lateness_ns"][: len(topics["reference"])]
+    expected = np.cumsum(np.where(lateness >= period, lateness // period, 0))  # the skip rule, restated
+    for ch, topic in topics.items():
+        np.testing.assert_array_equal(topic.steps, np.arange(len(topic)), err_msg=ch)
+        np.testing.assert_array_equal(topic.slip.astype(np.int64), expected % 65536, err_msg=ch)
+    assert int(expected[-1]) == json.loads((tmp_path / "soil.json").read_text())["skipped"]

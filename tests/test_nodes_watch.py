@@ -38,7 +38,7 @@ WATCHER = textwrap.dedent(
     def on_sample(sample):
         data = sample.payload.to_bytes()
         version, type_id, n, _r, step, t_ns, send_ns = struct.unpack_from("<HHHHQqq", data)
-        if version == 2 and type_id == 3 and n == 16:
+        if version == 3 and type_id == 3 and n == 16:  # layout version 3
             rows[step] = struct.unpack_from("<16d", data, 32)
     sub = session.declare_subscriber(key, on_sample)
     print("subscribed", flush=True)

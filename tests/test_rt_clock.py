@@ -111,6 +111,22 @@ def test_block_mode_does_not_wait_and_reports_early_steps_as_negative():
     assert pacer.histogram.max_ns == 0
 
 
+def test_account_counts_against_a_given_deadline_and_keeps_no_grid():
+    """A follower (the sample-clock emulator) is judged on the leader's deadlines."""
+    clock = FakeClock()
+    pacer = Pacer(T, t0_ns=clock.now, wait="block", clock=clock)
+    grid = pacer.next_deadline_ns
+    d = clock.now + 7 * T
+    clock.now = d - 300_000
+    assert pacer.account(d) == -300_000  # early: neither late nor an overrun
+    clock.now = d + 150_000
+    assert pacer.account(d) == 150_000  # 15 % of a period: late
+    clock.now = d + 2 * T + 1
+    assert pacer.account(d) == 2 * T + 1  # an overrun
+    assert (pacer.steps, pacer.late, pacer.overruns, pacer.skipped) == (3, 2, 1, 0)
+    assert pacer.next_deadline_ns == grid and clock.sleeps == []  # no grid of its own moved
+
+
 def test_spin_stops_at_the_first_reading_past_the_deadline():
     clock = FakeClock(tick=7)
     start = clock.now

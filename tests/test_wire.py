@@ -10,9 +10,9 @@ import pytest
 from rtdsst.bridge import wire
 
 # reference, step 3, t = 3 ms, sent at 42 ns, fields 1..7, written out by hand:
-# version 2 | type 1 | 7 fields | reserved 0 | step 3 | 3_000_000 ns | 42 ns | 1.0 2.0 3.0 4.0 5.0 6.0 7.0
+# version 3 | type 1 | 7 fields | slip 0 | step 3 | 3_000_000 ns | 42 ns | 1.0 2.0 3.0 4.0 5.0 6.0 7.0
 REFERENCE_VECTOR = (
-    b"\x02\x00" b"\x01\x00" b"\x07\x00" b"\x00\x00"
+    b"\x03\x00" b"\x01\x00" b"\x07\x00" b"\x00\x00"
     b"\x03\x00\x00\x00\x00\x00\x00\x00"
     b"\xc0\xc6\x2d\x00\x00\x00\x00\x00"
     b"\x2a\x00\x00\x00\x00\x00\x00\x00"
@@ -27,7 +27,7 @@ REFERENCE_VECTOR = (
 
 # control START, t0 = 1 s epoch in sample_time_ns, fields code 1.0, n_steps 2000.0 (0x409F400000000000)
 CONTROL_VECTOR = (
-    b"\x02\x00" b"\x05\x00" b"\x02\x00" b"\x00\x00"
+    b"\x03\x00" b"\x05\x00" b"\x02\x00" b"\x00\x00"
     b"\x00\x00\x00\x00\x00\x00\x00\x00"
     b"\x00\xca\x9a\x3b\x00\x00\x00\x00"
     b"\xff\xff\xff\xff\xff\xff\xff\xff"  # send time -1 ns (signed)
@@ -44,6 +44,19 @@ def test_pack_into_writes_the_same_bytes_without_allocating_a_new_buffer():
     buf = bytearray(wire.REFERENCE.size)
     wire.REFERENCE.pack_into(buf, 3, 3_000_000, 42, (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0))
     assert bytes(buf) == REFERENCE_VECTOR
+
+
+def test_slip_is_the_u16_at_offset_6_and_unwraps():
+    """Layout 3: the soil's skipped periods travel in the header (bytes 6-7, little-endian)."""
+    data = wire.REFERENCE.pack(3, 3_000_000, 42, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0], slip=0x1234)
+    assert data[6:8] == b"\x34\x12" and data[:6] + b"\x00\x00" + data[8:] == REFERENCE_VECTOR
+    assert wire.REFERENCE.unpack(data).slip == 0x1234 and wire.unpack_header(data).slip == 0x1234
+    assert wire.REFERENCE.unpack(REFERENCE_VECTOR).slip == 0
+    wrapped = wire.REFERENCE.pack(3, 0, 0, [0.0] * 7, slip=65536 + 5)
+    assert wire.REFERENCE.unpack(wrapped).slip == 5
+    # a reader unwraps: the count never decreases, so a smaller u16 has wrapped
+    assert wire.unwrap_slip(0, 0) == 0 and wire.unwrap_slip(7, 9) == 9
+    assert wire.unwrap_slip(65530, 5) == 65541 and wire.unwrap_slip(65541, 5) == 65541
 
 
 def test_control_bytes_and_signed_times():
@@ -68,7 +81,7 @@ def test_every_layout_is_header_plus_float64s_and_round_trips(name):
     assert len(data) == 32 + 8 * len(lay.fields) == lay.size
     # independent decoding with struct alone, as an outside tool would
     head = struct.unpack_from("<HHHHQqq", data)
-    assert head == (2, int(lay.type_id), len(lay.fields), 0, 2**40 + 7, -5, 2**62)
+    assert head == (3, int(lay.type_id), len(lay.fields), 0, 2**40 + 7, -5, 2**62)
     assert list(struct.unpack_from("<" + "d" * len(lay.fields), data, 32)) == values
     assert list(lay.unpack(data).values) == values
 
@@ -90,7 +103,7 @@ def test_bad_messages_are_rejected_with_a_reason():
     with pytest.raises(wire.WireError, match="expected a command"):
         wire.COMMAND.unpack(REFERENCE_VECTOR)
     with pytest.raises(wire.WireError, match="unknown message type"):
-        wire.unpack(b"\x02\x00\x63\x00" + REFERENCE_VECTOR[4:])
+        wire.unpack(b"\x03\x00\x63\x00" + REFERENCE_VECTOR[4:])
 
 
 def test_layouts_description_has_units_and_makes_a_json_schema():

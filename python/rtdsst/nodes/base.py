@@ -463,17 +463,18 @@ class NodeRuntime:
         """The first ``steps`` entries of the timing trace (for the node's .npz)."""
         return {name: a[:steps] for name, a in getattr(self, "timing", {}).items()}
 
-    def publish(self, channel: str, step: int, sample_time_ns: int, values) -> int:
+    def publish(self, channel: str, step: int, sample_time_ns: int, values, slip: int = 0) -> int:
         """Pack and put one message; returns its send time [ns].
 
         ``values`` in field order, fastest as a list of floats (``row.tolist()``).
+        ``slip``: the soil's skipped periods at this step (the header's ``slip``).
 
         The step's send and put-done times go into the timing trace (when allocated
         and ``channel`` is the node's first output).
         """
         buf = self._buffers[channel]
         now = time.time_ns()
-        self._layouts[channel].pack_into(buf, step, sample_time_ns, now, values)
+        self._layouts[channel].pack_into(buf, step, sample_time_ns, now, values, slip)
         self.publishers[channel].put(bytes(buf))
         if self._t_send is not None and channel == self.outputs[0] and 0 <= step < len(self._t_send):
             self._t_send[step] = now

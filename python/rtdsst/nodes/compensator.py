@@ -57,7 +57,7 @@ def run_node(options: NodeOptions) -> int:
             block.step(k, ref.values[0], a_table, row)
             check_values(row.tolist(), names, bounds, "compensator command", k)
             limiter.apply(k, row)
-            runtime.publish("command", k, ref.sample_time_ns, row.tolist())
+            runtime.publish("command", k, ref.sample_time_ns, row.tolist(), ref.slip)
             runtime.tick(k + 1)
         runtime.state = wire.NodeState.DONE
     except NodeStopped as exc:

@@ -5,10 +5,10 @@ Clocks (``emulator.clock``):
 ``sample``
     advances one sample per command: waits for command k (deterministic, like
     lockstep). In realtime mode a command arriving more than 10 % of a period after
-    the end of its sample, t0 + (k+1) dt, is counted *late* (but still applied: the
-    result stays exact); a full period or more is an overrun, and the sample grid
-    moves on by the periods missed, by the same rule as the soil's
-    (:class:`rtdsst.rt.Pacer`, ``block`` mode: it accounts, never waits).
+    the end of its sample, t0 + (k + 1 + slip) dt, is counted *late* (but still applied: the
+    result stays exact); a full period or more is an overrun. The deadline is on the
+    soil's grid, which moves on when the soil skips periods: the header's ``slip``
+    says by how much (:meth:`rtdsst.rt.Pacer.account`: it counts, never waits).
 ``wall``
     advances with real time like hardware: sample k is computed at
     t0 + (k + 1/2) dt whether or not command k has arrived. If it has not, the
@@ -204,16 +204,22 @@ def _input_stamps(runtime):
 
 
 def _run_sample(runtime, block, rows, t0, step_ns, realtime, guard=None) -> None:
-    # deadline of sample k: the end of its period, t0 + (k+1) dt (the Pacer's first is t0 + dt)
+    # Deadline of command k: the end of the period that reference k opened,
+    # t0 + (k + 1 + slip) dt on the soil's grid (``slip``: the periods the soil has
+    # skipped, carried in the header). Judged on the soil's grid, not one of its own:
+    # two grids that each move only on their own overruns part after a skip.
     pacer = Pacer(step_ns, epoch_to_monotonic_ns(t0), wait="block") if realtime else None
+    first_deadline = pacer.next_deadline_ns if pacer is not None else 0
+    slip = 0
     counts = runtime.counts
     stamps = _input_stamps(runtime)
     for k in range(rows.shape[0]):
         cmd = runtime.receive("command", k)
         if stamps is not None:
             stamps[k] = time.time_ns()
+        slip = wire.unwrap_slip(slip, cmd.slip)
         if pacer is not None:
-            pacer.wait_next()
+            pacer.account(first_deadline + (k + slip) * step_ns)
             counts["late"] = pacer.late
             counts["overruns"] = pacer.overruns
         row = rows[k]
@@ -222,7 +228,7 @@ def _run_sample(runtime, block, rows, t0, step_ns, realtime, guard=None) -> None
         values = row.tolist()  # floats: checked and packed at half the cost of numpy scalars
         if guard is not None:
             guard.after_step(k, drive, values)
-        runtime.publish("measurement", k, k * step_ns, values)
+        runtime.publish("measurement", k, k * step_ns, values, slip)
         runtime.tick(k + 1)
 
 

@@ -85,7 +85,7 @@ def run_node(options: NodeOptions) -> int:
                 if k:  # step 0 waits for START's t0; it cannot be late
                     counts["late"] = pacer.late
                     counts["overruns"] = pacer.overruns
-            sent[k] = runtime.publish("reference", k, k * step_ns, values)
+            sent[k] = runtime.publish("reference", k, k * step_ns, values, pacer.skipped if pacer is not None else 0)
             runtime.tick(k + 1)
         if n:
             runtime.receive("measurement", n - 1)

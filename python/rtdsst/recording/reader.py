@@ -21,6 +21,7 @@ from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
+from rtdsst.bridge import wire
 from rtdsst.errors import RtdsstError
 from rtdsst.recording import metadata as meta
 from rtdsst.recording import schemas
@@ -36,7 +37,9 @@ _ROS2_TYPES = {
     "uint16": "<u2", "int16": "<i2", "uint32": "<u4", "int32": "<i4", "float32": "<f4",
     "uint64": "<u8", "int64": "<i8", "float64": "<f8",
 }
-_HEADER_NAMES = ("version", "type_id", "n_fields", "reserved", "step", "sample_time_ns", "send_time_ns")
+_HEADER_NAMES = tuple(name for name, *_ in wire.HEADER_FIELDS)
+#: the header's u16 at offset 6 was named ``reserved`` (always 0) before layout version 3
+_LEGACY_SLIP = "reserved"
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,9 @@ class RecordedTopic:
         Float64 field name -> array (one value per message), read-only.
     units
         Field name -> SI unit ('' for counts and flags).
+    slip
+        The soil's skipped periods at each message, as sent (uint16, modulo 65536;
+        zeros in files of layout version 2, whose header had no slip).
     """
 
     topic: str
@@ -68,6 +74,7 @@ class RecordedTopic:
     receive_time_ns: np.ndarray
     fields: Mapping[str, np.ndarray]
     units: Mapping[str, str]
+    slip: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.steps.size)
@@ -262,7 +269,8 @@ def _decode_topic(path: Path, channel: Channel, schema: Schema, payloads: list[b
         units = {new: units[old] for old, new in zip(body.names, names)}
         body = np.dtype({"names": names, "formats": [body.fields[n][0] for n in body.names],
                          "offsets": [body.fields[n][1] for n in body.names], "itemsize": body.itemsize})
-    missing = [n for n in _HEADER_NAMES if n not in body.names]
+    slip_name = "slip" if "slip" in body.names else _LEGACY_SLIP
+    missing = [n for n in _HEADER_NAMES if n not in body.names and not (n == "slip" and _LEGACY_SLIP in body.names)]
     if missing:
         raise RecordingError(f"{path}: topic {channel.topic!r} has no wire header fields {missing}; expected an rtdsst wire layout")
     # Decode all messages at once: the 4-byte CDR header is folded into the record.
@@ -283,7 +291,7 @@ def _decode_topic(path: Path, channel: Channel, schema: Schema, payloads: list[b
     data = np.frombuffer(b"".join(payloads), dtype=record)
     if np.any(data["cdr"] != int.from_bytes(schemas.CDR_LE_HEADER, "little")):
         raise RecordingError(f"{path}: topic {channel.topic!r} holds a payload that is not little-endian CDR; expected CDR_LE payloads")
-    float_fields = [n for n in body.names if n not in _HEADER_NAMES]
+    float_fields = [n for n in body.names if n not in _HEADER_NAMES and n != _LEGACY_SLIP]
     return RecordedTopic(
         topic=channel.topic,
         layout=channel.metadata.get("layout", schema.name),
@@ -293,6 +301,7 @@ def _decode_topic(path: Path, channel: Channel, schema: Schema, payloads: list[b
         receive_time_ns=_frozen(np.asarray(log_times, dtype=np.int64)),
         fields={n: _frozen(data[n]) for n in float_fields},
         units={n: units[n] for n in float_fields},
+        slip=_frozen(data[slip_name]),  # version 2's "reserved" was always 0
     )
 
 

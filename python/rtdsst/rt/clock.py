@@ -202,18 +202,32 @@ class Pacer:
         """
         deadline = self.next_deadline_ns
         now = self._wait_until(deadline)
-        lateness = now - deadline
+        lateness = self._count(now - deadline)
+        if lateness >= self.period_ns:
+            missed = lateness // self.period_ns
+            self.skipped += missed
+            self.next_deadline_ns = deadline + (missed + 1) * self.period_ns
+        else:
+            self.next_deadline_ns = deadline + self.period_ns
+        return lateness
+
+    def account(self, deadline_ns: int) -> int:
+        """Count one step against a deadline given from outside; return its lateness [ns].
+
+        For a follower of another process's grid (the emulator under the sample clock
+        judges command k against the soil's deadline, which the message's ``slip``
+        tells): no wait and no grid of its own, so nothing here can drift from the
+        leader's. Late and overrun are counted as in :meth:`wait_next`.
+        """
+        return self._count(self._clock() - int(deadline_ns))
+
+    def _count(self, lateness: int) -> int:
         self.steps += 1
         self.histogram.record(lateness)
         if lateness > self.late_threshold_ns:
             self.late += 1
         if lateness >= self.period_ns:
-            missed = lateness // self.period_ns
             self.overruns += 1
-            self.skipped += missed
-            self.next_deadline_ns = deadline + (missed + 1) * self.period_ns
-        else:
-            self.next_deadline_ns = deadline + self.period_ns
         return lateness
 
     def reanchor(self, t0_ns: int | None = None) -> None:
