@@ -84,3 +84,16 @@ def test_quick_run_writes_every_case_and_field(tmp_path):
                  "reference transit", "command transit", "measurement transit"):
         assert project["in_loop_us"][part]["count"] == project["steps"], part
     assert "=== 1000 Hz" in proc.stdout
+
+
+def test_put_cost_bench_measures_every_variant():
+    """``bench/put_cost.py`` (the put cost quoted in docs/timing.md) runs and reports each variant."""
+    script = BENCH.parent / "put_cost.py"
+    proc = subprocess.run([sys.executable, str(script), "--puts", "50"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = [line for line in proc.stdout.splitlines() if " put p50 " in line]
+    assert [line.split(" put ")[0].strip() for line in lines] == [
+        "express, BLOCK", "express, DROP", "batched, BLOCK", "express, bytearray"]
+    for line in lines:
+        p50, p90, p99 = (float(line.split(tag)[1].split()[0]) for tag in ("p50", "p90", "p99"))
+        assert 0.0 < p50 <= p90 <= p99
