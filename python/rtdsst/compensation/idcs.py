@@ -25,6 +25,7 @@ from rtdsst.compensation.base import parse_params
 from rtdsst.compensation.feedback import ModelFeedbackCompensator, feedback_param_problems
 from rtdsst.errors import ConfigError
 from rtdsst.table.model import TableModel
+from rtdsst.table.nominal import NominalTable
 
 
 #: bandwidth of the virtual loop when ``bandwidth_hz = 0`` [Hz]
@@ -94,11 +95,13 @@ class IdcsCompensator(ModelFeedbackCompensator):
         self._gain = np.ascontiguousarray(k)
         self._gain.setflags(write=False)
         self._prefilter = 1.0 / dc
-        self._state = block.state
+        # the same nominal model, now also giving K x[k] with each step (one kernel call, no state read back)
+        self.model = NominalTable(self.model.model, dt, state_gains=self._gain)
+        self._feedback_term = self.model.block.state_outputs
         self.closed_loop_poles = np.linalg.eigvals(closed)
 
     def _feedforward(self, reference: float) -> float:
-        return self._prefilter * reference - float(np.dot(self._gain, self._state))
+        return self._prefilter * reference - self._feedback_term.item(0)
 
 
 def make_idcs(spec, table, dt):

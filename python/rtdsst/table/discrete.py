@@ -21,7 +21,8 @@ class ZohBlock:
 
     The input is held over the sample (ZOH) and the output is the one at the *end* of the
     sample: the value a sensor sampled at t[k+1] reads. Exact for held inputs.
-    ``step`` allocates no arrays.
+    ``step`` allocates no arrays: it is one call of the C++ state-space kernel, whose
+    outputs are folded so that they read the advanced state (C Phi, C Gamma + D).
 
     Parameters
     ----------
@@ -29,9 +30,15 @@ class ZohBlock:
         Continuous state-space matrices of a SISO system.
     dt
         Sample time [s].
+    state_gains : array_like, optional
+        Rows G (shape (m, n)) whose products G x[k+1] with the advanced state are
+        wanted after every step (:attr:`state_outputs`), e.g. a state-feedback gain:
+        computed in the same kernel call, no state read back to Python.
     """
 
-    def __init__(self, a, b, c, d, dt: float) -> None:
+    def __init__(self, a, b, c, d, dt: float, state_gains=None) -> None:
+        from rtdsst.kernel import StateSpaceKernel
+
         phi, gamma, cd, dd = zoh_matrices(a, b, c, d, dt)
         self.dt = float(dt)
         self._phi = np.ascontiguousarray(phi)
@@ -41,12 +48,19 @@ class ZohBlock:
         for m in (self._phi, self._gamma, self._c):
             m.setflags(write=False)
         n = self._phi.shape[0]
-        # z = [x; u] so that one matrix-vector product [Phi | Gamma] z advances the state
-        self._transition = np.ascontiguousarray(np.hstack([self._phi, self._gamma[:, None]]))
-        self._transition.setflags(write=False)
-        self._z = np.zeros(n + 1)
-        self._x = self._z[:n]
-        self._next = np.zeros(n)
+        gains = np.zeros((0, n)) if state_gains is None else np.atleast_2d(np.asarray(state_gains, dtype=np.float64))
+        if gains.shape[1] != n or not np.all(np.isfinite(gains)):
+            raise ModelError(f"ZohBlock state_gains: expected finite rows of {n} values, got shape {gains.shape}")
+        rows = np.vstack([self._c[None, :], gains])
+        out_c = rows @ self._phi
+        out_d = (rows @ self._gamma)[:, None]
+        out_d[0, 0] += self._d
+        self._kernel = StateSpaceKernel.from_discrete(self._phi, self._gamma[:, None], out_c, out_d, self.dt,
+                                                      on_unstable="warn")
+        self._u = np.zeros(1)
+        self._out = np.zeros(rows.shape[0])
+        self._gain_view = self._out[1:].view()
+        self._gain_view.setflags(write=False)
         self._n = n
         self._y = 0.0
 
@@ -64,10 +78,15 @@ class ZohBlock:
 
     @property
     def state(self) -> np.ndarray:
-        """Read-only view of the current state."""
-        view = self._x.view()
-        view.setflags(write=False)
-        return view
+        """A read-only copy of the current state x[k] (not for the real-time step)."""
+        x = self._kernel.state
+        x.setflags(write=False)
+        return x
+
+    @property
+    def state_outputs(self) -> np.ndarray:
+        """Read-only view: G x[k] for the ``state_gains`` rows (zeros after reset)."""
+        return self._gain_view
 
     @property
     def output(self) -> float:
@@ -75,17 +94,16 @@ class ZohBlock:
         return self._y
 
     def reset(self) -> None:
-        self._z.fill(0.0)
+        self._kernel.reset()
+        self._out.fill(0.0)
         self._y = 0.0
 
     def free_response(self) -> float:
-        """C Phi x[k]: the next output if the input were zero (allocation-free)."""
-        np.dot(self._phi, self._x, out=self._next)
-        return float(np.dot(self._c, self._next))
+        """C Phi x[k]: the next output if the input were zero (allocates; not for the real-time step)."""
+        return float(self._c @ (self._phi @ self._kernel.state))
 
     def step(self, u: float) -> float:
-        self._z[self._n] = u
-        np.dot(self._transition, self._z, out=self._next)
-        np.copyto(self._x, self._next)
-        self._y = float(np.dot(self._c, self._x)) + self._d * u
+        self._u[0] = u
+        self._kernel.step_into(self._u, self._out)
+        self._y = self._out.item(0)
         return self._y

@@ -11,6 +11,7 @@ quantised.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import scipy.linalg
@@ -145,10 +146,20 @@ class EmulatedTable:
                 limits.stroke * margin, limits.velocity * margin, limits.acceleration * margin, self.dt
             )
 
-        self._z = np.zeros(m + 2)
-        self._x = self._z[:m]
-        self._next = np.zeros(m)
-        self._acc = np.zeros(s + 1)
+        # One C++ kernel call per sample: state x_aug, inputs (u_old, u_new); outputs the
+        # accelerations along the sample (from x_k) and the end velocity and displacement
+        # (rows m-2, m-1 of the transition, so they read x_(k+1)).
+        from rtdsst.kernel import StateSpaceKernel, UnstableSystemWarning
+
+        rows = np.vstack([self._acc_rows, self._transition[m - 2 : m]])
+        with warnings.catch_warnings():  # the platen's velocity and displacement integrate: radius 1 by design
+            warnings.simplefilter("ignore", UnstableSystemWarning)
+            self._kernel = StateSpaceKernel.from_discrete(
+                self._transition[:, :m], self._transition[:, m:], rows[:, :m], rows[:, m:], self.dt, on_unstable="warn"
+            )
+        self._u = np.zeros(2)
+        self._out = np.zeros(s + 3)
+        self._acc = self._out[: s + 1]
         self._acc_view = self._acc.view()
         self._acc_view.setflags(write=False)
         self._history = np.zeros(whole + 2)
@@ -158,8 +169,8 @@ class EmulatedTable:
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Back to rest, noise generator re-seeded, counters cleared."""
-        self._z.fill(0.0)
-        self._acc.fill(0.0)
+        self._kernel.reset()
+        self._out.fill(0.0)
         self._history.fill(0.0)
         self._head = 0
         self._rng = np.random.default_rng(self.seed)
@@ -177,7 +188,7 @@ class EmulatedTable:
     @property
     def true_acceleration(self) -> float:
         """Noise-free platen acceleration at the end of the last sample [m/s^2]."""
-        return float(self._acc[-1])
+        return self._out.item(self.substeps)
 
     @property
     def acceleration_start(self) -> float:
@@ -192,12 +203,12 @@ class EmulatedTable:
     @property
     def velocity(self) -> float:
         """True platen velocity at the end of the last sample [m/s]."""
-        return float(self._x[self._m - 2])
+        return self._out.item(self.substeps + 1)
 
     @property
     def displacement(self) -> float:
         """True platen displacement at the end of the last sample [m]."""
-        return float(self._x[self._m - 1])
+        return self._out.item(self.substeps + 2)
 
     @property
     def applied_command(self) -> float:
@@ -225,13 +236,11 @@ class EmulatedTable:
         size = self._history.shape[0]
         self._head = (self._head + 1) % size
         self._history[self._head] = u
-        m = self._m
-        self._z[m + 1] = self._history[(self._head - self.delay_samples) % size]
-        self._z[m] = self._history[(self._head - self.delay_samples - 1) % size]
-        np.dot(self._acc_rows, self._z, out=self._acc)
-        np.dot(self._transition, self._z, out=self._next)
-        np.copyto(self._x, self._next)
-        reading = float(self._acc[-1])
+        inputs = self._u
+        inputs[1] = self._history[(self._head - self.delay_samples) % size]
+        inputs[0] = self._history[(self._head - self.delay_samples - 1) % size]
+        self._kernel.step_into(inputs, self._out)
+        reading = self._out.item(self.substeps)
         if self.noise_rms > 0.0:
             reading += self.noise_rms * self._next_noise()
         if self.quantization > 0.0:

@@ -20,12 +20,15 @@ class NominalTable:
         A :class:`rtdsst.config.schema.TableSpec` or a :class:`TableModel`.
     dt
         Control sample time [s].
+    state_gains : array_like, optional
+        Rows G whose products with the model's advanced state are wanted after every
+        step (``block.state_outputs``; see :class:`ZohBlock`).
     """
 
-    def __init__(self, spec, dt: float) -> None:
+    def __init__(self, spec, dt: float, state_gains=None) -> None:
         self.model = spec if isinstance(spec, TableModel) else TableModel.from_spec(spec)
         self.dt = float(dt)
-        self._block = ZohBlock(*self.model.state_space(), self.dt)
+        self._block = ZohBlock(*self.model.state_space(), self.dt, state_gains=state_gains)
 
     # continuous-model facts, forwarded
     @property
