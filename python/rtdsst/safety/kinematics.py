@@ -66,13 +66,13 @@ class CommandLimiter:
 
     def apply(self, k: int, row) -> None:
         """Limit the command row (drive, reference, measured, limited) of step ``k`` in place."""
-        drive = row[0]
+        drive = row.item(0)  # Python floats: the governor's scalar math is ~2x slower on numpy scalars
         u = self.governor.step(drive)
-        limited = self.governor.last_limited or row[3] != 0.0
+        limited = self.governor.last_limited or row.item(3) != 0.0
         if limited:
             row[0], row[3] = u, 1.0
             self.n_limited += 1
-        self.state.advance(row[0])
+        self.state.advance(u if limited else drive)
         if limited and self.limits.on_limit == "abort":
             raise Fault(AbortCause.LIMIT, f"compensator: drive {drive:.4g} m/s^2 at step {k} beyond the table's "
                         f"limits (stroke {self.limits.stroke:g} m, velocity {self.limits.velocity:g} m/s, "
