@@ -61,7 +61,6 @@ class ZohBlock:
         self._out = np.zeros(rows.shape[0])
         self._gain_view = self._out[1:].view()
         self._gain_view.setflags(write=False)
-        self._n = n
         self._y = 0.0
 
     @property

@@ -133,7 +133,6 @@ class EmulatedTable:
         self._acc_rows = np.ascontiguousarray(acc_rows)
         self._transition.setflags(write=False)
         self._acc_rows.setflags(write=False)
-        self._m = m
 
         l1 = self.model.impulse_l1_norm()
         self.impulse_l1_norm = l1
