@@ -183,7 +183,7 @@ class _Recorder:
                 self._event(key, data, t_ns)
                 return
         elif key == self.keys.ramp:
-            self.heard_at["emulator"] = time.monotonic()
+            self.heard_at[wire.CHANNELS["ramp"].publisher] = time.monotonic()
         if self.tap and key in self.inputs and len(data) >= 4 and _PREFIX.unpack_from(data)[1] != wire.MessageType.PROBE:
             self._batch(key, data, t_ns)
             return

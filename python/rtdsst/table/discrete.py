@@ -44,7 +44,6 @@ class ZohBlock:
         self._phi = np.ascontiguousarray(phi)
         self._gamma = np.ascontiguousarray(gamma[:, 0])
         self._c = np.ascontiguousarray(cd[0])
-        self._d = float(dd[0, 0])
         for m in (self._phi, self._gamma, self._c):
             m.setflags(write=False)
         n = self._phi.shape[0]
@@ -54,7 +53,7 @@ class ZohBlock:
         rows = np.vstack([self._c[None, :], gains])
         out_c = rows @ self._phi
         out_d = (rows @ self._gamma)[:, None]
-        out_d[0, 0] += self._d
+        out_d[0, 0] += dd[0, 0]  # the direct feedthrough D
         self._kernel = StateSpaceKernel.from_discrete(self._phi, self._gamma[:, None], out_c, out_d, self.dt,
                                                       on_unstable="warn")
         self._u = np.zeros(1)

@@ -122,7 +122,7 @@ class EmulatedTable:
                 row[:, m + 1] = gam_r
             return row
 
-        self._transition = np.ascontiguousarray(propagator(1.0))
+        transition = propagator(1.0)
         acc_rows = np.zeros((s + 1, m + 2))
         for j in range(s + 1):
             theta = j / s
@@ -130,9 +130,6 @@ class EmulatedTable:
             acc_rows[j] = c_aug @ p
             # direct feedthrough uses the input active just after theta
             acc_rows[j, m if theta < frac else m + 1] += d_direct
-        self._acc_rows = np.ascontiguousarray(acc_rows)
-        self._transition.setflags(write=False)
-        self._acc_rows.setflags(write=False)
 
         l1 = self.model.impulse_l1_norm()
         self.impulse_l1_norm = l1
@@ -150,11 +147,11 @@ class EmulatedTable:
         # (rows m-2, m-1 of the transition, so they read x_(k+1)).
         from rtdsst.kernel import StateSpaceKernel, UnstableSystemWarning
 
-        rows = np.vstack([self._acc_rows, self._transition[m - 2 : m]])
+        rows = np.vstack([acc_rows, transition[m - 2 : m]])
         with warnings.catch_warnings():  # the platen's velocity and displacement integrate: radius 1 by design
             warnings.simplefilter("ignore", UnstableSystemWarning)
             self._kernel = StateSpaceKernel.from_discrete(
-                self._transition[:, :m], self._transition[:, m:], rows[:, :m], rows[:, m:], self.dt, on_unstable="warn"
+                transition[:, :m], transition[:, m:], rows[:, :m], rows[:, m:], self.dt, on_unstable="warn"
             )
         self._u = np.zeros(2)
         self._out = np.zeros(s + 3)
