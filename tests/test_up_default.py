@@ -21,3 +21,6 @@ def test_default_case_completes_with_no_lost_message(tmp_path):
     assert summary["mode"] == "realtime"
     assert (tmp_path / "run" / "run.mcap").stat().st_size > 0
     assert "ess-eq" in summary["comparison"]
+    # the first line tells a watcher which keys to subscribe to
+    run = summary["run_id"]
+    assert f"rtdsst-up: run {run} (keys rtdsst/{run}/**)" in proc.stderr.splitlines()[0]

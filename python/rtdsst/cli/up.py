@@ -194,7 +194,7 @@ class Up:
         if self.args.blocks == DEFAULT_BLOCKS:
             self.config = self._materialise_motion()
         config_path = write_config_json(self.config, self.run_dir / "config.json")
-        print(f"rtdsst-up: run {self.config.zenoh.run_id} (keys {self.keys.all}) in {self.run_dir}",
+        print(f"rtdsst-up: run {self.config.zenoh.run_id} (keys {self.keys.all()}) in {self.run_dir}",
               file=sys.stderr, flush=True)
         module = blocks_module(self.args.blocks)
         n_steps = int(module.loop_steps(self.config))
