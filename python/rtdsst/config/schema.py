@@ -348,7 +348,7 @@ class RealtimeSpec:
 class RecorderSpec:
     compression: str = param("zstd", choices=("zstd", "lz4", "none"))
     chunk_size: int = param(1 << 20, ge=1024, unit="B")
-    tap: bool = param(True, doc="the loop nodes send their data messages to the recorder in batches (~100 Hz) "
+    tap: bool = param(True, doc="the loop nodes send their data messages to the recorder in batches (every 50 ms) "
                                 "instead of the recorder subscribing to every message; false when a process "
                                 "that does not tap (a lab's own table controller) publishes loop data")
 
