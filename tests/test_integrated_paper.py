@@ -1,8 +1,9 @@
 """The paper's system (default soil mesh, 60 Ritz vectors) under El Centro: slow checks.
 
-Builds the default soil model and its reduction once (one to two minutes: five damped
-frequency shifts), then runs the integrated simulation of the reduced and the unreduced
-(sparse, ~23k DOFs) systems.
+Takes the default soil model and its reduction from the suite's model cache
+(``RTDSST_CACHE_DIR``: ``make test`` points it at ``build/model-cache``, so the first test
+that needs the default model builds it, in about a minute, and the others load it), then
+runs the integrated simulation of the reduced and the unreduced (sparse, ~23k DOFs) systems.
 """
 
 from pathlib import Path
@@ -24,13 +25,8 @@ MINOR, MEDIUM = 0.70, 2.00  # m/s^2, GB 50011 intensity VIII frequent / design
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("rtdsst-cache")
-
-
-@pytest.fixture(scope="module")
-def model(cache):
-    return build_reduced_model(load_config(), cache_dir=cache)
+def model():
+    return build_reduced_model(load_config())
 
 
 @pytest.fixture(scope="module")
@@ -52,10 +48,10 @@ def test_paper_model_summary(model):
 
 
 @pytest.fixture(scope="module")
-def full_minor(model, cache, elcentro):
+def full_minor(model, elcentro):
     """The unreduced soil + ES under El Centro at the minor level, first 8 s (the strong part)."""
     acc, dt_rec = elcentro
-    soil = SoilBlock.full(cached_soil_model(load_config(), cache_dir=cache))
+    soil = SoilBlock.full(cached_soil_model(load_config()))
     return simulate("full", model.es, MINOR * acc, dt_rec, soil=soil, dt=0.01, duration=8.0)
 
 

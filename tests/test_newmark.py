@@ -70,6 +70,22 @@ def test_mdof_under_base_motion_matches_lsim_peaks_to_0p1_percent(sparse):
     np.testing.assert_allclose(res.u[::stride], u_ref, atol=2e-3 * np.abs(u_ref).max())
 
 
+@pytest.mark.parametrize("start", ["loaded", "at rest"])
+def test_sparse_start_acceleration_satisfies_the_equation_of_motion(start):
+    # a[0] = M^-1 (L w[0] - C v0 - K u0); at rest under no load the sparse path skips M's factorisation
+    M, C, K = _mdof()
+    n = M.shape[0]
+    load = -M @ np.ones(n)
+    w = np.linspace(0.7, 0.0, 50) if start == "loaded" else np.linspace(0.0, 0.7, 50)
+    u0 = np.linspace(1e-3, 4e-3, n) if start == "loaded" else np.zeros(n)
+    res = newmark_linear(sp.csr_matrix(M), sp.csr_matrix(C), sp.csr_matrix(K), load, w, 1e-3, u0=u0)
+    expected = np.linalg.solve(M, load * w[0] - K @ u0)
+    np.testing.assert_allclose(res.a[0], expected, rtol=1e-12, atol=1e-15)
+    assert np.abs(expected).max() > 0 if start == "loaded" else not expected.any()
+    dense = newmark_linear(M, C, K, load, w, 1e-3, u0=u0)
+    np.testing.assert_allclose(res.u, dense.u, rtol=1e-9, atol=1e-15)
+
+
 def test_recording_a_subset_returns_those_dofs():
     M, C, K = _mdof()
     ag = _record(200, 0.005)

@@ -112,7 +112,9 @@ def newmark_linear(
     sparse = sp.issparse(M) or sp.issparse(K) or sp.issparse(C)
     if sparse:
         M, C, K = (sp.csc_matrix(X) for X in (M, C, K))
-        a = spla.splu(M).solve(L @ w[0] - C @ v - K @ u)
+        rhs = L @ w[0] - C @ v - K @ u
+        # at rest under no load (a record starting at 0) a = 0: no factorisation of M
+        a = spla.splu(M).solve(rhs) if rhs.any() else np.zeros(n)
         solve = spla.splu(sp.csc_matrix(K + c1 * C + c0 * M)).solve
         for k in range(nt):
             if k:
