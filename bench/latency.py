@@ -220,6 +220,7 @@ def analyse_run(run_dir: Path, rate_hz: float) -> dict:
         "steps": n, "n_steps": summary.get("n_steps"), "recorded_complete": int(np.count_nonzero(ok)),
         "hops_us": {name: _percentiles(v) for name, v in hops.items()},
         "in_loop_us": in_loop_times(run_dir),
+        "in_late_cycles_us": late_cycle_parts(run_dir, period_ns),
         "lateness": lateness_stats(lateness, period_ns),
         "node_counters": {name: {k: v.get(k) for k in ("steps", "late", "lost", "held", "overruns", "state")}
                           for name, v in nodes.items()},
@@ -240,6 +241,40 @@ def in_loop_times(run_dir: Path) -> dict:
     its deadline wait); put: the Zenoh put call; transit: the sender's send stamp ->
     the receiver's inputs-received stamp (transport, wake-up and the receive path).
     """
+    parts = _loop_parts(run_dir)
+    return {name: _percentiles(v) for name, v in parts.items()}
+
+
+def late_cycle_parts(run_dir: Path, period_ns: int) -> dict:
+    """What grows in the cycles that make the soil's next step late: each part's p50 there and overall [us].
+
+    Cycle k's parts (reference k out -> measurement k in -> reference k + 1 computed)
+    decide whether step k + 1 is late (lateness > 10 % of the period). One part far
+    above its usual value points at that node or hop; all of them a little higher
+    points at the machine (the host's stalls slow every process alike).
+    """
+    parts = _loop_parts(run_dir)
+    try:
+        lateness = np.load(run_dir / "soil.npz")["lateness_ns"].astype(np.int64)
+    except (OSError, ValueError, KeyError):
+        return {}
+    if not parts:
+        return {}
+    n = min(min(v.size for v in parts.values()), lateness.size) - 1
+    late = lateness[1:n + 1] > LATE_FRACTION * period_ns  # step k + 1 late: cycle k's doing
+    out = {"late_cycles": int(np.count_nonzero(late)), "cycles": int(n)}
+    if not late.any():
+        return out
+    for name, v in parts.items():
+        # the soil's compute that follows cycle k is reference k + 1's
+        v = (v[1:n + 1] if name == "soil compute" else v[:n]) / 1e3
+        out[name] = {"p50_all": float(np.median(v)), "p50_late": float(np.median(v[late])),
+                     "p90_late": float(np.percentile(v[late], 90))}
+    return out
+
+
+def _loop_parts(run_dir: Path) -> dict:
+    """Each part of step k from the nodes' traces [ns] (the soil's compute: reference k, from measurement k - 1)."""
     try:
         s, c, e = (np.load(run_dir / f"{name}.npz") for name in ("soil", "compensator", "emulator"))
     except (OSError, ValueError):
@@ -262,7 +297,7 @@ def in_loop_times(run_dir: Path) -> dict:
         "emulator put": e["done_ns"][sl] - e["send_ns"][sl],
         "measurement transit": s["received_ns"][sl] - e["send_ns"][sl],
     }
-    return {name: _percentiles(v.astype(np.int64)) for name, v in parts.items()}
+    return {name: v.astype(np.int64) for name, v in parts.items()}
 
 
 def _achieved_rate(soil: dict):
@@ -468,6 +503,11 @@ def rate_table(entry: dict) -> str:
             lines.append(f"{'project ' + hop:<34} {_cells(p['hops_us'][hop])}  n={p['hops_us'][hop]['count']}")
         for part, pct in p.get("in_loop_us", {}).items():
             lines.append(f"{'  in loop ' + part:<34} {_cells(pct)}")
+        late_parts = p.get("in_late_cycles_us", {})
+        if late_parts.get("late_cycles"):
+            lines.append(f"  the {late_parts['late_cycles']} cycles before a late step, p50 there / overall [us]: "
+                         + ", ".join(f"{k} {v['p50_late']:.0f} / {v['p50_all']:.0f}"
+                                     for k, v in late_parts.items() if isinstance(v, dict)))
         lat = p["lateness"]
         lines.append(f"{'project lateness (reference sent)':<34} {_cells(lat['lateness_us'])}  "
                      f"late {100 * lat['late_fraction']:.2f} %  overrun {100 * lat['overrun_fraction']:.2f} %")
@@ -533,8 +573,13 @@ def markdown(doc: dict) -> str:
                 "| case | p50 | p90 | p99 | p99.9 | max | note |", "|---|---:|---:|---:|---:|---:|---|"]
         for hop in HOPS if "hops_us" in p else ():
             out.append(_md_row(f"loop {hop}", p["hops_us"][hop]))
+        late_parts = p.get("in_late_cycles_us", {})
         for part, pct in p.get("in_loop_us", {}).items():
-            out.append(_md_row(f"loop {part}", pct, "node traces"))
+            extra = "node traces"
+            if isinstance(late_parts.get(part), dict):
+                extra += f"; p50 in the {late_parts['late_cycles']} cycles before a late step: " \
+                         f"{late_parts[part]['p50_late']:.0f}"
+            out.append(_md_row(f"loop {part}", pct, extra))
         if "lateness" in p:
             lat = p["lateness"]
             hist = ", ".join(f"{k}: {v}" for k, v in lat["overrun_histogram"].items() if v) or "none"

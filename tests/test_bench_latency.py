@@ -42,6 +42,37 @@ def test_lateness_stats_counts_late_and_overrun_steps_by_the_period_rule():
     assert stats["lateness_us"]["max"] == pytest.approx(250_000.0)
 
 
+def test_late_cycles_name_the_part_that_grew(tmp_path):
+    """Cycle 4's command transit stalls 400 us and makes step 5 late: the breakdown of the late cycle says so."""
+    bench = _bench_module()
+    period, n, us = 500_000, 10, 1_000
+    k = np.arange(n, dtype=np.int64)
+    t = k * period  # every part 10 us, one after the other
+    soil_in, soil_done = t - 20 * us, t - 10 * us  # reference k computed before its deadline
+    soil_send = t
+    comp_in = soil_send + 10 * us
+    comp_send = comp_in + 10 * us
+    emu_in = comp_send + 10 * us + np.where(k == 4, 390 * us, 0)  # the stall
+    emu_send = emu_in + 10 * us
+    soil_back = emu_send + 10 * us
+    soil_done[5], lateness = soil_done[5] + 40 * us, np.zeros(n, dtype=np.int64)
+    lateness[5] = 180 * us
+    np.savez(tmp_path / "soil.npz", input_ns=soil_in, computed_ns=soil_done, send_ns=soil_send,
+             done_ns=soil_send + us, received_ns=soil_back, lateness_ns=lateness)
+    np.savez(tmp_path / "compensator.npz", input_ns=comp_in, send_ns=comp_send, done_ns=comp_send + us)
+    np.savez(tmp_path / "emulator.npz", input_ns=emu_in, send_ns=emu_send, done_ns=emu_send + us)
+    parts = bench.late_cycle_parts(tmp_path, period)
+    assert parts["late_cycles"] == 1 and parts["cycles"] == n - 1
+    assert parts["command transit"]["p50_late"] == pytest.approx(400.0)
+    assert parts["command transit"]["p50_all"] == pytest.approx(10.0)
+    assert parts["reference transit"]["p50_late"] == pytest.approx(10.0)
+    assert parts["soil compute"]["p50_late"] == pytest.approx(50.0)  # reference 5's, after cycle 4
+    lateness[5] = 0  # nothing late: only the counts
+    np.savez(tmp_path / "soil.npz", input_ns=soil_in, computed_ns=soil_done, send_ns=soil_send,
+             done_ns=soil_send + us, received_ns=soil_back, lateness_ns=lateness)
+    assert bench.late_cycle_parts(tmp_path, period) == {"late_cycles": 0, "cycles": n - 1}
+
+
 @pytest.mark.slow
 def test_quick_run_writes_every_case_and_field(tmp_path):
     out = tmp_path / "latency.json"
@@ -83,6 +114,7 @@ def test_quick_run_writes_every_case_and_field(tmp_path):
     for part in ("soil compute", "compensator compute", "emulator compute", "soil put",
                  "reference transit", "command transit", "measurement transit"):
         assert project["in_loop_us"][part]["count"] == project["steps"], part
+    assert project["in_late_cycles_us"]["cycles"] == project["steps"] - 1
     assert "=== 1000 Hz" in proc.stdout
 
 
