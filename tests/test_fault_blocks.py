@@ -3,12 +3,15 @@
 ``RTDSST_TEST_FAULT = "<block>:<kind>:<step>"`` (environment, read by the node
 processes): block soil, compensator or emulator; kind ``nan`` (a non-finite
 output) or ``big`` (an out-of-bound one); at control step ``step``.
+``RTDSST_TEST_BUILD_DELAY = "<block>:<seconds>"``: that block takes so long to build
+(a slow model build, as on a machine's first run).
 """
 
 from __future__ import annotations
 
 import math
 import os
+import time
 
 from test_loop_standin import (build_compensator_block as _comp, build_emulator_block as _emu,
                                build_soil_block as _soil, integrated_solutions, loop_dt, loop_steps)
@@ -44,6 +47,9 @@ class _Inject:
 
 
 def _maybe(block, name):
+    spec = os.environ.get("RTDSST_TEST_BUILD_DELAY", "").split(":")
+    if len(spec) == 2 and spec[0] == name:
+        time.sleep(float(spec[1]))
     fault = _fault(name)
     return block if fault is None else _Inject(block, *fault)
 

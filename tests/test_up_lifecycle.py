@@ -58,3 +58,22 @@ def test_a_killed_node_stops_the_test_and_is_named(tmp_path):
     assert proc.returncode == 1, text
     assert "process emulator" in text and "SIGKILL" in text, text
     _assert_all_gone(pids)
+
+
+def test_a_slow_start_says_what_it_waits_for(tmp_path):
+    # a first run on a machine builds the soil model for about a minute: the user sees why nothing moves yet
+    import subprocess
+
+    cmd = standin.up_command(tmp_path, "--duration", "0.5", "--mode", "lockstep", "--no-recorder")
+    cmd[cmd.index("--blocks") + 1] = "test_fault_blocks"
+    env = dict(standin.subprocess_env(), RTDSST_TEST_BUILD_DELAY="soil:8")
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = proc.stderr.splitlines()
+    waits = [line for line in lines if line.startswith("rtdsst-up: starting, ")]
+    assert waits, proc.stderr
+    assert all("soil" in line.split(";")[0] and " starting (imports, then " in line for line in waits)
+    # by the last line (7 s in: one every 5 s without a terminal) the quick ones are not blamed for the wait
+    assert "compensator" not in waits[-1].split(";")[0] and "emulator" not in waits[-1].split(";")[0]
+    ready = [line for line in lines if "all processes ready after" in line]
+    assert len(ready) == 1 and lines.index(ready[0]) > lines.index(waits[-1])

@@ -55,6 +55,8 @@ LOOP_NODES = ("soil", "compensator", "emulator")
 DEFAULT_BLOCKS = "rtdsst.loop.build"
 START_DELAY_NS = 300_000_000  # t0 lies this far after START: every node gets it first
 PROGRESS_PERIOD_S = 0.5
+#: A start that takes longer than this [s] (a model build) shows what it waits for.
+STARTUP_NOTE_S = 2.0
 EVENT_WAIT_S = 0.05  # for the words of an announced fault (its event follows the abort message)
 SAFE_STOP_GRACE_S = 3.0  # beyond the ramp, for the loop nodes to reach their safe state
 RECORDER_CLOSE_S = 10.0  # for the recorder to close run.mcap after STOP
@@ -380,16 +382,40 @@ class Up:
 
     # --- phases -----------------------------------------------------------------------
     def _wait_ready(self) -> None:
-        end = time.monotonic() + self.args.start_timeout
+        start = time.monotonic()
+        end = start + self.args.start_timeout
+        next_note = start + STARTUP_NOTE_S  # a quick start prints nothing
+        noted = False
         while not all(self._state(n) == wire.NodeState.READY for n in self.names):
             self._read_status(0.05)
             self._check_processes()
             if self.interrupted:
                 return
-            if time.monotonic() > end:
+            now = time.monotonic()
+            if now > end:
                 waiting = [n for n in self.names if self._state(n) != wire.NodeState.READY]
                 raise UpFailure(f"handshake not done after {self.args.start_timeout:g} s: "
                                 f"{', '.join(waiting)} not READY")
+            if not self.args.quiet and now >= next_note:
+                next_note = now + (PROGRESS_PERIOD_S if self.tty else 5.0)
+                noted = True
+                print(f"\rrtdsst-up: starting, {now - start:.0f} s: {self._startup_text()}   ",
+                      end="" if self.tty else "\n", file=sys.stderr, flush=True)
+        if noted:
+            print(f"\rrtdsst-up: all processes ready after {time.monotonic() - start:.0f} s" + " " * 40,
+                  file=sys.stderr, flush=True)
+
+    def _startup_text(self) -> str:
+        """Which processes the start waits for, and why (a node is silent while it builds its model)."""
+        building = [n for n in self.names if n not in self.status]
+        joining = [n for n in self.names if n in self.status and self._state(n) != wire.NodeState.READY]
+        parts = []
+        if building:  # silent until its session opens: imports, then its model
+            parts.append(f"{', '.join(building)} starting (imports, then {'its' if len(building) == 1 else 'their'} "
+                         "model: the first build on a machine takes about a minute, then it is cached)")
+        if joining:
+            parts.append(f"{', '.join(joining)} joining the handshake")
+        return "; ".join(parts) or "every process ready"
 
     def _start(self, n_steps: int) -> None:
         if self.interrupted:
