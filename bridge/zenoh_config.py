@@ -1,6 +1,8 @@
 """Zenoh configuration profiles of rtdsst (``bridge/zenoh/*.json5``), see README.md.
 
-``ZenohSpec.profile`` is ``mesh``, ``local``, ``multihost`` or a path to a JSON5 file.
+``ZenohSpec.profile`` is ``auto``, ``mesh``, ``local``, ``multihost`` or a path to a JSON5 file.
+``auto`` (the default) is resolved by rtdsst-up (:func:`resolve_auto_profile`); a process
+started on its own reads it as ``local``.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ from pathlib import Path
 from rtdsst.errors import ConfigError
 
 PROFILES = ("mesh", "local", "multihost")
+#: The default profile: ``mesh`` for the processes rtdsst-up starts, ``local`` otherwise.
+AUTO_PROFILE = "auto"
 #: ``ZENOH_RUNTIME`` for ``realtime.zenoh_threads = "single"``: Zenoh's rx, tx, network and
 #: acceptor runtimes handed over to one application worker thread. With the default pools
 #: each message woke ~6 threads per process (perf sched); one thread measured at 2 kHz:
@@ -30,14 +34,31 @@ class ZenohProfileError(ConfigError):
     """
 
 
+def resolve_auto_profile(profile: str, outside_peers: bool) -> str:
+    """The profile rtdsst-up links its own processes with: ``auto`` becomes ``mesh`` or ``local``.
+
+    ``mesh`` (unix sockets, low-latency transport, no discovery) is the faster one: at
+    2 kHz it lowered the cycle p50 by 33 us and the late steps from 4.1 to 2.3 %
+    (medians of 9 interleaved pairs, docs/timing.md). It takes no outside peer, so when
+    outside tools are to join (``--endpoint``) ``auto`` is ``local``, whose rendezvous
+    they connect to. Any other profile is returned as it is.
+    """
+    if profile != AUTO_PROFILE:
+        return profile
+    return "local" if outside_peers else "mesh"
+
+
 def profile_path(profile: str) -> Path:
-    """Path of a named profile, or ``profile`` itself when it is a file path."""
+    """Path of a named profile, or ``profile`` itself when it is a file path (``auto``: local's)."""
+    if profile == AUTO_PROFILE:  # a process started on its own: it joins through a rendezvous
+        profile = "local"
     if profile in PROFILES:
         return Path(str(resources.files(__package__) / "zenoh" / f"{profile}.json5"))
     path = Path(profile)
     if not path.is_file():
         raise ZenohProfileError(
-            f"zenoh profile {profile!r}: expected one of {', '.join(PROFILES)} or the path of a JSON5 file"
+            f"zenoh profile {profile!r}: expected one of {', '.join((AUTO_PROFILE,) + PROFILES)} or the path of "
+            "a JSON5 file"
         )
     return path
 
@@ -48,7 +69,8 @@ def load_zenoh_config(profile: str = "local", *, listen=None, connect=None):
     Parameters
     ----------
     profile : str
-        ``local``, ``multihost`` or a path to a Zenoh JSON5 configuration.
+        ``auto`` (read as ``local`` here), ``local``, ``mesh``, ``multihost`` or a path to a
+        Zenoh JSON5 configuration.
     listen, connect : list of str, optional
         Endpoints such as ``tcp/127.0.0.1:7447`` replacing ``listen/endpoints`` and
         ``connect/endpoints``; ``[]`` clears them.

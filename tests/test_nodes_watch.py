@@ -51,7 +51,8 @@ WATCHER = textwrap.dedent(
 )
 
 
-def test_an_independent_subscriber_sees_the_measurements(tmp_path, profile="local"):
+@pytest.mark.parametrize("profile", ["local", "auto"])  # auto with --endpoint: the local profile
+def test_an_independent_subscriber_sees_the_measurements(tmp_path, profile):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
@@ -74,6 +75,7 @@ def test_an_independent_subscriber_sees_the_measurements(tmp_path, profile="loca
                 p.wait()
     assert up.returncode == 0, _err[-2000:]
     assert watcher.returncode == 0, err[-2000:]
+    assert json.loads((tmp_path / "config.json").read_text())["zenoh"]["profile"] == "local"
     rows = json.loads(out.strip().splitlines()[-1])
     assert len(rows) > 100  # a live view: it joined while the nodes were starting
     measured = np.load(tmp_path / "emulator.npz")["measurement"]
@@ -81,15 +83,17 @@ def test_an_independent_subscriber_sees_the_measurements(tmp_path, profile="loca
         assert np.array_equal(np.array(values), measured[int(step)])
 
 
-def test_the_mesh_profile_runs_the_loop_over_unix_sockets(tmp_path):
-    """zenoh.profile = "mesh": one unix socket per process, a full mesh, no discovery; same loop, nothing lost."""
+def test_the_default_profile_runs_the_loop_over_unix_sockets(tmp_path):
+    """zenoh.profile = "auto" (the default) is "mesh" for rtdsst-up's own processes: one unix socket per
+    process, a full mesh, no discovery; same loop, nothing lost."""
     done = subprocess.run(
-        standin.up_command(tmp_path, "--duration", "1", "--mode", "realtime", "--zenoh", "mesh", "--quiet"),
+        standin.up_command(tmp_path, "--duration", "1", "--mode", "realtime", "--quiet"),
         env=standin.subprocess_env(), capture_output=True, text=True, timeout=180,
     )
     assert done.returncode == 0, done.stderr[-2000:]
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["lost_total"] == 0
+    assert json.loads((tmp_path / "config.json").read_text())["zenoh"]["profile"] == "mesh"
     measured = np.load(tmp_path / "emulator.npz")["measurement"]
     assert summary["steps"] == summary["n_steps"] == len(measured)
     refused = subprocess.run(

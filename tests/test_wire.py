@@ -164,3 +164,18 @@ def test_mesh_plan_links_every_pair_of_processes_once(tmp_path):
         mesh_plan(names, tmp_path / ("x" * 120))
     with pytest.raises(ValueError, match="repeated"):
         mesh_plan(("soil", "soil"), tmp_path)
+
+
+def test_the_default_zenoh_profile_is_auto_and_rtdsst_up_resolves_it():
+    from rtdsst.bridge.zenoh_config import load_zenoh_config, profile_path, resolve_auto_profile
+
+    from rtdsst.config import load_config
+
+    assert load_config().zenoh.profile == "auto"
+    assert resolve_auto_profile("auto", outside_peers=False) == "mesh"  # the faster, for its own processes
+    assert resolve_auto_profile("auto", outside_peers=True) == "local"  # --endpoint: outside tools join
+    assert resolve_auto_profile("multihost", outside_peers=False) == "multihost"
+    assert resolve_auto_profile("local", outside_peers=False) == "local"
+    # a process started on its own reads auto as local (it joins through a rendezvous)
+    assert profile_path("auto") == profile_path("local")
+    load_zenoh_config("auto")

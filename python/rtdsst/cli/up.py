@@ -43,7 +43,9 @@ from pathlib import Path
 
 
 from rtdsst.bridge import wire
-from rtdsst.bridge.zenoh_config import free_loopback_endpoint, load_zenoh_config, mesh_plan, set_zenoh_threads
+from rtdsst.bridge.zenoh_config import (free_loopback_endpoint, load_zenoh_config, mesh_plan, resolve_auto_profile,
+                                        set_zenoh_threads)
+from rtdsst.config import replace_in
 from rtdsst.errors import ConfigError, OutputError, RtdsstError
 from rtdsst.json_io import json_default
 from rtdsst.loop.options import (add_override_arguments, apply_overrides, read_config, resolve_run_id,
@@ -98,8 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
         add_override_arguments(p, motion=False)
         add_motion_arguments(p)
     p.add_argument("--out", type=Path, help="run directory (default runs/<UTC timestamp>)")
-    p.add_argument("--endpoint", help="rendezvous endpoint of the local profile (default: a free loopback TCP port), "
-                   "e.g. tcp/127.0.0.1:7447 so that outside tools can connect and watch (local profile only)")
+    p.add_argument("--endpoint", help="a rendezvous endpoint outside tools can connect to and watch the run, e.g. "
+                   "tcp/127.0.0.1:7447: the run then uses the local profile (zenoh.profile auto or local; the "
+                   "default, without it, links the processes by unix sockets that take no outside peer)")
     p.add_argument("--no-recorder", action="store_true", help="do not start the recorder (no run.mcap)")
     p.add_argument("--timeout", type=float, default=20.0, help="longest wait for one message once running [s]")
     p.add_argument("--start-timeout", type=float, default=300.0,
@@ -157,10 +160,14 @@ class Up:
 
         self.args = args
         # a new run id per launch (zenoh.run_id = "auto"): two tests on one host never share keys
-        self.config = resolve_run_id(apply_overrides(read_config(args.config_opt or args.config), args))
+        config = resolve_run_id(apply_overrides(read_config(args.config_opt or args.config), args))
+        # zenoh.profile = "auto": the unix-socket mesh, or the local rendezvous when outside tools join
+        profile = resolve_auto_profile(config.zenoh.profile, outside_peers=bool(args.endpoint))
+        self.config = replace_in(config, "zenoh.profile", profile, source="rtdsst-up") \
+            if profile != config.zenoh.profile else config
         self.critical_core = critical_core(self.config.realtime)  # now: before this process leaves that core
         if args.endpoint and self.config.zenoh.profile != "local":
-            raise ConfigError(f"--endpoint {args.endpoint}: only with zenoh.profile = \"local\" (found "
+            raise ConfigError(f"--endpoint {args.endpoint}: only with zenoh.profile = \"auto\" or \"local\" (found "
                               f"{self.config.zenoh.profile!r}); the rendezvous that outside tools can join is "
                               "the local profile's")
         self.run_dir = Path(args.out) if args.out else _default_run_dir()
@@ -246,7 +253,6 @@ class Up:
         Every node and the integrated solution then read the same file, and the run
         directory records the exact ground motion of the test.
         """
-        from rtdsst.config import replace_in
         from rtdsst.motion import motion_from_args, write_motion
 
         spec = self.config.motion

@@ -309,7 +309,9 @@ class SafetySpec:
 
 @dataclass(frozen=True)
 class ZenohSpec:
-    profile: str = param("local", doc="local, multihost, or a path to a Zenoh JSON5 config")
+    profile: str = param("auto", doc="auto: rtdsst-up links its processes by unix sockets (mesh, the fastest), or "
+                         "by local when --endpoint lets outside tools join; a process started on its own uses "
+                         "local. Or local, mesh, multihost, or a path to a Zenoh JSON5 config")
     run_id: str = param("auto", doc="the <run> part of every key expression; auto: rtdsst-up picks a new, unique "
                         "one per launch (printed, and in the run's config.json); a process started on its "
                         "own needs the run's id")

@@ -42,7 +42,8 @@ def add_override_arguments(parser, motion: bool = True) -> None:
     g.add_argument("--clock", choices=("sample", "wall"), help="emulator.clock")
     g.add_argument("--run-id", help="zenoh.run_id: the <run> part of the key expressions (default auto: a new id "
                    "per launch of rtdsst-up; a process started on its own needs the run's id)")
-    g.add_argument("--zenoh", help="zenoh.profile: local, multihost or a JSON5 file")
+    g.add_argument("--zenoh", help="zenoh.profile: auto (default: rtdsst-up's processes over unix sockets, mesh; "
+                   "local with --endpoint or for a process on its own), local, mesh, multihost or a JSON5 file")
 
 
 def apply_overrides(config, args):
