@@ -73,7 +73,7 @@ def test_a_slow_start_says_what_it_waits_for(tmp_path):
     waits = [line for line in lines if line.startswith("rtdsst-up: starting, ")]
     assert waits, proc.stderr
     assert all("soil" in line.split(";")[0] and " starting (imports, then " in line for line in waits)
-    # by the last line (7 s in: one every 5 s without a terminal) the quick ones are not blamed for the wait
+    # by the last line (7 s in: one every 5 s) the quick ones are not blamed for the wait
     assert "compensator" not in waits[-1].split(";")[0] and "emulator" not in waits[-1].split(";")[0]
     ready = [line for line in lines if "all processes ready after" in line]
     assert len(ready) == 1 and lines.index(ready[0]) > lines.index(waits[-1])

@@ -57,8 +57,10 @@ LOOP_NODES = ("soil", "compensator", "emulator")
 DEFAULT_BLOCKS = "rtdsst.loop.build"
 START_DELAY_NS = 300_000_000  # t0 lies this far after START: every node gets it first
 PROGRESS_PERIOD_S = 0.5
-#: A start that takes longer than this [s] (a model build) shows what it waits for.
+#: A start that takes longer than this [s] (a model build) shows what it waits for, then every
+#: STARTUP_NOTE_PERIOD_S.
 STARTUP_NOTE_S = 2.0
+STARTUP_NOTE_PERIOD_S = 5.0
 EVENT_WAIT_S = 0.05  # for the words of an announced fault (its event follows the abort message)
 SAFE_STOP_GRACE_S = 3.0  # beyond the ramp, for the loop nodes to reach their safe state
 RECORDER_CLOSE_S = 10.0  # for the recorder to close run.mcap after STOP
@@ -402,14 +404,12 @@ class Up:
                 waiting = [n for n in self.names if self._state(n) != wire.NodeState.READY]
                 raise UpFailure(f"handshake not done after {self.args.start_timeout:g} s: "
                                 f"{', '.join(waiting)} not READY")
-            if not self.args.quiet and now >= next_note:
-                next_note = now + (PROGRESS_PERIOD_S if self.tty else 5.0)
+            if not self.args.quiet and now >= next_note:  # whole lines: the text is wider than a terminal
+                next_note = now + STARTUP_NOTE_PERIOD_S
                 noted = True
-                print(f"\rrtdsst-up: starting, {now - start:.0f} s: {self._startup_text()}   ",
-                      end="" if self.tty else "\n", file=sys.stderr, flush=True)
+                print(f"rtdsst-up: starting, {now - start:.0f} s: {self._startup_text()}", file=sys.stderr, flush=True)
         if noted:
-            print(f"\rrtdsst-up: all processes ready after {time.monotonic() - start:.0f} s" + " " * 40,
-                  file=sys.stderr, flush=True)
+            print(f"rtdsst-up: all processes ready after {time.monotonic() - start:.0f} s", file=sys.stderr, flush=True)
 
     def _startup_text(self) -> str:
         """Which processes the start waits for, and why (a node is silent while it builds its model)."""
