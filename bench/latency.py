@@ -216,11 +216,13 @@ def analyse_run(run_dir: Path, rate_hz: float) -> dict:
     else:  # older runs: against the START grid
         lateness = ref_sent - (t0 + np.arange(n) * period_ns)
     nodes = summary.get("nodes", {})
+    parts = loop_parts(run_dir)
     return {
         "steps": n, "n_steps": summary.get("n_steps"), "recorded_complete": int(np.count_nonzero(ok)),
         "hops_us": {name: _percentiles(v) for name, v in hops.items()},
-        "in_loop_us": in_loop_times(run_dir),
-        "in_late_cycles_us": late_cycle_parts(run_dir, period_ns),
+        "in_loop_us": {name: _percentiles(v) for name, v in parts.items()},
+        "in_late_cycles_us": late_cycle_parts(parts, soil["lateness_ns"] if "lateness_ns" in soil.files else None,
+                                              period_ns),
         "lateness": lateness_stats(lateness, period_ns),
         "node_counters": {name: {k: v.get(k) for k in ("steps", "late", "lost", "held", "overruns", "state")}
                           for name, v in nodes.items()},
@@ -234,32 +236,18 @@ def analyse_run(run_dir: Path, rate_hz: float) -> dict:
     }
 
 
-def in_loop_times(run_dir: Path) -> dict:
-    """Per-node compute and put time and the transit of each hop, from the nodes' own traces [us].
-
-    compute: inputs received -> output stamped (the soil: -> reference computed, before
-    its deadline wait); put: the Zenoh put call; transit: the sender's send stamp ->
-    the receiver's inputs-received stamp (transport, wake-up and the receive path).
-    """
-    parts = _loop_parts(run_dir)
-    return {name: _percentiles(v) for name, v in parts.items()}
-
-
-def late_cycle_parts(run_dir: Path, period_ns: int) -> dict:
+def late_cycle_parts(parts: dict, lateness_ns, period_ns: int) -> dict:
     """What grows in the cycles that make the soil's next step late: each part's p50 there and overall [us].
 
+    ``parts`` from :func:`loop_parts`, ``lateness_ns`` the soil's per-step lateness.
     Cycle k's parts (reference k out -> measurement k in -> reference k + 1 computed)
     decide whether step k + 1 is late (lateness > 10 % of the period). One part far
     above its usual value points at that node or hop; all of them a little higher
     points at the machine (the host's stalls slow every process alike).
     """
-    parts = _loop_parts(run_dir)
-    try:
-        lateness = np.load(run_dir / "soil.npz")["lateness_ns"].astype(np.int64)
-    except (OSError, ValueError, KeyError):
+    if not parts or lateness_ns is None:
         return {}
-    if not parts:
-        return {}
+    lateness = np.asarray(lateness_ns, dtype=np.int64)
     n = min(min(v.size for v in parts.values()), lateness.size) - 1
     late = lateness[1:n + 1] > LATE_FRACTION * period_ns  # step k + 1 late: cycle k's doing
     out = {"late_cycles": int(np.count_nonzero(late)), "cycles": int(n)}
@@ -273,8 +261,14 @@ def late_cycle_parts(run_dir: Path, period_ns: int) -> dict:
     return out
 
 
-def _loop_parts(run_dir: Path) -> dict:
-    """Each part of step k from the nodes' traces [ns] (the soil's compute: reference k, from measurement k - 1)."""
+def loop_parts(run_dir: Path) -> dict:
+    """Per-node compute and put time and the transit of each hop of every step, from the nodes' own traces [ns].
+
+    compute: inputs received -> output stamped (the soil: -> reference k computed from
+    measurement k - 1, before its deadline wait); put: the Zenoh put call; transit: the
+    sender's send stamp -> the receiver's inputs-received stamp (transport, wake-up and
+    the receive path).
+    """
     try:
         s, c, e = (np.load(run_dir / f"{name}.npz") for name in ("soil", "compensator", "emulator"))
     except (OSError, ValueError):

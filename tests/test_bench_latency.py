@@ -61,16 +61,15 @@ def test_late_cycles_name_the_part_that_grew(tmp_path):
              done_ns=soil_send + us, received_ns=soil_back, lateness_ns=lateness)
     np.savez(tmp_path / "compensator.npz", input_ns=comp_in, send_ns=comp_send, done_ns=comp_send + us)
     np.savez(tmp_path / "emulator.npz", input_ns=emu_in, send_ns=emu_send, done_ns=emu_send + us)
-    parts = bench.late_cycle_parts(tmp_path, period)
+    parts = bench.late_cycle_parts(bench.loop_parts(tmp_path), lateness, period)
     assert parts["late_cycles"] == 1 and parts["cycles"] == n - 1
     assert parts["command transit"]["p50_late"] == pytest.approx(400.0)
     assert parts["command transit"]["p50_all"] == pytest.approx(10.0)
     assert parts["reference transit"]["p50_late"] == pytest.approx(10.0)
     assert parts["soil compute"]["p50_late"] == pytest.approx(50.0)  # reference 5's, after cycle 4
     lateness[5] = 0  # nothing late: only the counts
-    np.savez(tmp_path / "soil.npz", input_ns=soil_in, computed_ns=soil_done, send_ns=soil_send,
-             done_ns=soil_send + us, received_ns=soil_back, lateness_ns=lateness)
-    assert bench.late_cycle_parts(tmp_path, period) == {"late_cycles": 0, "cycles": n - 1}
+    parts = bench.late_cycle_parts(bench.loop_parts(tmp_path), lateness, period)
+    assert parts == {"late_cycles": 0, "cycles": n - 1}
 
 
 @pytest.mark.slow
