@@ -30,8 +30,8 @@ What is measured on the project's loop (all processes on one host, so the
   steps, so once behind it stays behind: ``elapsed_s`` vs ``simulated_s``.
 * compute per step, in this process (the nodes do not record it): the blocks of
   the run's own ``config.json`` built with :mod:`rtdsst.loop.build` and each call
-  timed with ``perf_counter_ns`` over the run's steps: soil kernel (``step`` +
-  ``interface_load``), soil bookkeeping (divergence check + wire pack), compensator
+  timed with ``perf_counter_ns`` over the run's steps: soil kernel
+  (``step_measured``: the interface load, the stepper and the row in one kernel call), soil bookkeeping (divergence check + wire pack), compensator
   (``step`` + command limiter + check + pack), emulator (``step`` + pack).
 
 The baseline rings carry the project's payloads (80, 64 and 160 bytes on the three
@@ -319,7 +319,7 @@ def compute_cost(config_json: Path, max_steps: int = MAX_COMPUTE_STEPS) -> dict:
     in the order of :func:`rtdsst.loop.reference.run_blocks`.
     """
     from rtdsst.bridge import wire
-    from rtdsst.loop.blocks import N_COMMAND, N_MEASUREMENT, N_REFERENCE
+    from rtdsst.loop.blocks import I_REF_A_TABLE, N_COMMAND, N_MEASUREMENT, N_REFERENCE
     from rtdsst.loop.build import build_blocks
     from rtdsst.loop.options import read_config
     from rtdsst.safety.divergence import check_values, row_bounds
@@ -340,17 +340,14 @@ def compute_cost(config_json: Path, max_steps: int = MAX_COMPUTE_STEPS) -> dict:
     cost = {part: np.zeros(n, dtype=np.int64) for part in COMPUTE_PARTS}
     clock = time.perf_counter_ns
     blocks.reset()
-    V = M = a_table = 0.0
     for k in range(n):
         t = clock()
-        if k:
-            V, M = blocks.soil.interface_load(meas)
-        blocks.soil.step(k, V, M, ref)
+        blocks.soil.step_measured(k, meas if k else None, ref)
         t1 = clock()
         check_values(ref, ref_names, ref_bounds, "soil reference", k)
         wire.REFERENCE.pack_into(bufs["reference"], k, k * step_ns, time.time_ns(), ref)
         t2 = clock()
-        blocks.compensator.step(k, ref[0], a_table, cmd)
+        blocks.compensator.step(k, ref[0], ref[I_REF_A_TABLE], cmd)
         check_values(cmd, cmd_names, cmd_bounds, "compensator command", k)
         limiter.apply(k, cmd)
         wire.COMMAND.pack_into(bufs["command"], k, k * step_ns, time.time_ns(), cmd)
@@ -358,7 +355,6 @@ def compute_cost(config_json: Path, max_steps: int = MAX_COMPUTE_STEPS) -> dict:
         blocks.emulator.step(k, cmd[0], meas)
         wire.MEASUREMENT.pack_into(bufs["measurement"], k, k * step_ns, time.time_ns(), meas)
         t4 = clock()
-        a_table = meas[0]
         cost["soil kernel"][k], cost["soil bookkeeping"][k] = t1 - t, t2 - t1
         cost["compensator"][k], cost["emulator"][k] = t3 - t2, t4 - t3
     out = {part: _percentiles(v) for part, v in cost.items()}

@@ -42,6 +42,12 @@ class _Inject:
             out = args[-2] if len(args) == 3 and not hasattr(args[-1], "__len__") else args[-1]
             out[0] = self._value
 
+    def step_measured(self, k, measurement, out):  # the soil's loop step
+        self._inner.step_measured(k, measurement, out)
+        if k == self._step and not self._fired:
+            self._fired = True
+            out[0] = self._value
+
     def __getattr__(self, name):
         return getattr(self._inner, name)
 

@@ -64,3 +64,29 @@ def test_reset_returns_to_rest():
     soil.reset()
     again = [soil.step(k, (1.0, 2.0)).copy() for k in range(20)]
     np.testing.assert_array_equal(first, again)
+
+
+def test_the_loop_step_from_the_measurement_equals_interface_load_and_stepper():
+    """PredictiveSoilBlock.step_measured (one composed kernel) = interface_load + step + a_table."""
+    from rtdsst.loop.blocks import I_REF_A_TABLE, N_MEASUREMENT, N_REFERENCE, PredictiveSoilBlock
+
+    rng = np.random.default_rng(4)
+    n_states, n = 6, 400
+    a = -np.diag(rng.uniform(5, 50, n_states)) + 0.3 * rng.standard_normal((n_states, n_states))
+    b, c, d = rng.standard_normal((n_states, 3)), rng.standard_normal((2, n_states)), 1e-3 * rng.standard_normal((2, 3))
+    ug = rng.standard_normal(n)
+    masses, heights = [1700.0, 1700.0, 1700.0, 1540.0, 90.0], [0.55, 1.15, 1.75, 2.35, 2.95]
+    blocks = [PredictiveSoilBlock(FohSoil(a, b, c, d, 1e-3, ug, lead=lead), ug, masses, heights) for lead in (0, 1, 2, 3)
+              for _twice in range(2)]
+    meas = rng.standard_normal((n, N_MEASUREMENT))
+    for composed, plain in zip(blocks[::2], blocks[1::2]):
+        composed.reset()
+        plain.reset()
+        got, want = np.zeros(N_REFERENCE), np.zeros(N_REFERENCE)
+        for k in range(n):
+            previous = meas[k - 1] if k else None
+            composed.step_measured(k, None if previous is None else tuple(previous), got)
+            V, M = (0.0, 0.0) if previous is None else plain.interface_load(previous)
+            plain.step(k, V, M, want)
+            want[I_REF_A_TABLE] = 0.0 if previous is None else previous[0]
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(want).max()))

@@ -99,6 +99,21 @@ class SoilBlock:
         rel = np.asarray(measurement[_A]) - measurement[0]
         return float(self.masses @ rel), float(self._mh @ rel)
 
+    def step_measured(self, k: int, measurement, out) -> None:
+        """Advance one sample from measurement k-1 (``None`` at step 0: at rest); write the whole reference row.
+
+        The loop's step (the soil node and :func:`rtdsst.loop.reference.run_blocks`):
+        the interface load of ``measurement`` (a measurement row or its wire values),
+        :meth:`step`, and the measured table acceleration forwarded in ``a_table``.
+        """
+        if measurement is None:
+            V = M = a_table = 0.0
+        else:
+            V, M = self.interface_load(measurement)
+            a_table = float(measurement[0])
+        self.step(k, V, M, out)
+        out[I_REF_A_TABLE] = a_table
+
     def step(self, k: int, V: float, M: float, out) -> None:
         """Advance one sample; write the reference row (u_eq, ug, uh_ddot, uphi_ddot, V, M)."""
         ug = self.ground_acceleration[k]
@@ -139,6 +154,70 @@ class PredictiveSoilBlock(SoilBlock):
         super().__init__(stepper, ground_acceleration, masses, heights, hbar)
         self.lead = int(stepper.lead)
         self._ug_ahead = np.concatenate([self.ground_acceleration, np.full(self.lead + 1, self.ground_acceleration[-1])])
+        self._init_row_kernel(stepper)
+
+    def _init_row_kernel(self, stepper) -> None:
+        """The whole reference row from measurement k-1 as one C++ kernel call (:meth:`step_measured`).
+
+        The FOH step (:meth:`rtdsst.loop.soil_foh.FohSoil.discrete_matrices`, inputs
+        [ug(k..k+L'), V, M]) is linear, and so are the interface load (V, M) = L a of the
+        measured floor accelerations and every field of the reference row. Composed
+        once here, the loop's step is one matrix-vector product with inputs
+        v = [ug(k..k+L'), a_table, a_1..a_5] (the first six fields of a measurement,
+        taken as they arrive) and outputs the REFERENCE row in wire order. In the loop
+        this replaced about ten numpy and Python calls (interface load, stepper, row):
+        measured 33 -> 20 us per step in the soil process at 2 kHz.
+        """
+        from rtdsst.kernel import StateSpaceKernel
+
+        Ad, Bd, Cd, Dd = stepper.discrete_matrices()
+        n1 = stepper.n_ahead + 1  # ug(k..k+L')
+        n_in = n1 + 1 + N_FLOORS  # + a_table, a_1..a_5
+        load = np.vstack([self.masses, self._mh])  # (V, M) = load @ a
+        to_stepper = np.zeros((n1 + 2, n_in))  # stepper input = to_stepper @ v
+        to_stepper[:n1, :n1] = np.eye(n1)
+        to_stepper[n1:, n1 + 1:] = load
+        B, D = Bd @ to_stepper, Dd @ to_stepper
+        n = Ad.shape[0]
+        zero_c = np.zeros(n)
+        unit = np.eye(n_in)
+        eq = np.array([1.0, self.hbar])  # u_eq = ug + uh + hbar uphi
+        rows = {
+            "u_eq": (eq @ Cd, unit[self.lead] + eq @ D),
+            "ug": (zero_c, unit[self.lead]),
+            "uh_ddot": (Cd[0], D[0]),
+            "uphi_ddot": (Cd[1], D[1]),
+            "V": (zero_c, np.concatenate([np.zeros(n1 + 1), load[0]])),
+            "M": (zero_c, np.concatenate([np.zeros(n1 + 1), load[1]])),
+            "a_table": (zero_c, unit[n1]),
+        }
+        names = wire.REFERENCE.field_names
+        C = np.vstack([rows[name][0] for name in names])
+        D_row = np.vstack([rows[name][1] for name in names])
+        self._row_kernel = StateSpaceKernel.from_discrete(Ad, B, C, D_row, stepper.kernel.dt, on_unstable="raise")
+        self._n_ug = n1
+        self._ug_window = stepper.ground_padded
+        self._v = np.zeros(n_in)
+
+    def reset(self) -> None:
+        super().reset()
+        self._row_kernel.reset()
+
+    def step_measured(self, k: int, measurement, out) -> None:
+        """Advance to t_(k+1) from measurement k-1 (``None`` at step 0); write the whole reference row.
+
+        One kernel call (see :meth:`_init_row_kernel`); equal to :meth:`interface_load`,
+        :meth:`step` and the forwarded ``a_table`` up to round-off, on a state of its own:
+        a run uses this or :meth:`step`, not both.
+        """
+        v = self._v
+        n1 = self._n_ug
+        v[:n1] = self._ug_window[k : k + n1]
+        if measurement is None:
+            v[n1:] = 0.0
+        else:
+            v[n1:] = measurement[: 1 + N_FLOORS]
+        self._row_kernel.step_into(v, out)
 
     def interface_load(self, measurement) -> tuple[float, float]:
         """(V [N], M [N m]) = absolute inertia forces sum m_i a_i, sum m_i h_i a_i of a measurement row."""

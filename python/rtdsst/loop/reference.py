@@ -19,15 +19,11 @@ def run_blocks(blocks: LoopBlocks, n_steps: int | None = None) -> LoopTrace:
     cmd = np.zeros((n, N_COMMAND))
     meas = np.zeros((n, N_MEASUREMENT))
     blocks.reset()
-    V = M = 0.0  # interface load from measurement k-1: none before step 0
-    a_table = 0.0
     for k in range(n):
-        blocks.soil.step(k, V, M, ref[k])
-        ref[k, I_REF_A_TABLE] = a_table  # forwarded by the soil with reference k (wire.REFERENCE)
+        # measurement k-1 (none before step 0); a_table is forwarded with reference k (wire.REFERENCE)
+        blocks.soil.step_measured(k, meas[k - 1] if k else None, ref[k])
         blocks.compensator.step(k, ref[k, 0], ref[k, I_REF_A_TABLE], cmd[k])
         blocks.emulator.step(k, cmd[k, 0], meas[k])
-        V, M = blocks.soil.interface_load(meas[k])
-        a_table = meas[k, 0]
     return LoopTrace(blocks.dt, ref, cmd, meas)
 
 

@@ -108,6 +108,13 @@ class FohSoil:
     def reset(self) -> None:
         self.kernel.reset()
 
+    @property
+    def ground_padded(self) -> np.ndarray:
+        """ug(k dt) for the test, padded with its last value for the look-ahead (read-only view)."""
+        view = self._ug.view()
+        view.setflags(write=False)
+        return view
+
     def step(self, k: int, w) -> np.ndarray:
         """Interface load w = [V, M] at t_k -> output y predicted at t_(k+lead).
 

@@ -30,7 +30,7 @@ import time
 import numpy as np
 
 from rtdsst.bridge import wire
-from rtdsst.loop.blocks import I_REF_A_TABLE, N_REFERENCE
+from rtdsst.loop.blocks import N_REFERENCE
 from rtdsst.rt.clock import Pacer, epoch_to_monotonic_ns, pacer_wait_for
 from rtdsst.nodes.base import leave, NodeOptions, NodeRuntime, NodeStopped, end_with, fail
 from rtdsst.nodes.common import blocks_module, dt_ns, write_node_files
@@ -60,7 +60,7 @@ def run_node(options: NodeOptions) -> int:
         sent = np.zeros(n, dtype=np.int64)
         recv = np.zeros(n, dtype=np.int64)
         block.reset()
-        V = M = a_table = 0.0
+        previous = None  # measurement k-1's values (none before step 0)
         counts = runtime.counts
         bounds = row_bounds(wire.REFERENCE, config.safety)
         names = wire.REFERENCE.field_names
@@ -70,13 +70,11 @@ def run_node(options: NodeOptions) -> int:
             if k > 0:
                 msg = runtime.receive("measurement", k - 1)
                 recv[k - 1] = now = time.time_ns()
-                V, M = block.interface_load(msg.values)
-                a_table = msg.values[0]
+                previous = msg.values
                 _cycle(runtime, now - sent[k - 1])
             row = rows[k]
             t_in[k] = time.time_ns()
-            block.step(k, V, M, row)
-            row[I_REF_A_TABLE] = a_table  # the compensator's feedback travels with the reference
+            block.step_measured(k, previous, row)  # a_table (the compensator's feedback) travels with the reference
             values = row.tolist()  # floats: checked and packed at half the cost of numpy scalars
             check_values(values, names, bounds, "soil reference", k)
             t_computed[k] = time.time_ns()
