@@ -166,7 +166,7 @@ class PredictiveSoilBlock(SoilBlock):
         v = [ug(k..k+L'), a_table, a_1..a_5] (the first six fields of a measurement,
         taken as they arrive) and outputs the REFERENCE row in wire order. In the loop
         this replaced about ten numpy and Python calls (interface load, stepper, row):
-        measured 33 -> 20 us per step in the soil process at 2 kHz.
+        the soil process's compute p50 went from 35.5 to 27.7 us at 2 kHz.
         """
         from rtdsst.kernel import StateSpaceKernel
 
