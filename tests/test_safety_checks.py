@@ -134,10 +134,13 @@ def test_the_emulator_never_exceeds_the_limits_whatever_it_is_commanded():
     from rtdsst.loop.blocks import I_CMD_APPLIED, I_V_TABLE, I_X_TABLE, N_MEASUREMENT
     from rtdsst.loop.build import build_emulator_block
 
+    from rtdsst.safety.kinematics import table_governor
+
     config = TestConfig()
     lim = config.limits
     block = build_emulator_block(config)
     block.reset()
+    governor, table = table_governor(block)  # the one-call plant of the default case, or the table itself
     rng = np.random.default_rng(3)
     commands = np.concatenate([rng.normal(0.0, 200.0, 1500), np.full(300, 1e6), [math.nan, math.inf, -math.inf],
                                np.full(500, -1e6)])
@@ -147,8 +150,8 @@ def test_the_emulator_never_exceeds_the_limits_whatever_it_is_commanded():
         block.step(k, float(u), row, k)
         peak_x = max(peak_x, abs(row[I_X_TABLE]))
         peak_v = max(peak_v, abs(row[I_V_TABLE]))
-        peak_a = max(peak_a, abs(block.table.table.true_acceleration))
+        peak_a = max(peak_a, abs(table.true_acceleration))
         # (command_applied, I_CMD_APPLIED, records the command as received, NaN included)
         assert np.all(np.isfinite(np.delete(row, I_CMD_APPLIED)))
     assert peak_x <= lim.stroke and peak_v <= lim.velocity and peak_a <= lim.acceleration
-    assert block.table.table.governor.n_limited > 0 and block.table.table.governor.n_invalid == 3
+    assert governor.n_limited > 0 and governor.n_invalid == 3

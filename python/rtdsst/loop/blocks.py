@@ -285,11 +285,15 @@ class EmulatorBlock:
         only flagged otherwise.
     sensor : callable, optional
         ``sensor(values) -> values`` noise/quantisation on the floor accelerations.
+    plant : rtdsst.loop.plant.LinearPlant, optional
+        The same table and specimen (linear, no sensor) as one kernel call per sample:
+        when given, :meth:`step` uses it and never steps ``table`` and ``specimen``.
     """
 
-    def __init__(self, table, specimen, masses, limits: LimitsSpec | None = None, sensor=None):
+    def __init__(self, table, specimen, masses, limits: LimitsSpec | None = None, sensor=None, plant=None):
         self.table = table
         self.specimen = specimen
+        self.plant = plant
         self.masses = np.asarray(masses, dtype=np.float64)
         if self.masses.shape != (N_FLOORS,):
             raise ConfigError(f"structure: {N_FLOORS} masses expected by the wire layout, got {self.masses.size}")
@@ -300,19 +304,25 @@ class EmulatorBlock:
     def reset(self) -> None:
         self.table.reset()
         self.specimen.reset()
+        if self.plant is not None:
+            self.plant.reset()
         self.breaches = 0
 
     def step(self, k: int, command: float, out, command_step: int | None = None) -> None:
         """Apply ``command`` over sample k; write the measurement row."""
+        plant = self.plant
+        if plant is not None:
+            plant.step(command, out)
+            out[I_CMD_APPLIED] = command
+            out[I_CMD_STEP] = float(k if command_step is None else command_step)
+            disp, vel = out.item(I_X_TABLE), out.item(I_V_TABLE)
+            if abs(disp) > self.limits.stroke or abs(vel) > self.limits.velocity:
+                self._breach(k, disp, vel)
+            return
         measured, true_acc, vel, disp = self.table.step(command)
         acc, rel = self.specimen.step(true_acc)
         if abs(disp) > self.limits.stroke or abs(vel) > self.limits.velocity:
-            self.breaches += 1
-            if self.limits.on_limit == "abort":
-                raise LimitExceeded(
-                    f"step {k}: table at {disp:.4g} m, {vel:.4g} m/s beyond stroke {self.limits.stroke:g} m "
-                    f"or velocity {self.limits.velocity:g} m/s"
-                )
+            self._breach(k, disp, vel)
         acc = np.asarray(acc, dtype=np.float64)
         out[0] = measured
         out[_A] = acc if self.sensor is None else self.sensor(acc)
@@ -322,6 +332,14 @@ class EmulatorBlock:
         out[I_BASE_SHEAR] = float(self.masses @ acc)
         out[I_CMD_APPLIED] = command
         out[I_CMD_STEP] = float(k if command_step is None else command_step)
+
+    def _breach(self, k: int, disp: float, vel: float) -> None:
+        self.breaches += 1
+        if self.limits.on_limit == "abort":
+            raise LimitExceeded(
+                f"step {k}: table at {disp:.4g} m, {vel:.4g} m/s beyond stroke {self.limits.stroke:g} m "
+                f"or velocity {self.limits.velocity:g} m/s"
+            )
 
 
 @dataclass

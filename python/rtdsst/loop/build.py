@@ -147,7 +147,10 @@ def build_emulator_block(config) -> EmulatorBlock:
     es = ESModel.from_spec(config.structure)
     stepper = ESStepper(es, dt, emu.substeps, nonlinear=emu.specimen == "nonlinear")
     sensor = FloorSensors(emu.noise_rms, emu.quantization, emu.seed) if (emu.noise_rms or emu.quantization) else None
-    return EmulatorBlock(TableAdapter(table), SpecimenAdapter(stepper), es.masses, config.limits, sensor)
+    from rtdsst.loop.plant import linear_plant
+
+    return EmulatorBlock(TableAdapter(table), SpecimenAdapter(stepper), es.masses, config.limits, sensor,
+                         plant=linear_plant(table, stepper, sensor))
 
 
 def build_blocks(config) -> LoopBlocks:

@@ -267,6 +267,14 @@ class ESStepper:
         self.relative_acceleration = self._y[3 * n : 4 * n]
         self.base_shear = self._y[4 * n :]
 
+    def discrete_matrices(self):
+        """(Ad, Bd, Cd, Dd) of the linear step (copies): inputs [a_start, a_end], outputs
+        [q; q_dot; absolute acc; relative acc; base shear] at the end of the sample."""
+        if self.nonlinear:
+            raise ModelError("ES stepper: a nonlinear ES has no discrete state space")
+        k = self._kernel
+        return k.Ad, k.Bd, k.Cd, k.Dd
+
     def reset(self) -> None:
         """At rest, springs unloaded."""
         outputs = (self.displacement, self.velocity, self.relative_acceleration, self.absolute_acceleration)

@@ -32,7 +32,11 @@ class CommandedState:
 
 
 def table_governor(block):
-    """The :class:`rtdsst.table.limits.CommandGovernor` inside an emulator block, if it has one."""
+    """(governor, table) of an emulator block: its :class:`rtdsst.table.limits.CommandGovernor`
+    (or None) and the object whose ``applied_command`` is the governed command."""
+    plant = getattr(block, "plant", None)
+    if plant is not None:
+        return plant.governor, plant
     table = getattr(getattr(block, "table", None), "table", None)
     return getattr(table, "governor", None), table
 

@@ -162,6 +162,17 @@ class EmulatedTable:
         self._noise = np.zeros(_NOISE_BLOCK)
         self.reset()
 
+    def discrete_matrices(self):
+        """(Ad, Bd, Cd, Dd) of the one-sample step, the kernel's (copies).
+
+        State: the augmented table [x; platen velocity; platen displacement]; inputs:
+        the held command before and after the fractional delay (u_old, u_new); outputs:
+        the platen acceleration at theta = j / substeps, j = 0..substeps, then the
+        velocity and the displacement at the end of the sample.
+        """
+        k = self._kernel
+        return k.Ad, k.Bd, k.Cd, k.Dd
+
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Back to rest, noise generator re-seeded, counters cleared."""

@@ -1,0 +1,75 @@
+"""The emulator's one-call linear plant equals the table and ES stepped one by one."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rtdsst.config import TestConfig
+from rtdsst.config.loader import replace_in
+from rtdsst.loop.blocks import I_CMD_APPLIED, N_MEASUREMENT
+from rtdsst.loop.build import build_emulator_block
+from rtdsst.loop.plant import LinearPlant, linear_plant
+from rtdsst.models.es import ESModel, ESStepper
+from rtdsst.table import EmulatedTable
+
+
+def _commands(n=3000, seed=3):
+    """Normal drive, then long saturating pushes both ways and non-finite commands (the governor works)."""
+    rng = np.random.default_rng(seed)
+    return np.concatenate([rng.normal(0.0, 3.0, n), np.full(200, 50.0), [math.nan, math.inf],
+                           np.full(300, -50.0), rng.normal(0.0, 1.0, 500)])
+
+
+def _run(block, commands):
+    block.reset()
+    rows = np.zeros((len(commands), N_MEASUREMENT))
+    for k, u in enumerate(commands):
+        block.step(k, float(u), rows[k], k)
+    return rows
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.0013, 0.004])  # none, 2.6 and 8 samples at 2 kHz
+def test_the_plant_block_equals_the_table_and_specimen_stepped_apart(delay):
+    config = replace_in(replace_in(TestConfig(), "loop.rate", 2000), "emulator.delay", delay)
+    fast, plain = build_emulator_block(config), build_emulator_block(config)
+    assert fast.plant is not None
+    plain.plant = None
+    commands = _commands()
+    got, want = _run(fast, commands), _run(plain, commands)
+    physics = np.delete(np.arange(N_MEASUREMENT), I_CMD_APPLIED)
+    scale = np.abs(want[:, physics]).max(axis=0)
+    assert np.all(np.abs(got[:, physics] - want[:, physics]) <= 1e-11 * scale), "beyond round-off"
+    np.testing.assert_array_equal(got[:, I_CMD_APPLIED], want[:, I_CMD_APPLIED])  # as received, NaN included
+    g_fast, g_plain = fast.plant.governor, plain.table.table.governor
+    assert g_fast.n_limited == g_plain.n_limited > 100 and g_fast.n_invalid == g_plain.n_invalid == 2
+    assert fast.plant.applied_command == plain.table.table.applied_command
+
+
+def test_the_plant_quantises_the_table_reading_as_the_table_does():
+    config = replace_in(TestConfig(), "emulator.quantization", 0.05)
+    dt = 1.0 / config.loop.rate
+    table = EmulatedTable(config.table, config.emulator, config.limits, dt)
+    stepper = ESStepper(ESModel.from_spec(config.structure), dt, config.emulator.substeps, nonlinear=False)
+    plant, reference = LinearPlant(table, stepper), EmulatedTable(config.table, config.emulator, config.limits, dt)
+    row = np.zeros(N_MEASUREMENT)
+    for u in _commands(1000):
+        plant.step(float(u), row)
+        reading = reference.step(float(u))
+        assert row[0] == pytest.approx(reading, abs=1e-12) and row[0] / 0.05 == pytest.approx(round(row[0] / 0.05))
+        assert plant.true_acceleration == pytest.approx(reference.true_acceleration, rel=1e-11, abs=1e-12)
+
+
+def test_noise_and_a_nonlinear_specimen_keep_the_step_by_step_path():
+    noisy = build_emulator_block(replace_in(TestConfig(), "emulator.noise_rms", 0.01))
+    nonlinear = build_emulator_block(replace_in(TestConfig(), "emulator.specimen", "nonlinear"))
+    assert noisy.plant is None and nonlinear.plant is None
+    config = TestConfig()
+    dt = 1.0 / config.loop.rate
+    table = EmulatedTable(config.table, config.emulator, config.limits, dt)
+    stepper = ESStepper(ESModel.from_spec(config.structure), dt, nonlinear=False)
+    assert linear_plant(table, stepper, sensor=lambda a: a) is None
+    with pytest.raises(ValueError, match="linear"):
+        LinearPlant(table, ESStepper(ESModel.from_spec(config.structure), dt, nonlinear=True))
