@@ -1,8 +1,10 @@
 # Soil kernel: core library (no Python), pybind11 module, C++ unit tests.
 
 set(RTDSST_KERNEL_SOURCES
+    src/command_governor.cpp
     src/discretisation.cpp
     src/modal_structure.cpp
+    src/plant_step.cpp
     src/state_space_kernel.cpp
     src/validation.cpp)
 list(TRANSFORM RTDSST_KERNEL_SOURCES PREPEND "${CMAKE_CURRENT_SOURCE_DIR}/")
@@ -50,4 +52,11 @@ if(RTDSST_BUILD_TESTS)
     target_compile_options(test_soil_kernel PRIVATE /UNDEBUG)
   endif()
   add_test(NAME soil_kernel_unit COMMAND test_soil_kernel)
+endif()
+
+# The governor and the plant step must round exactly as the Python they replaced
+# (tests compare bit for bit): no fused multiply-adds there, whatever -march says.
+if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  set_source_files_properties(src/command_governor.cpp src/plant_step.cpp
+                              PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 endif()

@@ -13,7 +13,9 @@
 #include <sstream>
 #include <string>
 
+#include "rtdsst/soil_kernel/command_governor.hpp"
 #include "rtdsst/soil_kernel/errors.hpp"
+#include "rtdsst/soil_kernel/plant_step.hpp"
 #include "rtdsst/soil_kernel/state_space_kernel.hpp"
 #include "rtdsst/soil_kernel/validation.hpp"
 
@@ -22,7 +24,9 @@ namespace py = pybind11;
 namespace {
 
 using rtdsst::ArgumentInvalid;
+using rtdsst::CommandGovernor;
 using rtdsst::ModelInvalid;
+using rtdsst::PlantStep;
 using rtdsst::StateSpaceKernel;
 using Eigen::Index;
 using RowMajorMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
@@ -328,6 +332,65 @@ void translate_model_error(std::exception_ptr error) {
   }
 }
 
+std::unique_ptr<PlantStep> make_plant(const PyKernel& kernel, std::shared_ptr<CommandGovernor> governor,
+                                      int delay_samples, double quantization) {
+  require_idle(kernel);
+  return std::make_unique<PlantStep>(kernel.core, std::move(governor), delay_samples, quantization);
+}
+
+void plant_step(PlantStep& plant, double command, py::handle out) {
+  plant.step(command, output_vector(out, plant.n_outputs(), "out"));
+}
+
+const char* const kGovernorDoc = R"doc(
+Clip acceleration commands so that the commanded motion stays viable.
+
+The command is an acceleration held over each sample; its double integral is the
+commanded velocity and displacement. ``step`` clips each command to the range that
+keeps |acceleration| <= ``acceleration``, |velocity| <= ``velocity`` and leaves the
+commanded state able to brake at the acceleration limit before the stroke end (see
+:mod:`rtdsst.table.limits` for why this bounds the true platen). A non-finite
+command becomes 0 (counted in ``n_invalid``).
+
+Parameters
+----------
+stroke, velocity, acceleration : float
+    Limits on the commanded |displacement| [m], |velocity| [m/s] and |acceleration|
+    [m/s^2], each > 0 (already divided by the table's ||g||_1 by the caller).
+dt : float
+    Sample time [s], > 0.
+
+Raises
+------
+rtdsst.errors.ModelError
+    A limit or dt that is not a positive number.
+
+Notes
+-----
+``stroke`` reads back the stroke used: reduced by acceleration dt^2 / 2 (the
+position may overshoot a sample's end points by that much inside it), to no less
+than half the given one. The counters (``n_limited`` and the per-reason ones) count
+the samples whose command was changed; one sample may count for several reasons.
+)doc";
+
+const char* const kPlantDoc = R"doc(
+One sample of an emulated plant in one call: governor, pure delay, state-space step.
+
+Parameters
+----------
+kernel : StateSpaceKernel
+    Inputs (u_old, u_new): the governed command before and after the fractional
+    part of the delay; its first output is the platen acceleration. Copied: the
+    plant steps its own state.
+governor : CommandGovernor or None
+    Shared with the caller (its counters and commanded state stay readable there).
+    None: no limits (a non-finite command becomes 0).
+delay_samples : int
+    Whole samples of pure delay, >= 0.
+quantization : float
+    Sensor LSB on the first output [m/s^2]; 0: none.
+)doc";
+
 const char* const kClassDoc = R"doc(
 Discrete-time linear state-space model stepped in C++ (Eigen).
 
@@ -538,4 +601,49 @@ modify it from another thread during the call.
              << ", spectral_radius=" << k.core.spectral_radius() << ")";
         return text.str();
       });
+
+  py::class_<CommandGovernor, std::shared_ptr<CommandGovernor>>(module, "CommandGovernor", kGovernorDoc)
+      .def(py::init<double, double, double, double>(), py::arg("stroke"), py::arg("velocity"),
+           py::arg("acceleration"), py::arg("dt"))
+      .def("step", &CommandGovernor::step, py::arg("command"),
+           "Return the limited command [m/s^2] and advance the commanded kinematics.")
+      .def("reset", &CommandGovernor::reset, "At rest, counters cleared.")
+      .def_property_readonly("stroke", &CommandGovernor::stroke, "Stroke used [m] (see Notes).")
+      .def_property_readonly("velocity", &CommandGovernor::velocity, "Velocity limit [m/s].")
+      .def_property_readonly("acceleration", &CommandGovernor::acceleration, "Acceleration limit [m/s^2].")
+      .def_property_readonly("dt", &CommandGovernor::dt, "Sample time [s].")
+      .def_property_readonly("displacement_command", &CommandGovernor::displacement_command,
+                             "Commanded displacement after the last step [m].")
+      .def_property_readonly("velocity_command", &CommandGovernor::velocity_command,
+                             "Commanded velocity after the last step [m/s].")
+      .def_property_readonly("last_limited", &CommandGovernor::last_limited,
+                             "Whether the last command was changed.")
+      .def_property_readonly("n_limited", [](const CommandGovernor& g) { return g.counts().limited; })
+      .def_property_readonly("n_limited_acceleration",
+                             [](const CommandGovernor& g) { return g.counts().acceleration; })
+      .def_property_readonly("n_limited_velocity", [](const CommandGovernor& g) { return g.counts().velocity; })
+      .def_property_readonly("n_limited_stroke", [](const CommandGovernor& g) { return g.counts().stroke; })
+      .def_property_readonly("n_invalid", [](const CommandGovernor& g) { return g.counts().invalid; })
+      .def("__repr__", [](const CommandGovernor& g) {
+        std::ostringstream text;
+        text.precision(6);
+        text << "CommandGovernor(stroke=" << g.stroke() << ", velocity=" << g.velocity()
+             << ", acceleration=" << g.acceleration() << ", dt=" << g.dt() << ")";
+        return text.str();
+      });
+
+  py::class_<PlantStep>(module, "PlantStep", kPlantDoc)
+      .def(py::init(&make_plant), py::arg("kernel"), py::arg("governor"), py::arg("delay_samples"),
+           py::arg("quantization"))
+      .def("step", &plant_step, py::arg("command"), py::arg("out"),
+           "Apply ``command`` [m/s^2] over one sample; write n_outputs values to ``out`` (float64).")
+      .def("reset", &PlantStep::reset, "At rest: state, delay line, last values (not the governor).")
+      .def_property_readonly("n_outputs", &PlantStep::n_outputs)
+      .def_property_readonly("applied_command", &PlantStep::applied_command,
+                             "The last command after the governor, before the delay [m/s^2].")
+      .def_property_readonly("true_acceleration", &PlantStep::true_acceleration,
+                             "The first output of the last step before quantisation [m/s^2].")
+      .def_property_readonly("governor", &PlantStep::governor)
+      .def_property_readonly("delay_samples", &PlantStep::delay_samples)
+      .def_property_readonly("quantization", &PlantStep::quantization);
 }

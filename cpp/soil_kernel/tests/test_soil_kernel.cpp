@@ -12,6 +12,8 @@
 #include <vector>
 
 #include "rtdsst/soil_kernel/errors.hpp"
+#include "rtdsst/soil_kernel/command_governor.hpp"
+#include "rtdsst/soil_kernel/plant_step.hpp"
 #include "rtdsst/soil_kernel/state_space_kernel.hpp"
 
 using Eigen::MatrixXd;
@@ -295,6 +297,34 @@ void test_validation() {
 
 }  // namespace
 
+// Pure delay of 2.4 samples through a pass-through kernel (y = u_new, then u_old), with and
+// without the governor; the step allocates nothing.
+void test_plant_step_delay_and_governor() {
+  Eigen::MatrixXd Ad = Eigen::MatrixXd::Zero(1, 1), Bd = Eigen::MatrixXd::Zero(1, 2);
+  Eigen::MatrixXd Cd = Eigen::MatrixXd::Zero(2, 1), Dd(2, 2);
+  Dd << 0.0, 1.0, 1.0, 0.0;
+  const auto kernel = rtdsst::StateSpaceKernel::from_discrete(Ad, Bd, Cd, Dd, 0.001);
+  rtdsst::PlantStep plain(kernel, nullptr, 2, 0.0);
+  auto governor = std::make_shared<rtdsst::CommandGovernor>(0.2, 0.5, 10.0, 0.001);
+  rtdsst::PlantStep governed(kernel, governor, 2, 0.25);
+  std::vector<double> commands = {1.0, 2.0, 3.0, 50.0, std::nan(""), 4.0, 5.0, 6.0};
+  double out[2];
+  Eigen::internal::set_is_malloc_allowed(false);
+  for (std::size_t k = 0; k < commands.size(); ++k) {
+    plain.step(commands[k], out);
+    const double expected_new = k >= 2 ? (std::isfinite(commands[k - 2]) ? commands[k - 2] : 0.0) : 0.0;
+    const double expected_old = k >= 3 ? (std::isfinite(commands[k - 3]) ? commands[k - 3] : 0.0) : 0.0;
+    CHECK(out[0] == expected_new && out[1] == expected_old);
+    governed.step(commands[k], out);
+    CHECK(governed.applied_command() <= 10.0);
+    CHECK(out[0] == 0.25 * std::floor(governed.true_acceleration() / 0.25 + 0.5));
+  }
+  Eigen::internal::set_is_malloc_allowed(true);
+  CHECK(governor->counts().limited == 1 && governor->counts().invalid == 1);  // 50 clipped to 10, NaN -> 0
+  CHECK(throws<rtdsst::ModelInvalid>([] { rtdsst::CommandGovernor(0.2, -1.0, 10.0, 0.001); }));
+  CHECK(throws<rtdsst::ModelInvalid>([&] { rtdsst::PlantStep(kernel, nullptr, -1, 0.0); }));
+}
+
 int main() {
   const std::vector<std::pair<const char*, void (*)()>> tests = {
       {"scalar_zoh", test_scalar_zoh},
@@ -306,6 +336,7 @@ int main() {
       {"no_heap_in_step", test_no_heap_in_step},
       {"aliasing_and_run", test_aliasing_and_run},
       {"validation", test_validation},
+      {"plant_step_delay_and_governor", test_plant_step_delay_and_governor},
   };
   for (const auto& [name, test] : tests) {
     const int before = g_failures;

@@ -8,8 +8,9 @@ feedthrough of the table. So the pair is one linear system with the state
 [table; ES; previous end acceleration] and the two held commands (the delayed
 drive before and after its fractional delay) as inputs. Its outputs are laid out as
 the measurement row, so one kernel call writes a1..a5, d1..d5, x, v and the base
-shear where the node packs them. Only the command governor (clipping) and the
-delay line stay in Python: they are what is not linear.
+shear where the node packs them. The command governor (clipping), the delay line
+and the sensor's quantisation, which are not linear, run in the same C++ call
+(:class:`rtdsst._soil_kernel.PlantStep`).
 
 The same physics as :class:`rtdsst.loop.blocks.EmulatorBlock` with its table and
 specimen adapters, to round-off (tested); used by that block when the test allows
@@ -20,7 +21,6 @@ on the floors. In the loop at 2 kHz the emulator's compute p50 went from 35.6 to
 
 from __future__ import annotations
 
-import math
 import warnings
 
 import numpy as np
@@ -54,47 +54,33 @@ class LinearPlant:
             raise ValueError("LinearPlant: a table with sensor noise keeps its own step (its random stream)")
         if stepper.nonlinear:
             raise ValueError("LinearPlant: the ES must be linear")
+        from rtdsst._soil_kernel import PlantStep
+
         self.governor = table.governor
         self.quantization = table.quantization
         self.delay_samples = table.delay_samples
-        self._kernel = _compose(table, stepper)
-        self._u = np.zeros(2)
-        self._history = [0.0] * (self.delay_samples + 2)
-        self.reset()
+        # governor, delay line, kernel and quantisation: one C++ call (rtdsst._soil_kernel.PlantStep)
+        self._plant = PlantStep(_compose(table, stepper), self.governor, self.delay_samples, self.quantization)
+        self.step = self._plant.step  # step(command, out): fields 0..13 of the measurement row
 
     def reset(self) -> None:
         """At rest (the governor is reset with its table)."""
-        self._kernel.reset()
-        self._history = [0.0] * len(self._history)
-        self._head = 0
-        self.applied_command = 0.0
-        self.true_acceleration = 0.0
+        self._plant.reset()
 
-    def step(self, command: float, out) -> None:
+    def step(self, command: float, out) -> None:  # replaced per instance by the C++ step (no Python frame)
         """Apply ``command`` [m/s^2] over one sample; write fields 0..13 of the measurement row ``out``.
 
         The last two fields (the command applied and its step) are the caller's.
         """
-        governor = self.governor
-        if governor is not None:
-            u = governor.step(command)
-        elif math.isfinite(command):
-            u = command
-        else:
-            u = 0.0
-        self.applied_command = u
-        history = self._history
-        size = len(history)
-        head = self._head = (self._head + 1) % size
-        history[head] = u
-        inputs = self._u
-        inputs[0] = history[(head - self.delay_samples - 1) % size]
-        inputs[1] = history[(head - self.delay_samples) % size]
-        self._kernel.step_into(inputs, out)
-        reading = self.true_acceleration = out.item(0)
-        q = self.quantization
-        if q > 0.0:
-            out[0] = q * math.floor(reading / q + 0.5)
+        self._plant.step(command, out)
+
+    @property
+    def applied_command(self) -> float:
+        return self._plant.applied_command
+
+    @property
+    def true_acceleration(self) -> float:
+        return self._plant.true_acceleration
 
 
 def linear_plant(table, stepper, sensor) -> LinearPlant | None:
