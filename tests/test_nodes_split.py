@@ -58,6 +58,8 @@ def test_lockstep_summary_reports_peaks_latency_and_error(lockstep):
         run = summary["run_id"]
         assert run == config_run_id(out) and run != "auto"  # a new id per launch, given to every process
         assert rec["messages"][f"rtdsst/{run}/table/measurement"] == 2001
+        # its own heartbeats, for a watchdog stop's post-mortem: at least one period apart once running
+        assert rec["max_status_gap_s"] >= 0.1 and rec["max_iteration_s"] > 0.0
         assert (out / "run.mcap").stat().st_size > 0
 
 

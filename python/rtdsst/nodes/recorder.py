@@ -95,6 +95,13 @@ class RecorderReport:
         Text events written.
     max_lag_s : float
         Largest delay from receipt to hand-over to the MCAP writer [s].
+    max_status_gap_s : float
+        Longest time between two of the recorder's own heartbeats once the test ran [s]:
+        the loop nodes stop the test when it exceeds their watchdog (``safety``). A gap
+        near the watchdog with short iterations points at scheduling (the recorder runs
+        off the critical core, at nice 10), a long iteration at the recorder's own work.
+    max_iteration_s : float
+        Longest pass of the recorder's loop (drain, write, flush, heartbeat) [s].
     """
 
     path: str
@@ -106,6 +113,8 @@ class RecorderReport:
     lost: dict = field(default_factory=dict)
     events: int = 0
     max_lag_s: float = 0.0
+    max_status_gap_s: float = 0.0
+    max_iteration_s: float = 0.0
 
     def summary_text(self) -> str:
         """One line per topic, for the console."""
@@ -440,8 +449,12 @@ def _loop(recorder: _Recorder, status_pub, stop_event: threading.Event, timeout,
           flush_interval: float) -> None:
     begin = time.monotonic()
     next_status = next_flush = 0.0
+    last_status = None  # monotonic time of the last heartbeat once RUNNING
+    report = recorder.report
+    now = begin
     while True:
-        now = time.monotonic()
+        previous, now = now, time.monotonic()
+        report.max_iteration_s = max(report.max_iteration_s, now - previous)
         if not recorder.drain():
             time.sleep(IDLE_SLEEP_S)  # releases the GIL for Zenoh's callback thread
         if stop_event.is_set():
@@ -461,9 +474,13 @@ def _loop(recorder: _Recorder, status_pub, stop_event: threading.Event, timeout,
         if recorder.stop_due(now):
             return
         if now >= next_status:
-            period = STATUS_PERIOD_S if recorder.state == wire.NodeState.RUNNING else HANDSHAKE_STATUS_PERIOD_S
-            next_status = now + period
+            running = recorder.state == wire.NodeState.RUNNING
+            next_status = now + (STATUS_PERIOD_S if running else HANDSHAKE_STATUS_PERIOD_S)
             _publish_status(recorder, status_pub)
+            if running:
+                if last_status is not None:
+                    report.max_status_gap_s = max(report.max_status_gap_s, now - last_status)
+                last_status = now
         if now >= next_flush:
             next_flush = now + flush_interval
             recorder.writer.flush()
