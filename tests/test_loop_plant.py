@@ -31,17 +31,29 @@ def _run(block, commands):
     return rows
 
 
-@pytest.mark.parametrize("delay", [0.0, 0.0013, 0.004])  # none, 2.6 and 8 samples at 2 kHz
-def test_the_plant_block_equals_the_table_and_specimen_stepped_apart(delay):
-    config = replace_in(replace_in(TestConfig(), "loop.rate", 2000), "emulator.delay", delay)
+@pytest.mark.parametrize("delay, noise, lsb", [
+    (0.0, 0.0, 0.0), (0.0013, 0.0, 0.0), (0.004, 0.0, 0.0),  # no delay; 2.6 and 8 samples at 2 kHz
+    (0.0013, 0.02, 0.0), (0.0, 0.0, 0.005), (0.0013, 0.02, 0.005),  # sensor noise and quantisation
+])
+def test_the_plant_block_equals_the_table_and_specimen_stepped_apart(delay, noise, lsb):
+    config = replace_in(TestConfig(), "loop.rate", 2000)
+    for key, value in (("emulator.delay", delay), ("emulator.noise_rms", noise), ("emulator.quantization", lsb)):
+        config = replace_in(config, key, value)
     fast, plain = build_emulator_block(config), build_emulator_block(config)
-    assert fast.plant is not None
+    assert fast.plant is not None and (fast.sensor is not None) == bool(noise or lsb)
     plain.plant = None
     commands = _commands()
     got, want = _run(fast, commands), _run(plain, commands)
-    physics = np.delete(np.arange(N_MEASUREMENT), I_CMD_APPLIED)
-    scale = np.abs(want[:, physics]).max(axis=0)
-    assert np.all(np.abs(got[:, physics] - want[:, physics]) <= 1e-11 * scale), "beyond round-off"
+    sensed = list(range(1 + 5)) if lsb else []  # a_table, a1..a5: quantised readings
+    exact = np.delete(np.arange(N_MEASUREMENT), [I_CMD_APPLIED, *sensed])
+    scale = np.abs(want[:, exact]).max(axis=0)
+    assert np.all(np.abs(got[:, exact] - want[:, exact]) <= 1e-11 * scale), "beyond round-off"
+    if sensed:  # round-off may cross a quantisation edge, rarely: then one LSB apart
+        diff = np.abs(got[:, sensed] - want[:, sensed])
+        assert np.all(diff <= lsb * (1 + 1e-9)) and np.mean(diff == 0.0) > 0.999
+    if noise:  # and the noise is there: the reading minus a noise-free run's has the noise's rms
+        clean = _run(build_emulator_block(replace_in(config, "emulator.noise_rms", 0.0)), commands)
+        assert np.std(got[:, 0] - clean[:, 0]) == pytest.approx(noise, rel=0.1)
     np.testing.assert_array_equal(got[:, I_CMD_APPLIED], want[:, I_CMD_APPLIED])  # as received, NaN included
     g_fast, g_plain = fast.plant.governor, plain.table.table.governor
     assert g_fast.n_limited == g_plain.n_limited > 100 and g_fast.n_invalid == g_plain.n_invalid == 2
@@ -62,14 +74,13 @@ def test_the_plant_quantises_the_table_reading_as_the_table_does():
         assert plant.true_acceleration == pytest.approx(reference.true_acceleration, rel=1e-11, abs=1e-12)
 
 
-def test_noise_and_a_nonlinear_specimen_keep_the_step_by_step_path():
-    noisy = build_emulator_block(replace_in(TestConfig(), "emulator.noise_rms", 0.01))
+def test_a_nonlinear_specimen_keeps_the_step_by_step_path():
     nonlinear = build_emulator_block(replace_in(TestConfig(), "emulator.specimen", "nonlinear"))
-    assert noisy.plant is None and nonlinear.plant is None
+    assert nonlinear.plant is None
     config = TestConfig()
     dt = 1.0 / config.loop.rate
     table = EmulatedTable(config.table, config.emulator, config.limits, dt)
-    stepper = ESStepper(ESModel.from_spec(config.structure), dt, nonlinear=False)
-    assert linear_plant(table, stepper, sensor=lambda a: a) is None
+    nonlinear_es = ESStepper(ESModel.from_spec(config.structure), dt, nonlinear=True)
+    assert linear_plant(table, nonlinear_es) is None
     with pytest.raises(ValueError, match="linear"):
-        LinearPlant(table, ESStepper(ESModel.from_spec(config.structure), dt, nonlinear=True))
+        LinearPlant(table, nonlinear_es)

@@ -333,13 +333,13 @@ void translate_model_error(std::exception_ptr error) {
 }
 
 std::unique_ptr<PlantStep> make_plant(const PyKernel& kernel, std::shared_ptr<CommandGovernor> governor,
-                                      int delay_samples, double quantization) {
+                                      int delay_samples, double quantization, bool noisy) {
   require_idle(kernel);
-  return std::make_unique<PlantStep>(kernel.core, std::move(governor), delay_samples, quantization);
+  return std::make_unique<PlantStep>(kernel.core, std::move(governor), delay_samples, quantization, noisy);
 }
 
-void plant_step(PlantStep& plant, double command, py::handle out) {
-  plant.step(command, output_vector(out, plant.n_outputs(), "out"));
+void plant_step(PlantStep& plant, double command, py::handle out, double noise) {
+  plant.step(command, output_vector(out, plant.n_outputs(), "out"), noise);
 }
 
 const char* const kGovernorDoc = R"doc(
@@ -389,6 +389,9 @@ delay_samples : int
     Whole samples of pure delay, >= 0.
 quantization : float
     Sensor LSB on the first output [m/s^2]; 0: none.
+noisy : bool
+    ``step`` adds its ``noise`` argument to the first output before quantising it
+    (the caller draws the noise, so its random stream stays the caller's).
 )doc";
 
 const char* const kClassDoc = R"doc(
@@ -634,9 +637,10 @@ modify it from another thread during the call.
 
   py::class_<PlantStep>(module, "PlantStep", kPlantDoc)
       .def(py::init(&make_plant), py::arg("kernel"), py::arg("governor"), py::arg("delay_samples"),
-           py::arg("quantization"))
-      .def("step", &plant_step, py::arg("command"), py::arg("out"),
-           "Apply ``command`` [m/s^2] over one sample; write n_outputs values to ``out`` (float64).")
+           py::arg("quantization"), py::arg("noisy") = false)
+      .def("step", &plant_step, py::arg("command"), py::arg("out"), py::arg("noise") = 0.0,
+           "Apply ``command`` [m/s^2] over one sample; write n_outputs values to ``out`` (float64); "
+           "``noise`` [m/s^2] is added to the first output when the plant is noisy.")
       .def("reset", &PlantStep::reset, "At rest: state, delay line, last values (not the governor).")
       .def_property_readonly("n_outputs", &PlantStep::n_outputs)
       .def_property_readonly("applied_command", &PlantStep::applied_command,
@@ -645,5 +649,6 @@ modify it from another thread during the call.
                              "The first output of the last step before quantisation [m/s^2].")
       .def_property_readonly("governor", &PlantStep::governor)
       .def_property_readonly("delay_samples", &PlantStep::delay_samples)
-      .def_property_readonly("quantization", &PlantStep::quantization);
+      .def_property_readonly("quantization", &PlantStep::quantization)
+      .def_property_readonly("noisy", &PlantStep::noisy);
 }

@@ -9,11 +9,12 @@
 namespace rtdsst {
 
 PlantStep::PlantStep(StateSpaceKernel kernel, std::shared_ptr<CommandGovernor> governor,
-                     int delay_samples, double quantization)
+                     int delay_samples, double quantization, bool noisy)
     : kernel_(std::move(kernel)),
       governor_(std::move(governor)),
       delay_samples_(delay_samples),
-      quantization_(quantization) {
+      quantization_(quantization),
+      noisy_(noisy) {
   if (kernel_.n_inputs() != 2 || kernel_.n_outputs() < 1) {
     throw ModelInvalid("plant: the kernel must have 2 inputs (u_old, u_new) and at least 1 output; got " +
                        std::to_string(kernel_.n_inputs()) + " and " + std::to_string(kernel_.n_outputs()));
@@ -34,7 +35,7 @@ void PlantStep::reset() noexcept {
   applied_command_ = true_acceleration_ = 0.0;
 }
 
-void PlantStep::step(double command, double* out) noexcept {
+void PlantStep::step(double command, double* out, double noise) noexcept {
   double u;
   if (governor_) {
     u = governor_->step(command);
@@ -50,6 +51,7 @@ void PlantStep::step(double command, double* out) noexcept {
   inputs_[0] = history_[(head_ + size - delay - 1) % size];
   kernel_.step(inputs_, out);
   true_acceleration_ = out[0];
+  if (noisy_) out[0] += noise;  // only then: adding 0 would turn a -0.0 reading into +0.0
   if (quantization_ > 0.0) out[0] = quantization_ * std::floor(out[0] / quantization_ + 0.5);
 }
 

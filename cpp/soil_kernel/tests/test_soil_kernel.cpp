@@ -307,6 +307,7 @@ void test_plant_step_delay_and_governor() {
   rtdsst::PlantStep plain(kernel, nullptr, 2, 0.0);
   auto governor = std::make_shared<rtdsst::CommandGovernor>(0.2, 0.5, 10.0, 0.001);
   rtdsst::PlantStep governed(kernel, governor, 2, 0.25);
+  rtdsst::PlantStep noisy(kernel, nullptr, 0, 0.0, true);
   std::vector<double> commands = {1.0, 2.0, 3.0, 50.0, std::nan(""), 4.0, 5.0, 6.0};
   double out[2];
   Eigen::internal::set_is_malloc_allowed(false);
@@ -319,6 +320,10 @@ void test_plant_step_delay_and_governor() {
     CHECK(governed.applied_command() <= 10.0);
     CHECK(out[0] == 0.25 * std::floor(governed.true_acceleration() / 0.25 + 0.5));
   }
+  noisy.step(2.0, out, 0.125);
+  CHECK(out[0] == 2.125 && noisy.true_acceleration() == 2.0);
+  plain.step(2.0, out, 0.125);  // not noisy: the noise argument is ignored
+  CHECK(out[0] == commands[commands.size() - 2]);
   Eigen::internal::set_is_malloc_allowed(true);
   CHECK(governor->counts().limited == 1 && governor->counts().invalid == 1);  // 50 clipped to 10, NaN -> 0
   CHECK(throws<rtdsst::ModelInvalid>([] { rtdsst::CommandGovernor(0.2, -1.0, 10.0, 0.001); }));

@@ -286,8 +286,9 @@ class EmulatorBlock:
     sensor : callable, optional
         ``sensor(values) -> values`` noise/quantisation on the floor accelerations.
     plant : rtdsst.loop.plant.LinearPlant, optional
-        The same table and specimen (linear, no sensor) as one kernel call per sample:
-        when given, :meth:`step` uses it and never steps ``table`` and ``specimen``.
+        The same table and specimen (linear) as one kernel call per sample: when given,
+        :meth:`step` uses it (and ``sensor`` on its floor accelerations) and never
+        steps ``table`` and ``specimen``.
     """
 
     def __init__(self, table, specimen, masses, limits: LimitsSpec | None = None, sensor=None, plant=None):
@@ -313,6 +314,8 @@ class EmulatorBlock:
         plant = self.plant
         if plant is not None:
             plant.step(command, out)
+            if self.sensor is not None:  # the floors' sensors read the true accelerations (base shear: true)
+                out[_A] = self.sensor(out[_A])
             out[I_CMD_APPLIED] = command
             out[I_CMD_STEP] = float(k if command_step is None else command_step)
             disp, vel = out.item(I_X_TABLE), out.item(I_V_TABLE)

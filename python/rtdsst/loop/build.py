@@ -150,7 +150,7 @@ def build_emulator_block(config) -> EmulatorBlock:
     from rtdsst.loop.plant import linear_plant
 
     return EmulatorBlock(TableAdapter(table), SpecimenAdapter(stepper), es.masses, config.limits, sensor,
-                         plant=linear_plant(table, stepper, sensor))
+                         plant=linear_plant(table, stepper))
 
 
 def build_blocks(config) -> LoopBlocks:

@@ -14,8 +14,8 @@ and the sensor's quantisation, which are not linear, run in the same C++ call
 
 The same physics as :class:`rtdsst.loop.blocks.EmulatorBlock` with its table and
 specimen adapters, to round-off (tested); used by that block when the test allows
-it (:func:`linear_plant`): a linear specimen and no sensor noise or quantisation
-on the floors. In the loop at 2 kHz the emulator's compute p50 went from 35.6 to
+it (:func:`linear_plant`): a linear specimen. The floors' sensors (noise,
+quantisation) are then applied to the plant's accelerations by the block. In the loop at 2 kHz the emulator's compute p50 went from 35.6 to
 21.5 us and the cycle p50 from 246 to 228 us (8 interleaved pairs of 6 s runs).
 """
 
@@ -34,8 +34,9 @@ class LinearPlant:
     Parameters
     ----------
     table : rtdsst.table.EmulatedTable
-        Its governor, delay and quantisation are used as they are; its kernel's
-        matrices are composed here (the table object itself is not stepped).
+        Its governor, delay, sensor noise (its own random stream) and quantisation are
+        used as they are; its kernel's matrices are composed here (the table's own
+        kernel is not stepped).
     stepper : rtdsst.models.es.ESStepper
         A linear ES stepper (its matrices are composed; it is not stepped).
 
@@ -50,8 +51,6 @@ class LinearPlant:
     """
 
     def __init__(self, table, stepper) -> None:
-        if table.noise_rms > 0.0:
-            raise ValueError("LinearPlant: a table with sensor noise keeps its own step (its random stream)")
         if stepper.nonlinear:
             raise ValueError("LinearPlant: the ES must be linear")
         from rtdsst._soil_kernel import PlantStep
@@ -59,20 +58,25 @@ class LinearPlant:
         self.governor = table.governor
         self.quantization = table.quantization
         self.delay_samples = table.delay_samples
-        # governor, delay line, kernel and quantisation: one C++ call (rtdsst._soil_kernel.PlantStep)
-        self._plant = PlantStep(_compose(table, stepper), self.governor, self.delay_samples, self.quantization)
-        self.step = self._plant.step  # step(command, out): fields 0..13 of the measurement row
+        noisy = table.noise_rms > 0.0
+        # governor, delay line, kernel, sensor noise and quantisation: one C++ call
+        # (rtdsst._soil_kernel.PlantStep); the noise is drawn from the table's own stream
+        self._plant = PlantStep(_compose(table, stepper), self.governor, self.delay_samples, self.quantization,
+                                noisy)
+        self._table = table
+        if not noisy:
+            self.step = self._plant.step  # step(command, out): no Python frame at all
 
     def reset(self) -> None:
         """At rest (the governor is reset with its table)."""
         self._plant.reset()
 
-    def step(self, command: float, out) -> None:  # replaced per instance by the C++ step (no Python frame)
+    def step(self, command: float, out) -> None:  # without sensor noise: the C++ step itself (see __init__)
         """Apply ``command`` [m/s^2] over one sample; write fields 0..13 of the measurement row ``out``.
 
         The last two fields (the command applied and its step) are the caller's.
         """
-        self._plant.step(command, out)
+        self._plant.step(command, out, self._table.sensor_noise())
 
     @property
     def applied_command(self) -> float:
@@ -83,11 +87,9 @@ class LinearPlant:
         return self._plant.true_acceleration
 
 
-def linear_plant(table, stepper, sensor) -> LinearPlant | None:
-    """The one-call plant for this table and ES, or None when it does not apply (noise, nonlinear ES)."""
-    if sensor is not None or table.noise_rms > 0.0 or stepper.nonlinear:
-        return None
-    return LinearPlant(table, stepper)
+def linear_plant(table, stepper) -> LinearPlant | None:
+    """The one-call plant for this table and ES, or None for a nonlinear ES (stepped on its own)."""
+    return None if stepper.nonlinear else LinearPlant(table, stepper)
 
 
 def _compose(table, stepper):

@@ -231,6 +231,10 @@ class EmulatedTable:
         self._noise_index += 1
         return float(value)
 
+    def sensor_noise(self) -> float:
+        """The next sample of the sensor's noise [m/s^2] (``noise_rms`` times the table's own normal stream)."""
+        return self.noise_rms * self._next_noise()
+
     def step(self, command: float) -> float:
         """Advance one sample under ``command`` [m/s^2]; return the measured acceleration."""
         if self.governor is not None:
@@ -249,7 +253,7 @@ class EmulatedTable:
         self._kernel.step_into(inputs, self._out)
         reading = self._out.item(self.substeps)
         if self.noise_rms > 0.0:
-            reading += self.noise_rms * self._next_noise()
+            reading += self.sensor_noise()
         if self.quantization > 0.0:
             reading = self.quantization * math.floor(reading / self.quantization + 0.5)
         self._measured = reading
