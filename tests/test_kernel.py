@@ -286,7 +286,10 @@ def test_type_stub_matches_the_compiled_module():
     stub = Path(__file__).resolve().parents[1] / "python" / "rtdsst" / "_soil_kernel.pyi"
     tree = ast.parse(stub.read_text())
     classes = {node.name: node for node in tree.body if isinstance(node, ast.ClassDef)}
-    assert set(classes) == {"StateSpaceKernel", "UnstableSystemWarning"}
-    stub_members = {node.name for node in classes["StateSpaceKernel"].body if isinstance(node, ast.FunctionDef)}
-    runtime_members = {name for name in dir(compiled.StateSpaceKernel) if not name.startswith("_")}
-    assert stub_members - {"__init__"} == runtime_members
+    compiled_classes = {name for name, obj in vars(compiled).items() if isinstance(obj, type)}
+    assert set(classes) == compiled_classes == {"StateSpaceKernel", "UnstableSystemWarning", "CommandGovernor",
+                                                "PlantStep"}
+    for name in compiled_classes - {"UnstableSystemWarning"}:
+        stub_members = {node.name for node in classes[name].body if isinstance(node, ast.FunctionDef)}
+        runtime_members = {m for m in dir(getattr(compiled, name)) if not m.startswith("_")}
+        assert stub_members - {"__init__"} == runtime_members, name

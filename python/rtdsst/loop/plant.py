@@ -9,14 +9,15 @@ feedthrough of the table. So the pair is one linear system with the state
 drive before and after its fractional delay) as inputs. Its outputs are laid out as
 the measurement row, so one kernel call writes a1..a5, d1..d5, x, v and the base
 shear where the node packs them. The command governor (clipping), the delay line
-and the sensor's quantisation, which are not linear, run in the same C++ call
-(:class:`rtdsst._soil_kernel.PlantStep`).
+and the table sensor's noise and quantisation, which are not linear, run in the same
+C++ call (:class:`rtdsst._soil_kernel.PlantStep`).
 
 The same physics as :class:`rtdsst.loop.blocks.EmulatorBlock` with its table and
-specimen adapters, to round-off (tested); used by that block when the test allows
-it (:func:`linear_plant`): a linear specimen. The floors' sensors (noise,
-quantisation) are then applied to the plant's accelerations by the block. In the loop at 2 kHz the emulator's compute p50 went from 35.6 to
-21.5 us and the cycle p50 from 246 to 228 us (8 interleaved pairs of 6 s runs).
+specimen adapters, to round-off (tested); used by that block whenever the specimen
+is linear (:func:`linear_plant`). The floors' sensors (noise, quantisation) are then
+applied to the plant's accelerations by the block. In the loop at 2 kHz the
+emulator's compute p50 went from 35.6 to 17.7 us with this and the C++ step, the
+cycle p50 by about 30 us (interleaved pairs of 6 s runs; docs/timing.md).
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ class LinearPlant:
             self.step = self._plant.step  # step(command, out): no Python frame at all
 
     def reset(self) -> None:
-        """At rest (the governor is reset with its table)."""
+        """At rest (the governor and the noise stream are reset with their table)."""
         self._plant.reset()
 
     def step(self, command: float, out) -> None:  # without sensor noise: the C++ step itself (see __init__)
