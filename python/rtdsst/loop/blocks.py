@@ -187,8 +187,8 @@ class PredictiveSoilBlock(SoilBlock):
             "ug": (zero_c, unit[self.lead]),
             "uh_ddot": (Cd[0], D[0]),
             "uphi_ddot": (Cd[1], D[1]),
-            "V": (zero_c, np.concatenate([np.zeros(n1 + 1), load[0]])),
-            "M": (zero_c, np.concatenate([np.zeros(n1 + 1), load[1]])),
+            "V": (zero_c, to_stepper[n1]),  # the stepper's own V and M inputs, as used
+            "M": (zero_c, to_stepper[n1 + 1]),
             "a_table": (zero_c, unit[n1]),
         }
         names = wire.REFERENCE.field_names

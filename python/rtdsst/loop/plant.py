@@ -57,12 +57,10 @@ class LinearPlant:
         from rtdsst._soil_kernel import PlantStep
 
         self.governor = table.governor
-        self.quantization = table.quantization
-        self.delay_samples = table.delay_samples
         noisy = table.noise_rms > 0.0
         # governor, delay line, kernel, sensor noise and quantisation: one C++ call
         # (rtdsst._soil_kernel.PlantStep); the noise is drawn from the table's own stream
-        self._plant = PlantStep(_compose(table, stepper), self.governor, self.delay_samples, self.quantization,
+        self._plant = PlantStep(_compose(table, stepper), self.governor, table.delay_samples, table.quantization,
                                 noisy)
         self._table = table
         if not noisy:
