@@ -371,21 +371,25 @@ def placement_of(spec: RealtimeSpec) -> str:
     """The baselines' placement matching the project's ``[realtime]`` settings."""
     if not spec.pin:
         return "unpinned"
-    return "core-fifo" if spec.policy in ("fifo", "rr") else "core"
+    if spec.policy in ("fifo", "rr"):
+        return "core-fifo" if spec.chain else "core-fifo-flat"
+    return "core"
 
 
-PLACEMENTS = ("config", "unpinned", "core", "core-fifo")
+PLACEMENTS = ("config", "unpinned", "core", "core-fifo", "core-fifo-flat")
 
 
 def placement_config(placement: str, directory: Path) -> Path:
     """A test description (TOML) of the built-in test with the ``[realtime]`` settings of ``placement``.
 
-    ``core-fifo`` is :func:`rtdsst.rt.lab_spec`'s choice: the last core, SCHED_FIFO 10,
-    mlockall, timer slack 1 us (what ``latency_baselines`` calls ``core-fifo``).
+    ``core-fifo`` is :func:`rtdsst.rt.lab_spec`'s choice: the last core, SCHED_FIFO 10
+    (the chain: soil 12, emulator 11, compensator 10), mlockall, timer slack 1 us (what
+    ``latency_baselines`` calls ``core-fifo``); ``core-fifo-flat`` has all three at 10.
     """
     spec = base.placement_spec(placement)
     lines = ["[realtime]", f"pin = {str(spec.pin).lower()}", f"cpu = {spec.cpu}", f'policy = "{spec.policy}"',
-             f"priority = {spec.priority}", f"lock_memory = {str(spec.lock_memory).lower()}",
+             f"priority = {spec.priority}", f"chain = {str(spec.chain).lower()}",
+             f"lock_memory = {str(spec.lock_memory).lower()}",
              f"timer_slack_ns = {spec.timer_slack_ns}", f'pacer = "{spec.pacer}"']
     path = directory / f"placement-{placement}.toml"
     path.write_text("\n".join(lines) + "\n")

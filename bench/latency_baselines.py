@@ -21,7 +21,11 @@ or more after it (the next deadline had already passed). Both are reported.
 Placements: ``unpinned`` (defaults), ``core`` (all processes on the critical core,
 the last CPU), ``core-fifo`` (the same with SCHED_FIFO priority 10 and mlockall;
 only when permitted; Zenoh's threads inherit FIFO), ``core-fifo-main`` (FIFO on
-the main thread only, Zenoh's threads normal: Zenoh ring at 1 kHz only). The orchestrating process keeps off the critical core. The shared
+the main thread only, Zenoh's threads normal: Zenoh ring at 1 kHz only),
+``core-fifo-flat`` (``core-fifo`` with every hop at priority 10). In ``core-fifo`` the
+hops take the loop's chain of priorities (``realtime.chain``): hop 0, the driver, as
+the soil (+2), hop 1 as the compensator (+0), hop 2 as the emulator (+1). The
+orchestrating process keeps off the critical core. The shared
 memory ring is not run under SCHED_FIFO (spinning RT processes hit the kernel's RT
 throttle and starve the core).
 
@@ -65,7 +69,9 @@ from rtdsst.config.schema import RealtimeSpec
 from rtdsst.rt import LatencyHistogram, Pacer, apply_off_critical, apply_realtime, restore_normal, rt_throttle
 
 RATES = (500.0, 1000.0, 2000.0, 4096.0)
-PLACEMENTS = ("unpinned", "core", "core-fifo", "core-fifo-main")
+PLACEMENTS = ("unpinned", "core", "core-fifo", "core-fifo-main", "core-fifo-flat")
+#: The loop role each ring hop stands for (its priority in the chain, ``realtime.chain``).
+HOP_ROLES = ("soil", "compensator", "emulator")
 FIFO_PRIORITY = 10
 RING_HOPS = 3
 MAX_PAYLOAD = 256  # bytes; a hop's payload is 16 + 8 n bytes (n float64 values)
@@ -142,9 +148,9 @@ def placement_spec(placement: str, cpu: int | None = None) -> RealtimeSpec:
         return RealtimeSpec(pin=False, **normal)
     if placement == "core":
         return RealtimeSpec(pin=True, cpu=cpu, **normal)
-    if placement in ("core-fifo", "core-fifo-main"):
+    if placement in ("core-fifo", "core-fifo-main", "core-fifo-flat"):
         return RealtimeSpec(pin=True, cpu=cpu, policy="fifo", priority=FIFO_PRIORITY, lock_memory=True,
-                            timer_slack_ns=1000)
+                            timer_slack_ns=1000, chain=placement != "core-fifo-flat")
     raise ValueError(f"placement: found {placement!r}; expected one of {', '.join(PLACEMENTS)}")
 
 
@@ -508,7 +514,8 @@ def _hop_process(plan: RingPlan, index: int, results) -> None:
     spec = placement_spec(plan.placement, plan.cpus[-1])
     try:
         # before zenoh.open, so that its threads inherit (except in core-fifo-main)
-        applied = apply_realtime(spec, f"ring-hop{index}", threads_inherit=plan.placement != "core-fifo-main")
+        applied = apply_realtime(spec, f"ring-hop{index}", threads_inherit=plan.placement != "core-fifo-main",
+                                 chain_role=HOP_ROLES[index])
         hop = _open_hop(plan, index)
         try:
             out = _drive(hop, plan) if index == 0 else {"forwarded": _forward(hop, plan, index)}

@@ -60,6 +60,7 @@ def test_config_is_immutable():
         ("[reduction]\nn_vectors = 2.5", "reduction.n_vectors", "an integer"),
         ("[soil\n", "", "not valid TOML"),
         ("[soil]\ndamping_ratio = nan", "soil.damping_ratio", "finite"),
+        ("[realtime]\npriority = 98", "realtime.priority", "at most 97 with chain"),
     ],
 )
 def test_bad_values_name_file_key_and_expectation(text, key, expected):

@@ -69,6 +69,11 @@ def test_realtime_with_the_sample_clock_equals_lockstep_bit_for_bit(lockstep, tm
     assert summary["mode"] == "realtime" and summary["lost_total"] == 0
     for channel in ("reference", "command", "measurement"):
         assert np.array_equal(getattr(trace, channel), getattr(locked, channel)), channel
+    applied = {n: json.loads((tmp_path / f"{n}.json").read_text())["realtime"] for n in ("soil", "compensator",
+                                                                                          "emulator")}
+    if all(a["policy"] == "fifo" for a in applied.values()):  # permitted here: the chain as configured
+        base = applied["compensator"]["priority"]
+        assert (applied["emulator"]["priority"], applied["soil"]["priority"]) == (base + 1, base + 2)
 
 
 def test_every_message_of_a_step_carries_the_soils_skipped_periods(tmp_path):

@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -90,6 +91,39 @@ def test_what_is_applied_is_requested_from_the_kernel(monkeypatch):
     assert applied.memory_locked is True and applied.not_applied == ()
 
 
+def _priorities_asked(monkeypatch, spec, roles, **kwargs):
+    asked = {}
+    monkeypatch.setattr(os, "sched_setaffinity", lambda tid, cpus: None)
+    monkeypatch.setattr(settings, "_mlockall", lambda flags: None)
+    monkeypatch.setattr(settings, "_prctl", lambda opt, arg: 0)
+    monkeypatch.setattr(settings, "_thread_ids", lambda: [7])
+    for role in roles:
+        monkeypatch.setattr(os, "sched_setscheduler",
+                            lambda tid, pol, param, role=role: asked.setdefault(role, param.sched_priority))
+        apply_realtime(spec, role, **kwargs)
+    return asked
+
+
+def test_the_chain_puts_each_receiver_above_its_sender(monkeypatch):
+    # reference: soil -> compensator, command: -> emulator, measurement: -> soil. Each
+    # put wakes a process above its sender, except the soil's (the cycle's start).
+    asked = _priorities_asked(monkeypatch, FULL_SPEC, ("soil", "compensator", "emulator", "recorder"))
+    assert asked == {"compensator": 10, "emulator": 11, "soil": 12, "recorder": 10}
+    flat = _priorities_asked(monkeypatch, replace(FULL_SPEC, chain=False), ("soil", "compensator", "emulator"))
+    assert flat == {"compensator": 10, "emulator": 10, "soil": 10}
+    # a benchmark's stand-in takes the rank of the role it stands for
+    hop = _priorities_asked(monkeypatch, FULL_SPEC, ("ring-hop0",), chain_role="soil")
+    assert hop == {"ring-hop0": 12}
+
+
+def test_a_chain_above_99_is_a_config_error():
+    with pytest.raises(ConfigError, match="realtime.priority.*1..97"):
+        apply_realtime(replace(FULL_SPEC, priority=98), "compensator")
+    assert RealtimeSpec(priority=98).check()  # the config loader names the file and the field
+    assert not RealtimeSpec(priority=98, chain=False).check()
+    assert not RealtimeSpec(priority=98, policy="other").check()
+
+
 def test_a_core_that_does_not_exist_is_a_warning_not_a_crash(monkeypatch):
     monkeypatch.setattr(os, "sched_setaffinity", _deny)  # must not even be tried
     spec = RealtimeSpec(cpu=(os.cpu_count() or 1) + 7)
@@ -133,6 +167,7 @@ def test_off_critical_without_permission_warns_and_runs(nothing_permitted):
 
 _CHILD = r"""
 import json, os, sys, warnings
+from dataclasses import replace
 from pathlib import Path
 from rtdsst.config.schema import RealtimeSpec
 from rtdsst.rt.settings import apply_realtime, restore_normal

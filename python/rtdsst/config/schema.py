@@ -329,7 +329,12 @@ class RealtimeSpec:
     pin: bool = param(True, doc="critical processes on one core (cpu), the recorder and rtdsst-up on the others")
     cpu: int = param(-1, ge=-1, doc="the critical core; -1: the last core the process may use")
     policy: str = param("fifo", choices=("other", "fifo", "rr"))
-    priority: int = param(10, ge=0, le=99, doc="1-99 with fifo/rr; 10: above normal tasks, below IRQ threads")
+    priority: int = param(10, ge=0, le=99, doc="1-99 with fifo/rr (1-97 with chain: the compensator's); 10: "
+                          "above normal tasks, below IRQ threads")
+    chain: bool = param(True, doc="with fifo/rr, each process of the loop above the one that sends to it: "
+                                  "compensator = priority, emulator + 1, soil + 2. A message's receiver then runs "
+                                  "at once, and the sender's bookkeeping after its put waits for the soil's slack "
+                                  "instead of lengthening the cycle; false: all at priority")
     lock_memory: bool = param(True, doc="mlockall once the model is built (no page faults in the loop)")
     timer_slack_ns: int = param(1000, ge=0, doc="0: leave the kernel default (50 us)")
     wait: str = param("block", choices=("block", "callback", "sleep", "spin"),
@@ -344,6 +349,11 @@ class RealtimeSpec:
     pacer: str = param("auto", choices=("auto", "sleep", "hybrid"),
                        doc="how the soil waits for its deadline: sleep, or hybrid (sleep, then spin the last quarter "
                            "period, at most 200 us); auto: hybrid under fifo/rr, sleep otherwise")
+
+    def check(self) -> list[tuple[str, str]]:
+        if self.policy in ("fifo", "rr") and self.chain and self.priority > 97:
+            return [("priority", "at most 97 with chain = true (the soil runs at priority + 2, at most 99)")]
+        return []
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,7 @@ __all__ = [
     "apply_off_critical",
     "apply_realtime",
     "restore_normal",
+    "role_priority",
     "rt_throttle",
 ]
 
@@ -278,11 +279,28 @@ def _set_timer_slack(ns: int, problems: list[str]) -> None:
         problems.append(f"timer slack {ns} ns: {exc.strerror or exc}")
 
 
+#: ``realtime.chain``: each loop process's priority above ``realtime.priority``, in the
+#: order its input arrives within a cycle (reference -> compensator, command ->
+#: emulator, measurement -> soil). Every put then wakes a process above its sender,
+#: which runs at once; the sender's own work after the put (status, tap, the next
+#: receive) runs once the soil waits for its deadline, outside the cycle. A cycle of
+#: priorities cannot be strictly increasing: the soil's send of the reference is the
+#: one hop that waits for its sender to block (the soil's tail after that put is short).
+CHAIN_RANK = {"compensator": 0, "emulator": 1, "soil": 2}
+
+
+def role_priority(spec: RealtimeSpec, role: str) -> int:
+    """The RT priority of ``role`` under ``spec`` (``priority`` plus its rank with ``chain``)."""
+    return spec.priority + (CHAIN_RANK.get(role, 0) if spec.chain else 0)
+
+
 def _check_spec(spec: RealtimeSpec) -> None:
-    if spec.policy in ("fifo", "rr") and not 1 <= spec.priority <= 99:
+    top = max(CHAIN_RANK.values()) if spec.chain else 0
+    if spec.policy in ("fifo", "rr") and not 1 <= spec.priority <= 99 - top:
         raise ConfigError(
-            f"realtime.priority: found {spec.priority} with policy '{spec.policy}'; "
-            "expected 1..99 (SCHED_FIFO/RR need a priority of at least 1)"
+            f"realtime.priority: found {spec.priority} with policy '{spec.policy}'; expected 1..{99 - top} "
+            "(SCHED_FIFO/RR need a priority of at least 1"
+            + (f"; with realtime.chain the soil runs at priority + {top}, at most 99)" if top else ")")
         )
     if spec.policy in ("fifo", "rr") and spec.wait == "spin":
         raise ConfigError(
@@ -313,7 +331,7 @@ def critical_core(spec: RealtimeSpec) -> int | None:
 
 
 def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
-                   threads_inherit: bool = True) -> AppliedSettings:
+                   threads_inherit: bool = True, chain_role: str | None = None) -> AppliedSettings:
     """Apply ``spec`` to the calling process; warn once about what is not permitted.
 
     Parameters
@@ -322,7 +340,11 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
         ``pin`` and ``cpu`` (see :func:`critical_core`), ``policy`` and ``priority``,
         ``lock_memory``, ``timer_slack_ns`` (0: kernel default) and ``wait``.
     role : str
-        Name of the process, used in the warning and the returned record.
+        Name of the process, used in the warning and the returned record, and for its
+        priority with ``spec.chain`` (:data:`CHAIN_RANK`; other roles get ``priority``).
+    chain_role : str, optional
+        The loop role whose rank in the chain sets the priority, when it is not ``role``
+        (a benchmark's stand-in for one of the loop's processes).
     all_threads : bool
         Also apply affinity and policy to the threads that already exist (Zenoh's,
         when the session is already open). Threads created later inherit them.
@@ -351,7 +373,7 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
         if throttle is not None and throttle < 0:
             _warn_once(["the kernel's RT throttle is disabled (sched_rt_runtime_us = -1): "
                         "a runaway RT loop can lock this core"], role)
-    _set_policy(spec.policy, spec.priority, all_threads, problems, reset_on_fork=not threads_inherit)
+    _set_policy(spec.policy, role_priority(spec, chain_role or role), all_threads, problems, reset_on_fork=not threads_inherit)
     locked = _lock_memory(problems) if spec.lock_memory else False
     if spec.timer_slack_ns > 0:
         _set_timer_slack(spec.timer_slack_ns, problems)
