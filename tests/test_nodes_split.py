@@ -41,6 +41,11 @@ def test_lockstep_equals_the_in_process_reference_loop(lockstep):
         np.testing.assert_allclose(getattr(trace, channel), getattr(ref, channel), rtol=0, atol=1e-9)
     assert summary["lost_total"] == 0
     assert all(node["lost"] == 0 for node in summary["nodes"].values())
+    # Zenoh's shared memory is off: with it, the recording taps' batches (> 3 kB) started
+    # two SHM watchdog threads per process, 20 wake-ups/s each on the critical core
+    for name in ("soil", "compensator", "emulator"):
+        counts = json.loads((out / f"{name}.json").read_text())["threads"]
+        assert counts.get("python", 0) >= 1 and not [t for t in counts if "Watchdog" in t], (name, counts)
     # clean stop: every process exited 0 and none is left
     assert all(p["exit_code"] == 0 for p in summary["processes"].values())
     assert not [n for n, p in summary["processes"].items() if standin.alive(p["pid"])]

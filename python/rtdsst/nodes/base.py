@@ -642,7 +642,27 @@ class NodeRuntime:
                     realtime=self.applied.as_dict() if getattr(self, "applied", None) is not None else None,
                     cycle_max_s=self.cycle_max, sequence=sequence,
                     duplicates=sum(c["duplicates"] for c in sequence.values()),
-                    out_of_order=sum(c["out_of_order"] for c in sequence.values()))
+                    out_of_order=sum(c["out_of_order"] for c in sequence.values()),
+                    threads=thread_names())
+
+
+def thread_names() -> dict:
+    """How many threads of each name this process runs (``/proc/self/task``; {} elsewhere).
+
+    Every one of them shares the critical core with the loop: the node's JSON lists
+    them, so that a new one (a library's watchdog, a pool) is seen, not guessed.
+    """
+    names: dict = {}
+    try:
+        for task in Path("/proc/self/task").iterdir():
+            try:
+                name = (task / "comm").read_text().strip()
+            except OSError:  # the thread ended meanwhile
+                continue
+            names[name] = names.get(name, 0) + 1
+    except OSError:
+        return {}
+    return dict(sorted(names.items()))
 
 
 def fail(runtime: NodeRuntime | None, name: str, exc: BaseException) -> int:
