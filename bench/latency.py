@@ -6,8 +6,11 @@ the recorder on (its MCAP holds every message's send time), then, in the same
 run of this bench and under the same placement, the baselines of
 ``bench/latency_baselines.py``: the bare three-process Zenoh ring (``tuned-unix``,
 the project's transport settings), the UDP and unix-datagram socket rings, the
-shared-memory ring (the floor) and the idle periodic loop (``sleep`` wait: the
-machine's own lateness).
+shared-memory ring (the floor), the idle periodic loop (``sleep`` wait: the
+machine's own lateness) and the stall probe (a busy loop on the critical core that
+counts the gaps the host takes from it, at most :data:`STALL_SECONDS` per rate; the
+share of cycles such a gap falls into is its rate times the cycle's length, in the
+ratios as ``cycles hit by a host gap > 100 us``).
 
 What is measured on the project's loop (all processes on one host, so the
 ``time.time_ns()`` stamps of different processes are comparable):
@@ -58,7 +61,7 @@ loop and 0.3 s per baseline, 15-20 s here, bounded by 257 s.
 Usage::
 
     python bench/latency.py [--seconds 10] [--rates 500 1000 2000 4096] [--quick]
-                            [--config TEST.toml | --placement unpinned|core|core-fifo]
+                            [--config TEST.toml | --placement unpinned|core|core-fifo|core-fifo-flat]
                             [--out bench/results/latency.json]
 """
 
@@ -93,7 +96,9 @@ RATES = (500.0, 1000.0, 2000.0, 4096.0)
 HOPS = ("soil->compensator", "compensator->emulator", "emulator->soil", "cycle", "soil turnaround")
 COMPUTE_PARTS = ("soil kernel", "soil bookkeeping", "compensator", "emulator")
 BASELINE_CASES = (("zenoh", base.ZENOH_RATE_SWEEP), ("udp", ""), ("unix", ""), ("shm", ""), ("idle", "sleep"),
-                  ("idle", "hybrid"))
+                  ("idle", "hybrid"), ("stall", ""))
+#: Longest spin of the stall probe per rate [s]: the host's gap rate, not the rate's.
+STALL_SECONDS = 5.0
 #: Payload of each hop of the baseline rings: the project's reference, command and measurement [bytes].
 PROJECT_PAYLOADS = tuple(wire.CHANNELS[ch].layout.size for ch in ("reference", "command", "measurement"))
 LATE_FRACTION = 0.1  # of the period: the idle loop's (Pacer's) rule
@@ -446,6 +451,8 @@ def baseline_cases(rate_hz: float, seconds: float, placement: str, warm: bool = 
         with base.warm_core(base.critical_cpu() if warm else None):
             if kind == "idle":
                 rec = base.idle_case(rate_hz, seconds, variant, placement)
+            elif kind == "stall":
+                rec = base.stall_case(min(seconds, STALL_SECONDS), placement)
             elif kind == "shm" and placement.startswith("core-fifo"):
                 # a spinning ring is refused under FIFO (RT throttle): the floor on the same core, SCHED_OTHER
                 rec = base.ring(kind, rate_hz, seconds, "core", variant, payloads=PROJECT_PAYLOADS)
@@ -468,6 +475,12 @@ def ratios(project: dict, baselines: list[dict]) -> dict:
             for q in ("p50", "p99"):
                 if ring and ring["cycle_us"][q] > 0:
                     out[f"cycle {q} / {kind} ring {q}"] = round(cyc[q] / ring["cycle_us"][q], 2)
+        stall = ok.get("stall")
+        if stall:  # the share of cycles a > 100 us gap of the host falls into: rate x cycle length
+            hits = stall["per_s"][">100us"] * 1e-6
+            out["cycles hit by a host gap > 100 us (loop)"] = round(hits * cyc["p50"], 4)
+            if ok.get("zenoh"):
+                out["cycles hit by a host gap > 100 us (zenoh ring)"] = round(hits * ok["zenoh"]["cycle_us"]["p50"], 4)
         late = project["lateness"]
         for idle in (b for b in baselines if b["kind"] == "idle" and b.get("status") == "ok"):
             tag = f"idle {idle['variant']}"
@@ -527,11 +540,20 @@ def rate_table(entry: dict) -> str:
         elif b["kind"] == "idle":
             lines.append(f"{name + ' lateness':<34} {_cells(b['lateness_us'])}  late {100 * b['late_fraction']:.2f} %"
                          f"  overrun {100 * b['overrun_fraction']:.2f} %")
+        elif b["kind"] == "stall":
+            lines.append(f"{'stall probe (host gaps)':<34} " + _stall_text(b))
         else:
             lines.append(f"{name + ' cycle':<34} {_cells(b['cycle_us'])}  lost {b['lost']}")
     if entry["ratios"]:
         lines.append("ratios: " + "; ".join(f"{k} {v:g}" for k, v in entry["ratios"].items()))
     return "\n".join(lines)
+
+
+def _stall_text(b: dict) -> str:
+    per = b["per_s"]
+    return (f"gaps per s > 20 / 100 / 200 / 500 us: {per['>20us']:g} / {per['>100us']:g} / {per['>200us']:g} / "
+            f"{per['>500us']:g}; {b['lost_pct']:g} % of the time lost; gap p50 / p99 / max "
+            f"{b['gap_us']['p50']:g} / {b['gap_us']['p99']:g} / {b['gap_us']['max']:g} us ({b['seconds']:g} s spun)")
 
 
 def _md_row(name: str, pct: dict, extra: str = "") -> str:
@@ -542,13 +564,14 @@ def _md_row(name: str, pct: dict, extra: str = "") -> str:
 def markdown(doc: dict) -> str:
     """The results of a run as Markdown tables (for docs/timing.md): a summary, then one table per rate."""
     out = ["| rate [Hz] | cycle p50 / p99 [us] | late % / overrun % | steps/s | zenoh ring p99 [us] "
-           "| cycle p99 / zenoh p99 | idle late % / overrun % | late - idle late |",
-           "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+           "| cycle p99 / zenoh p99 | idle late % / overrun % | late - idle late "
+           "| host gaps > 100 us per s: cycles hit, loop / ring |",
+           "|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for e in doc["rates"]:
         p, r = e["project"], e["ratios"]
         b = {x["kind"]: x for x in e["baselines"] if x.get("status") == "ok"}
         if "hops_us" not in p:
-            out.append(f"| {e['rate_hz']:g} | {p.get('status')} | | | | | | |")
+            out.append(f"| {e['rate_hz']:g} | {p.get('status')} | | | | | | | |")
             continue
         c, lat = p["hops_us"]["cycle"], p["lateness"]
         z = b.get("zenoh", {}).get("cycle_us", {}).get("p99")
@@ -560,7 +583,10 @@ def markdown(doc: dict) -> str:
             f"{100 * lat['overrun_fraction']:.1f} | {p.get('achieved_rate_hz')} | {z if z is None else round(z)} | "
             f"{r.get('cycle p99 / zenoh ring p99', '-')} | "
             + (f"{100 * idle['late_fraction']:.1f} / {100 * idle['overrun_fraction']:.1f}" if idle else "-")
-            + f" ({wait}) | {r.get(f'late fraction - idle {wait} late fraction', '-')} |")
+            + f" ({wait}) | {r.get(f'late fraction - idle {wait} late fraction', '-')} | "
+            + (f"{b['stall']['per_s']['>100us']:g}: "
+               f"{100 * r.get('cycles hit by a host gap > 100 us (loop)', 0):.1f} / "
+               f"{100 * r.get('cycles hit by a host gap > 100 us (zenoh ring)', 0):.1f} % |" if "stall" in b else "- |"))
     for e in doc["rates"]:
         p = e["project"]
         out += ["", f"**{e['rate_hz']:g} Hz** (period {1e6 / e['rate_hz']:.0f} us, placement {e['placement']}) [us]", "",
@@ -588,8 +614,14 @@ def markdown(doc: dict) -> str:
             name = f"idle loop ({b['variant']})" if b["kind"] == "idle" else f"{b['kind']} {b['variant']}".strip() + " ring"
             if b.get("placement") != e["placement"]:
                 name += f" ({b.get('placement')})"
+            if b["kind"] == "stall":
+                name = "stall probe: the host's gaps" + (f" ({b.get('placement')})" if b.get("placement") !=
+                                                         e["placement"] else "")
             if b.get("status") != "ok":
                 out.append(f"| {name} | {b.get('status')} | | | | | {b.get('reason', '')} |")
+            elif b["kind"] == "stall":
+                g = b["gap_us"]
+                out.append(f"| {name} | {g['p50']:.0f} | | {g['p99']:.0f} | | {g['max']:.0f} | {_stall_text(b)} |")
             elif b["kind"] == "idle":
                 out.append(_md_row(name + " lateness", b["lateness_us"],
                                    f"late {100 * b['late_fraction']:.1f} %, overrun {100 * b['overrun_fraction']:.1f} %"))

@@ -579,6 +579,89 @@ def _idle_process(rate_hz: float, seconds: float, variant: str, placement: str, 
 
 
 # ---------------------------------------------------------------------------
+# Stall probe
+# ---------------------------------------------------------------------------
+
+#: Gaps the stall probe counts [us]: a busy loop reading the clock back to back sees
+#: nothing else between two reads but the time the core was taken from it.
+STALL_EDGES_US = (20, 100, 200, 500, 1000)
+#: The probe spins in bursts with a rest between them: under SCHED_FIFO a spin longer
+#: than the kernel's RT budget (0.95 s of each 1 s) would be throttled.
+STALL_BURST_S, STALL_REST_S = 0.5, 0.05
+
+
+def stall_probe(seconds: float) -> dict:
+    """Spin on the calling core for ``seconds`` and count the gaps between two clock reads.
+
+    On a virtual machine the host takes the vCPU away now and then (here 100-150 times a
+    second for more than 100 us, under SCHED_FIFO too): every cycle that such a gap falls
+    into is longer by it. A cycle of length L is hit with a probability of about
+    ``rate * L``, so the gaps, not the loop, set a cycle's p99 once ``rate * L`` is over 1 %.
+
+    Returns
+    -------
+    dict
+        ``per_s``: gaps per second longer than each edge of :data:`STALL_EDGES_US`;
+        ``lost_pct``: the share of the time in gaps over 20 us; ``gap_us``: p50 / p99 /
+        max of those gaps; ``seconds``: the time spun.
+    """
+    gaps = []
+    spun = 0
+    end = time.monotonic() + seconds
+    threshold = STALL_EDGES_US[0] * 1000
+    while time.monotonic() < end:
+        stop = time.monotonic_ns() + int(min(STALL_BURST_S, max(0.0, end - time.monotonic())) * 1e9)
+        last = start = time.monotonic_ns()
+        now = last
+        while now < stop:
+            now = time.monotonic_ns()
+            if now - last > threshold:
+                gaps.append(now - last)
+            last = now
+        spun += now - start
+        time.sleep(STALL_REST_S)
+    spun_s = max(spun * 1e-9, 1e-9)
+    g = sorted(gaps)
+    pick = (lambda q: round(g[min(len(g) - 1, int(q * len(g)))] / 1e3, 1)) if g else (lambda q: 0.0)
+    return {
+        "seconds": round(spun_s, 3),
+        "per_s": {f">{e}us": round(sum(1 for x in g if x > e * 1000) / spun_s, 1) for e in STALL_EDGES_US},
+        "lost_pct": round(100 * sum(g) * 1e-9 / spun_s, 2),
+        "gap_us": {"p50": pick(0.5), "p99": pick(0.99), "max": round(g[-1] / 1e3, 1) if g else 0.0},
+    }
+
+
+def _stall_process(seconds: float, placement: str, cpus, results) -> None:
+    _unpin(cpus)
+    try:
+        spec = replace(placement_spec(placement, cpus[-1]), chain=False)
+        applied = apply_realtime(spec, "stall-probe")
+        out = stall_probe(seconds)
+        out.update(applied=applied.as_dict(), status="ok")
+    except Exception as exc:
+        out = {"status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
+    finally:
+        restore_normal()
+    results.put(out)
+
+
+def stall_case(seconds: float, placement: str = "unpinned") -> dict:
+    """The stall probe in a child process with ``placement`` (on the critical core when pinned)."""
+    record = {"kind": "stall", "variant": "", "placement": placement, "seconds": seconds}
+    if placement.startswith("core-fifo") and not fifo_permitted():
+        placement = "core"  # the same core, unprivileged: it still sees the host's gaps
+        record["placement"] = placement
+    ctx = _ctx()
+    results = ctx.Queue()
+    proc = ctx.Process(target=_stall_process, args=(seconds, placement, _ALL_CPUS, results), daemon=True)
+    proc.start()
+    got = _collect([proc], results, 1, seconds * (1 + STALL_REST_S / STALL_BURST_S) + STARTUP_BOUND_S)
+    if not got:
+        return record | {"status": "failed", "reason": "did not report in time (killed)"}
+    return record | got[0]
+
+
+# ---------------------------------------------------------------------------
 # Cases (each in fresh spawned processes, bounded)
 # ---------------------------------------------------------------------------
 

@@ -10,6 +10,7 @@ import importlib.util
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -97,11 +98,15 @@ def test_quick_run_writes_every_case_and_field(tmp_path):
     for part in ("soil kernel", "soil bookkeeping", "compensator", "emulator", "total"):
         assert set(PERCENTILES) <= set(project["compute"]["per_step_us"][part]), part
     cases = {(b["kind"], b["variant"]) for b in entry["baselines"]}
-    assert {kind for kind, _ in cases} == {"zenoh", "udp", "unix", "shm", "idle"}
+    assert {kind for kind, _ in cases} == {"zenoh", "udp", "unix", "shm", "idle", "stall"}
     assert {("idle", "sleep"), ("idle", "hybrid")} <= cases
     for rec in entry["baselines"]:
         kind = rec["kind"]
         assert rec["status"] == "ok", (kind, rec.get("reason"))
+        if kind == "stall":  # the host's gaps, on the same core, as rates
+            assert rec["seconds"] > 0 and rec["per_s"][">20us"] >= rec["per_s"][">100us"] >= 0
+            assert rec["warm_core"] is True
+            continue
         field = "lateness_us" if kind == "idle" else "cycle_us"
         assert set(PERCENTILES) <= set(rec[field]), kind
         assert rec["warm_core"] is True, kind
@@ -109,12 +114,32 @@ def test_quick_run_writes_every_case_and_field(tmp_path):
             assert rec["payloads"] == [88, 64, 160], kind  # reference 32 + 7 x 8, command 32 + 4 x 8, ...
     assert "cycle p99 / zenoh ring p99" in entry["ratios"]
     assert "late fraction - idle hybrid late fraction" in entry["ratios"]
+    assert "cycles hit by a host gap > 100 us (loop)" in entry["ratios"]
     # the nodes' own traces: compute, put and transit of every node and hop
     for part in ("soil compute", "compensator compute", "emulator compute", "soil put",
                  "reference transit", "command transit", "measurement transit"):
         assert project["in_loop_us"][part]["count"] == project["steps"], part
     assert project["in_late_cycles_us"]["cycles"] == project["steps"] - 1
     assert "=== 1000 Hz" in proc.stdout
+
+
+def test_the_stall_probe_sees_a_gap_it_did_not_make():
+    # A timer signal whose handler sleeps 3 ms takes the probe's loop away for that long,
+    # as the host takes the vCPU: every such gap is counted, and its length measured.
+    import signal
+
+    base = _bench_module().base
+    handler = signal.signal(signal.SIGALRM, lambda *_: time.sleep(0.003))
+    signal.setitimer(signal.ITIMER_REAL, 0.05, 0.1)
+    try:
+        rec = base.stall_probe(0.45)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, handler)
+    injected = rec["per_s"][">1000us"] * rec["seconds"]
+    assert 3 <= round(injected) <= 6  # 0.45 s with a gap every 0.1 s (the rests between bursts aside)
+    assert 3000 <= rec["gap_us"]["max"] < 20000
+    assert rec["lost_pct"] >= 100 * 3 * 0.003 / rec["seconds"]
 
 
 def test_put_cost_bench_measures_every_variant():
