@@ -635,6 +635,21 @@ def markdown(doc: dict) -> str:
 # ---------------------------------------------------------------------------
 
 
+def _code_version() -> str:
+    """The checkout's commit (``+dirty`` with uncommitted changes), or "unknown" outside git."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
+
+
 def total_bound_s(n_rates: int, seconds: float, baseline_seconds: float) -> float:
     """Upper bound of the whole run's wall time [s] (every subprocess's timeout, plus model builds)."""
     per_rate = up_timeout_s(seconds) + UP_STOP_GRACE_S + 10.0  # the run, its forced stop
@@ -720,14 +735,15 @@ def main(argv=None) -> int:
             "seconds": seconds, "baseline_seconds": baseline_seconds, "quick": args.quick, "rates": rates,
             "placement": placement, "baselines_warm_core": warm, "config": args.config or "built-in default",
             "baselines_zenoh_runtime": baseline_zenoh_runtime or "zenoh default",
-            "bound_s": round(bound),
+            "bound_s": round(bound), "code": _code_version(),
             "definitions": {
                 "hops": "differences of time.time_ns() send stamps (MCAP headers) and the soil's receive times [us]",
                 "cycle": "reference k sent by the soil -> measurement k received by the soil [us]",
                 "soil turnaround": "reference k+1 sent - max(measurement k received, deadline k+1) [us]",
                 "lateness": "reference k sent - (t0 + k dt) [us]; late > 10 % of the period, overrun >= 1 period",
                 "compute": "in-process perf_counter_ns per block call over the run's steps [us]",
-                "baselines": "bench/latency_baselines.py: ring cycle (the project's payloads and Zenoh threads) and idle-loop lateness",
+                "baselines": "bench/latency_baselines.py: ring cycle (the project's payloads and Zenoh threads), "
+                             "idle-loop lateness and the stall probe's gaps",
             }},
         "rates": entries,
     }
