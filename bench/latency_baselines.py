@@ -563,19 +563,24 @@ def idle_loop(rate_hz: float, seconds: float, wait: str = "sleep") -> dict:
     return out
 
 
-def _idle_process(rate_hz: float, seconds: float, variant: str, placement: str, cpus, results) -> None:
+def _measure_with(spec_of, role: str, measure, cpus, results) -> None:
+    """In a fresh child: apply ``spec_of(critical core)`` as ``role``, run ``measure()``, report its dict."""
     _unpin(cpus)
-    wait, slack = IDLE_VARIANTS[variant]
     try:
-        spec = replace(placement_spec(placement, cpus[-1]), timer_slack_ns=slack)
-        applied = apply_realtime(spec, "idle-loop")
-        out = idle_loop(rate_hz, seconds, wait)
+        applied = apply_realtime(spec_of(cpus[-1]), role)
+        out = measure()
         out.update(applied=applied.as_dict(), status="ok")
     except Exception as exc:
         out = {"status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
     finally:
         restore_normal()
     results.put(out)
+
+
+def _idle_process(rate_hz: float, seconds: float, variant: str, placement: str, cpus, results) -> None:
+    wait, slack = IDLE_VARIANTS[variant]
+    _measure_with(lambda cpu: replace(placement_spec(placement, cpu), timer_slack_ns=slack), "idle-loop",
+                  lambda: idle_loop(rate_hz, seconds, wait), cpus, results)
 
 
 # ---------------------------------------------------------------------------
@@ -632,17 +637,8 @@ def stall_probe(seconds: float) -> dict:
 
 
 def _stall_process(seconds: float, placement: str, cpus, results) -> None:
-    _unpin(cpus)
-    try:
-        spec = replace(placement_spec(placement, cpus[-1]), chain=False)
-        applied = apply_realtime(spec, "stall-probe")
-        out = stall_probe(seconds)
-        out.update(applied=applied.as_dict(), status="ok")
-    except Exception as exc:
-        out = {"status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
-    finally:
-        restore_normal()
-    results.put(out)
+    _measure_with(lambda cpu: placement_spec(placement, cpu), "stall-probe", lambda: stall_probe(seconds),
+                  cpus, results)
 
 
 def stall_case(seconds: float, placement: str = "unpinned") -> dict:
