@@ -62,6 +62,11 @@ PROGRESS_PERIOD_S = 0.5
 STARTUP_NOTE_S = 2.0
 STARTUP_NOTE_PERIOD_S = 5.0
 EVENT_WAIT_S = 0.05  # for the words of an announced fault (its event follows the abort message)
+#: How long a process's safe stop (exit code 3: it followed another's abort, a STOP or a
+#: signal) waits for the cause before it is reported as the fault itself. The abort
+#: reaches the loop's FIFO processes on the critical core before this one (SCHED_OTHER,
+#: the other core): the soil can be gone before the abort is read here.
+FOLLOWER_GRACE_S = 0.5
 SAFE_STOP_GRACE_S = 3.0  # beyond the ramp, for the loop nodes to reach their safe state
 RECORDER_CLOSE_S = 10.0  # for the recorder to close run.mcap after STOP
 EXIT_FAILED, EXIT_INTERRUPTED = 1, 130
@@ -74,11 +79,12 @@ class UpFailure(RuntimeError):
 class UpFault:
     """What stopped a running test: the failed process, the cause, a message, when it was seen."""
 
-    def __init__(self, process: str, cause: wire.AbortCause, message: str, step: int = -1):
+    def __init__(self, process: str, cause: wire.AbortCause, message: str, step: int = -1, follower: bool = False):
         self.process = process
         self.cause = wire.AbortCause(cause)
         self.message = message
         self.step = int(step)
+        self.follower = follower  # a safe stop after someone else's fault: the cause is elsewhere
         self.detected_ns = time.time_ns()
 
     def record(self) -> dict:
@@ -460,9 +466,10 @@ class Up:
             bad.append((rank, name, proc, code))
         if not bad:
             return None
-        _rank, name, proc, code = min(bad, key=lambda b: b[0])
+        rank, name, proc, code = min(bad, key=lambda b: b[0])
         cause = wire.AbortCause.PROCESS_DIED
-        return UpFault(name, cause, f"process {name} (pid {proc.pid}) {self._exit_text(code)}: {self._last_log_line(name)}")
+        return UpFault(name, cause, f"process {name} (pid {proc.pid}) {self._exit_text(code)}: {self._last_log_line(name)}",
+                       follower=rank == 2)
 
     def _abort_seen(self) -> UpFault | None:
         """A fault a node announced on the ``abort`` key."""
@@ -488,12 +495,18 @@ class Up:
     def _monitor(self, n_steps: int) -> UpFault | None:
         next_progress = 0.0
         dt = 1.0 / self.config.loop.rate
+        follower_seen = None
         while True:
             self._wait_events(0.02)
             self._read_status(0.0)
-            # a process killed by a signal is the cause; else a fault a node announced; else an exit
+            # a process killed by a signal is the cause; else a fault a node announced; else an
+            # exit (a safe stop only once its cause had time to arrive: FOLLOWER_GRACE_S)
             died = self._exited()
             fault = died if died is not None and "killed by" in died.message else (self._abort_seen() or died)
+            if fault is not None and fault.follower:
+                follower_seen = follower_seen or time.monotonic()
+                if time.monotonic() - follower_seen < FOLLOWER_GRACE_S:
+                    continue
             if fault is not None:
                 return fault
             if self.interrupted:
