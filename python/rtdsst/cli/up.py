@@ -468,7 +468,8 @@ class Up:
             return None
         rank, name, proc, code = min(bad, key=lambda b: b[0])
         cause = wire.AbortCause.PROCESS_DIED
-        return UpFault(name, cause, f"process {name} (pid {proc.pid}) {self._exit_text(code)}: {self._last_log_line(name)}",
+        return UpFault(name, cause,
+                       f"process {name} (pid {proc.pid}) {self._exit_text(code)}: {self._last_log_line(name)}",
                        follower=rank == 2)
 
     def _abort_seen(self) -> UpFault | None:

@@ -373,7 +373,8 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
         if throttle is not None and throttle < 0:
             _warn_once(["the kernel's RT throttle is disabled (sched_rt_runtime_us = -1): "
                         "a runaway RT loop can lock this core"], role)
-    _set_policy(spec.policy, role_priority(spec, chain_role or role), all_threads, problems, reset_on_fork=not threads_inherit)
+    _set_policy(spec.policy, role_priority(spec, chain_role or role), all_threads, problems,
+                reset_on_fork=not threads_inherit)
     locked = _lock_memory(problems) if spec.lock_memory else False
     if spec.timer_slack_ns > 0:
         _set_timer_slack(spec.timer_slack_ns, problems)
