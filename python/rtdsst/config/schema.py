@@ -317,6 +317,16 @@ class ZenohSpec:
                         "own needs the run's id")
 
 
+#: ``realtime.chain``: each loop process's priority above ``realtime.priority``, in the
+#: order its input arrives within a cycle (reference -> compensator, command ->
+#: emulator, measurement -> soil). Every put then wakes a process above its sender,
+#: which runs at once; the sender's own work after the put (status, tap, the next
+#: receive) runs once the soil waits for its deadline, outside the cycle. A cycle of
+#: priorities cannot be strictly increasing: the soil's send of the reference is the
+#: one hop that waits for its sender to block (the soil's tail after that put is short).
+CHAIN_RANK = {"compensator": 0, "emulator": 1, "soil": 2}
+
+
 @dataclass(frozen=True)
 class RealtimeSpec:
     """Placement, scheduling and waiting of the processes (measured defaults: docs/timing.md).
@@ -351,8 +361,10 @@ class RealtimeSpec:
                            "period, at most 200 us); auto: hybrid under fifo/rr, sleep otherwise")
 
     def check(self) -> list[tuple[str, str]]:
-        if self.policy in ("fifo", "rr") and self.chain and self.priority > 97:
-            return [("priority", "at most 97 with chain = true (the soil runs at priority + 2, at most 99)")]
+        top = max(CHAIN_RANK.values())
+        if self.policy in ("fifo", "rr") and self.chain and self.priority > 99 - top:
+            return [("priority", f"at most {99 - top} with chain = true (the soil runs at priority + {top}, "
+                                 "at most 99)")]
         return []
 
 

@@ -36,7 +36,7 @@ import warnings
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from rtdsst.config.schema import RealtimeSpec
+from rtdsst.config.schema import CHAIN_RANK, RealtimeSpec
 from rtdsst.errors import ConfigError
 
 __all__ = [
@@ -277,16 +277,6 @@ def _set_timer_slack(ns: int, problems: list[str]) -> None:
         _prctl(_PR_SET_TIMERSLACK, ns)
     except OSError as exc:
         problems.append(f"timer slack {ns} ns: {exc.strerror or exc}")
-
-
-#: ``realtime.chain``: each loop process's priority above ``realtime.priority``, in the
-#: order its input arrives within a cycle (reference -> compensator, command ->
-#: emulator, measurement -> soil). Every put then wakes a process above its sender,
-#: which runs at once; the sender's own work after the put (status, tap, the next
-#: receive) runs once the soil waits for its deadline, outside the cycle. A cycle of
-#: priorities cannot be strictly increasing: the soil's send of the reference is the
-#: one hop that waits for its sender to block (the soil's tail after that put is short).
-CHAIN_RANK = {"compensator": 0, "emulator": 1, "soil": 2}
 
 
 def role_priority(spec: RealtimeSpec, role: str) -> int:
