@@ -138,7 +138,7 @@ def test_the_stall_probe_sees_a_gap_it_did_not_make():
         signal.signal(signal.SIGALRM, handler)
     injected = rec["per_s"][">1000us"] * rec["seconds"]
     assert 3 <= round(injected) <= 6  # 0.45 s with a gap every 0.1 s (the rests between bursts aside)
-    assert 3000 <= rec["gap_us"]["max"] < 20000
+    assert rec["gap_us"]["max"] >= 3000  # measured at least as long as made (the host may add its own, longer)
     assert rec["lost_pct"] >= 100 * 3 * 0.003 / rec["seconds"]
 
 
