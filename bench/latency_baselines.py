@@ -647,14 +647,8 @@ def stall_case(seconds: float, placement: str = "unpinned") -> dict:
     if placement.startswith("core-fifo") and not fifo_permitted():
         placement = "core"  # the same core, unprivileged: it still sees the host's gaps
         record["placement"] = placement
-    ctx = _ctx()
-    results = ctx.Queue()
-    proc = ctx.Process(target=_stall_process, args=(seconds, placement, _ALL_CPUS, results), daemon=True)
-    proc.start()
-    got = _collect([proc], results, 1, seconds * (1 + STALL_REST_S / STALL_BURST_S) + STARTUP_BOUND_S)
-    if not got:
-        return record | {"status": "failed", "reason": "did not report in time (killed)"}
-    return record | got[0]
+    return record | _one_child(_stall_process, (seconds, placement),
+                               seconds * (1 + STALL_REST_S / STALL_BURST_S) + STARTUP_BOUND_S)
 
 
 # ---------------------------------------------------------------------------
@@ -686,6 +680,16 @@ class warm_core:
 
 def _ctx():
     return mp.get_context("spawn")  # never fork a process that may hold Zenoh threads
+
+
+def _one_child(target, args: tuple, bound_s: float) -> dict:
+    """Run ``target(*args, cpus, results)`` in one fresh process; its report, or a failure after ``bound_s``."""
+    ctx = _ctx()
+    results = ctx.Queue()
+    proc = ctx.Process(target=target, args=(*args, _ALL_CPUS, results), daemon=True)
+    proc.start()
+    got = _collect([proc], results, 1, bound_s)
+    return got[0] if got else {"status": "failed", "reason": "did not report in time (killed)"}
 
 
 def _collect(procs, results, n: int, bound_s: float) -> list[dict]:
@@ -822,14 +826,7 @@ def idle_case(rate_hz: float, seconds: float, variant: str = "sleep", placement:
         return record | {"status": "skipped", "reason": "SCHED_FIFO not permitted for this user"}
     if placement.startswith("core-fifo") and wait == "spin":
         return record | {"status": "skipped", "reason": "spin under SCHED_FIFO is refused"}
-    ctx = _ctx()
-    results = ctx.Queue()
-    proc = ctx.Process(target=_idle_process, args=(rate_hz, seconds, variant, placement, _ALL_CPUS, results), daemon=True)
-    proc.start()
-    got = _collect([proc], results, 1, seconds + STARTUP_BOUND_S)
-    if not got:
-        return record | {"status": "failed", "reason": "did not report in time (killed)"}
-    return record | got[0]
+    return record | _one_child(_idle_process, (rate_hz, seconds, variant, placement), seconds + STARTUP_BOUND_S)
 
 
 # ---------------------------------------------------------------------------
