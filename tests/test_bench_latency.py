@@ -125,21 +125,26 @@ def test_quick_run_writes_every_case_and_field(tmp_path):
 
 def test_the_stall_probe_sees_a_gap_it_did_not_make():
     # A timer signal whose handler sleeps 3 ms takes the probe's loop away for that long,
-    # as the host takes the vCPU: every such gap is counted, and its length measured.
+    # as the host takes the vCPU: every such gap inside the probe's spin is counted, and
+    # measured at least as long as made. (The host adds gaps of its own, up to tens of ms
+    # here, so the counts are bounded from below by the gaps made, not from above.)
     import signal
 
     base = _bench_module().base
-    handler = signal.signal(signal.SIGALRM, lambda *_: time.sleep(0.003))
+    made = []
+    handler = signal.signal(signal.SIGALRM, lambda *_: (made.append(time.monotonic()), time.sleep(0.003)))
+    t0 = time.monotonic()
     signal.setitimer(signal.ITIMER_REAL, 0.05, 0.1)
     try:
-        rec = base.stall_probe(0.45)
+        rec = base.stall_probe(0.45)  # one burst (shorter than STALL_BURST_S), then a rest
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, handler)
-    injected = rec["per_s"][">1000us"] * rec["seconds"]
-    assert 3 <= round(injected) <= 6  # 0.45 s with a gap every 0.1 s (the rests between bursts aside)
-    assert rec["gap_us"]["max"] >= 3000  # measured at least as long as made (the host may add its own, longer)
-    assert rec["lost_pct"] >= 100 * 3 * 0.003 / rec["seconds"]
+    inside = sum(1 for t in made if t - t0 < rec["seconds"] - 0.003)  # wholly within the spin
+    assert inside >= 3
+    assert round(rec["per_s"][">1000us"] * rec["seconds"]) >= inside
+    assert rec["gap_us"]["max"] >= 3000
+    assert rec["lost_pct"] >= 100 * inside * 0.003 / rec["seconds"]
 
 
 def test_put_cost_bench_measures_every_variant():
