@@ -132,3 +132,28 @@ def test_a_wake_stays_in_the_node_s_own_session(bus):
         sub.undeclare()
         probe.undeclare()
     assert b"" not in seen  # ... and nobody else sees the wake
+
+
+def test_peer_heartbeats_are_read_by_the_watchdog_check_and_a_silent_peer_is_lost(bus):
+    # The heartbeats wait in Zenoh's ring channel (no Python callback thread) until the
+    # watchdog is checked; a peer that goes silent is reported lost by name.
+    runtime, _command_pub, _abort = bus
+    status = runtime.peer_for_test.declare_publisher(runtime.keys.status("soil"))
+    beat = wire.STATUS.pack(0, 0, time.time_ns(), (float(wire.NodeState.RUNNING), 0, 0, 0, 0, 0, 0.0, 0.0))
+    end = time.monotonic() + 5.0
+    while runtime.watchdog.last["soil"] is None and time.monotonic() < end:
+        status.put(beat)
+        time.sleep(0.02)
+        runtime.read_heartbeats()
+    assert runtime.watchdog.last["soil"] is not None
+    assert runtime.watchdog.last["compensator"] is None  # never heard: not watched once armed
+    runtime.watchdog.limit_s = 0.3
+    runtime.watchdog.arm()
+    for _ in range(10):  # beating: never lost
+        status.put(beat)
+        time.sleep(0.05)
+        runtime.check_safety()
+    time.sleep(0.5)  # silent for longer than the limit
+    with pytest.raises(Fault, match="no heartbeat from soil") as info:
+        runtime.check_safety()
+    assert info.value.cause == wire.AbortCause.PEER_LOST and info.value.node == "soil"

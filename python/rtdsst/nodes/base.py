@@ -40,6 +40,8 @@ from rtdsst.safety.watchdog import PeerWatchdog
 
 PROBE_PERIOD_S = 0.02
 STATUS_PERIOD_NS = 100_000_000  # default heartbeat period (safety.heartbeat_period overrides)
+#: Peer heartbeats held between two reads (a few per read: 4 peers, one heartbeat period apart).
+STATUS_RING_CAPACITY = 64
 #: Empty payload pushed into the inboxes to wake a blocked wait (an abort arrived).
 WAKE = b""
 #: Name of rtdsst-up on the status keys (its heartbeat).
@@ -278,7 +280,12 @@ class NodeRuntime:
             self._waker.start()
         self.control = Inbox()
         self._subscribers.append(self.session.declare_subscriber(self.keys.control, self.control.callback))
-        self._subscribers.append(self.session.declare_subscriber(self.keys.status("*"), self._on_status))
+        # The peers' heartbeats are read when the watchdog is checked, not by a Python
+        # callback per message: a callback thread holding the GIL when a data message
+        # arrives stalled its receipt by ~250 us (docs/timing.md, ninth pass).
+        self._status = self.session.declare_subscriber(self.keys.status("*"),
+                                                       zenoh.handlers.RingChannel(STATUS_RING_CAPACITY))
+        self._subscribers.append(self._status)
         self._subscribers.append(self.session.declare_subscriber(self.keys.abort, self._on_abort))
         pub = dict(express=True, congestion_control=zenoh.CongestionControl.BLOCK)
         self.publishers = {ch: self.session.declare_publisher(self.keys.data(ch), **pub)
@@ -342,9 +349,16 @@ class NodeRuntime:
                   + "; ".join(applied.not_applied), file=sys.stderr, flush=True)
         return applied
 
-    # --- heartbeats and aborts (Zenoh's threads: store only) ----------------------------
-    def _on_status(self, sample) -> None:
-        self.watchdog.heard(str(sample.key_expr).rsplit("/", 2)[-2])
+    # --- heartbeats and aborts ---------------------------------------------------------
+    def read_heartbeats(self) -> None:
+        """Note every peer heartbeat received since the last call (no wait).
+
+        A peer counts as heard when its status is read here, at most one check of the
+        watchdog after it arrived (the node checks at every heartbeat of its own).
+        """
+        status = self._status
+        while (sample := status.try_recv()) is not None:
+            self.watchdog.heard(str(sample.key_expr).rsplit("/", 2)[-2])
 
     def _on_abort(self, sample) -> None:
         try:
@@ -422,6 +436,7 @@ class NodeRuntime:
                 if msg.values[0] == wire.ControlCode.START and self.state == wire.NodeState.READY:
                     self.state = wire.NodeState.RUNNING
                     self._drain_probes()
+                    self.read_heartbeats()  # the peers heard so far are the ones watched
                     self.watchdog.arm()
                     return msg.sample_time_ns, int(msg.values[1])
                 if msg.values[0] == wire.ControlCode.STOP:
@@ -599,6 +614,7 @@ class NodeRuntime:
                           node=wire.node_name(int(msg.values[1])))
             fault.external = True
             raise fault
+        self.read_heartbeats()
         lost = self.watchdog.silent()
         if lost is not None:
             name, silence = lost
