@@ -6,8 +6,11 @@ t0 + k dt (:class:`rtdsst.rt.Pacer`, ``realtime.pacer``).
 
 Step k: wait for measurement k-1 (never stale data: at most the node timeout),
 compute reference k (it carries measurement k-1's table acceleration on to the
-compensator, which then needs no measurement subscription of its own), *then* wait for the deadline and publish, so that the
-reference leaves on the grid and the compute time is not part of its lateness.
+compensator, which then needs no measurement subscription of its own), do the
+node's bookkeeping (heartbeat, STOP, aborts, the recorder's batch), *then* wait for
+the deadline and publish, so that the reference leaves on the grid, the compute time
+is not part of its lateness, and the compensator (below the soil in the chain of
+priorities) does not wait for the soil's bookkeeping after the put.
 Rule for a late step (the measurement came after the deadline): it is published
 at once and counted *late* when more than 10 % of a period behind; a step a full
 period or more behind is an *overrun*: the grid points already passed are counted
@@ -78,13 +81,16 @@ def run_node(options: NodeOptions) -> int:
             values = row.tolist()  # floats: checked and packed at half the cost of numpy scalars
             check_values(values, names, bounds, "soil reference", k)
             t_computed[k] = time.time_ns()
+            # Bookkeeping (heartbeat, STOP, aborts) before the deadline, not after the put:
+            # the compensator, below the soil in the chain, would wait for it.
+            runtime.tick(k)
             if pacer is not None:
                 lateness[k] = pacer.wait_next()
                 if k:  # step 0 waits for START's t0; it cannot be late
                     counts["late"] = pacer.late
                     counts["overruns"] = pacer.overruns
             sent[k] = runtime.publish("reference", k, k * step_ns, values, pacer.skipped if pacer is not None else 0)
-            runtime.tick(k + 1)
+            counts["steps"] = k + 1
         if n:
             runtime.receive("measurement", n - 1)
             recv[n - 1] = now = time.time_ns()
