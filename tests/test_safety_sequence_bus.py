@@ -157,3 +157,39 @@ def test_peer_heartbeats_are_read_by_the_watchdog_check_and_a_silent_peer_is_los
     with pytest.raises(Fault, match="no heartbeat from soil") as info:
         runtime.check_safety()
     assert info.value.cause == wire.AbortCause.PEER_LOST and info.value.node == "soil"
+
+
+def test_the_recording_tap_goes_out_from_tick_not_from_a_receive(bus):
+    # A batch put inside a receive (or a publish) lengthens the hop it is in: the tap is
+    # put when the node's bookkeeping runs (tick), or at once when the batch is full.
+    runtime, command, _abort = bus
+    assert runtime.tap_publisher is not None
+    batches = []
+    sub = runtime.peer_for_test.declare_subscriber(runtime.keys.tap(runtime.name),
+                                                   lambda s: batches.append(s.payload.to_bytes()))
+    time.sleep(0.3)  # the route to the new subscriber
+    runtime.flush_tap()
+    time.sleep(0.1)
+    batches.clear()
+    for step in range(3):
+        command.put(_command(step))
+    runtime._tap_due_ns = 0  # due long ago: still not put by the receives
+    got = [runtime.receive("command", k) for k in range(3)]
+    time.sleep(0.2)
+    assert batches == []
+    runtime.tick(3)
+    end = time.monotonic() + 2.0
+    while not batches and time.monotonic() < end:
+        time.sleep(0.01)
+    assert [wire.COMMAND.unpack(m).step for m in wire.split_batch(batches[0])] == [m.step for m in got]
+    # a full batch does not wait for tick
+    batches.clear()
+    full = runtime._tap_room // wire.COMMAND.size + 1  # the buffer holds TAP_CAPACITY of the largest message
+    for k in range(3, 3 + full):
+        command.put(_command(k))
+        runtime.receive("command", k)
+    end = time.monotonic() + 2.0
+    while not batches and time.monotonic() < end:
+        time.sleep(0.01)
+    assert len(batches) == 1 and len(wire.split_batch(batches[0])) == full
+    sub.undeclare()

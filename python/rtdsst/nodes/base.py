@@ -40,6 +40,8 @@ from rtdsst.safety.watchdog import PeerWatchdog
 
 PROBE_PERIOD_S = 0.02
 STATUS_PERIOD_NS = 100_000_000  # default heartbeat period (safety.heartbeat_period overrides)
+#: A time never reached [ns] (a tap that is off is never due).
+NEVER_NS = (1 << 63) - 1
 #: Peer heartbeats held between two reads (a few per read: 4 peers, one heartbeat period apart).
 STATUS_RING_CAPACITY = 64
 #: Empty payload pushed into the inboxes to wake a blocked wait (an abort arrived).
@@ -308,21 +310,26 @@ class NodeRuntime:
         recorder = getattr(self.config, "recorder", None)
         self.tap_publisher = None
         self._tap_len = 0
-        self._tap_due_ns = 0
+        self._tap_due_ns = NEVER_NS  # no tap: never due
         if recorder is None or not recorder.tap or not self.outputs:
             return
+        self._tap_due_ns = 0
         largest = max(wire.CHANNELS[ch].layout.size for ch in self.outputs + self.inputs)
         self._tap = bytearray(wire.TAP_CAPACITY * largest)
         self._tap_room = len(self._tap) - largest  # flush before a message could not fit
         self.tap_publisher = self.session.declare_publisher(self.keys.tap(self.name), **pub)
 
-    def _to_tap(self, buf, now_ns: int) -> None:
-        n = len(buf)
-        end = self._tap_len + n
+    def _to_tap(self, buf) -> None:
+        """Hold one data message for the recorder; the batch goes out from :meth:`tick` when due.
+
+        Only a full batch is put here: a put in a receive or a publish would lengthen
+        the hop it is in (measured: +75-90 us on the cycle it lands in).
+        """
+        end = self._tap_len + len(buf)
         self._tap[self._tap_len:end] = buf
         self._tap_len = end
-        if end > self._tap_room or now_ns >= self._tap_due_ns:
-            self.flush_tap(now_ns)
+        if end > self._tap_room:
+            self.flush_tap()
 
     def flush_tap(self, now_ns: int | None = None) -> None:
         """Put the batch of data messages held for the recorder (no-op when empty or tap off)."""
@@ -495,7 +502,7 @@ class NodeRuntime:
             self._t_send[step] = now
             self._t_done[step] = time.time_ns()
         if self.tap_publisher is not None and channel in self.outputs:
-            self._to_tap(buf, now)
+            self._to_tap(buf)
         return now
 
     def receive(self, channel: str, step: int, timeout: float | None = None) -> wire.Message:
@@ -531,11 +538,13 @@ class NodeRuntime:
                     raise Fault(wire.AbortCause.SEQUENCE, f"{self.name}: {channel} message {step} lost "
                                 f"(got {msg.step} next)", step)
                 if self.tap_publisher is not None:  # inputs too: a killed sender's last messages survive
-                    self._to_tap(data, time.time_ns())
+                    self._to_tap(data)
                 return msg
             data = None
             self.poll_control()
-            self.publish_status()  # keep the heartbeat while blocked on an input
+            self.publish_status()  # keep the heartbeat (and the recorder's batch) while blocked on an input
+            if time.time_ns() >= self._tap_due_ns:
+                self.flush_tap()
             self.check_safety()
             if self.stop_requested:
                 raise NodeStopped(self.reason)
@@ -566,7 +575,7 @@ class NodeRuntime:
             if head.step <= max_step:
                 best = layout.unpack(data)
                 if self.tap_publisher is not None:
-                    self._to_tap(data, time.time_ns())
+                    self._to_tap(data)
             else:
                 keep.append(data)
         for data in keep:
@@ -590,6 +599,8 @@ class NodeRuntime:
         if self.abort_received is not None:
             self.check_safety()
         now = time.time_ns()
+        if now >= self._tap_due_ns:
+            self.flush_tap(now)
         if now >= self._next_status_ns:
             self.poll_control()
             self.publish_status(now=now)
