@@ -553,7 +553,25 @@ def _stall_text(b: dict) -> str:
     per = b["per_s"]
     return (f"gaps per s > 20 / 100 / 200 / 500 us: {per['>20us']:g} / {per['>100us']:g} / {per['>200us']:g} / "
             f"{per['>500us']:g}; {b['lost_pct']:g} % of the time lost; gap p50 / p99 / max "
-            f"{b['gap_us']['p50']:g} / {b['gap_us']['p99']:g} / {b['gap_us']['max']:g} us ({b['seconds']:g} s spun)")
+            f"{b['gap_us']['p50']:g} / {b['gap_us']['p99']:g} / {b['gap_us']['max']:g} us ({b['seconds']:g} s spun)"
+            + _periodic_text(b.get("periodic_over_100us")))
+
+
+def _periodic_text(periodic) -> str:
+    """The grid of the gaps over 100 us: what share start within its busiest 5 % window.
+
+    A source with period T is as concentrated on every grid T divides (T/2, ...) and
+    split over the longer ones: the longest grid within 80 % of the best share is T.
+    """
+    if not periodic:
+        return ""
+    top = max(v["share"] for v in periodic.values())
+    if not top:
+        return ""
+    period, best = max(((k, v) for k, v in periodic.items() if v["share"] >= 0.8 * top),
+                       key=lambda kv: int(kv[0][:-2]))
+    return (f"; gaps > 100 us on a {int(period[:-2]) / 1000:g} ms grid: {100 * best['share']:.0f} % start within "
+            f"its busiest 5 % (at {best['phase_us']:g} us)")
 
 
 def _md_row(name: str, pct: dict, extra: str = "") -> str:

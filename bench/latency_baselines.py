@@ -593,6 +593,55 @@ STALL_EDGES_US = (20, 100, 200, 500, 1000)
 #: The probe spins in bursts with a rest between them: under SCHED_FIFO a spin longer
 #: than the kernel's RT budget (0.95 s of each 1 s) would be throttled.
 STALL_BURST_S, STALL_REST_S = 0.5, 0.05
+#: Periods the gaps over 100 us are tested for [us]: this host's come on a 2 ms grid
+#: (docs/timing.md, ninth pass), which the loop's periods at 500, 1000 and 2000 Hz divide.
+STALL_PERIODS_US = (1000, 2000, 4000)
+#: Width of the window the periodicity is judged in, as a share of the period.
+STALL_WINDOW_SHARE = 0.05
+
+
+def gap_periodicity(starts_ns, periods_us=STALL_PERIODS_US, window_share=STALL_WINDOW_SHARE) -> dict:
+    """How many gaps start in the busiest window of a periodic grid, for each period.
+
+    Gaps that start at random phases put about ``window_share`` of themselves in any
+    window of that width; gaps that come from a periodic event on the host put most
+    of themselves in one. Where that window sits decides which steps of a loop whose
+    period divides the grid's are hit: the same steps every time, not a share of
+    ``rate * L`` of them.
+
+    Parameters
+    ----------
+    starts_ns : sequence of int
+        ``time.monotonic_ns()`` at which each gap began.
+    periods_us : sequence of int
+        Candidate periods [us].
+    window_share : float
+        Window width as a share of the period (0 < share < 1).
+
+    Returns
+    -------
+    dict
+        ``{period: {"share": share of the gaps in the busiest window, "phase_us":
+        start of that window on the monotonic clock modulo the period}}``, periods
+        as ``"<N>us"``; the shares are 0 with no gap.
+    """
+    if not 0.0 < window_share < 1.0:
+        raise ValueError(f"window_share must be in (0, 1), got {window_share!r}")
+    out = {}
+    n = len(starts_ns)
+    for period_us in periods_us:
+        period = int(period_us) * 1000
+        width = window_share * period
+        phases = sorted(int(t) % period for t in starts_ns)
+        best, best_phase, j = 0, 0.0, 0
+        doubled = phases + [p + period for p in phases]  # a window may wrap round the period's end
+        for i in range(n):
+            while j < i + n and doubled[j] < phases[i] + width:
+                j += 1
+            if j - i > best:
+                best, best_phase = j - i, phases[i]
+        out[f"{period_us}us"] = {"share": round(best / n, 3) if n else 0.0, "phase_us": round(best_phase / 1e3, 1)}
+    return out
 
 
 def stall_probe(seconds: float) -> dict:
@@ -608,9 +657,11 @@ def stall_probe(seconds: float) -> dict:
     dict
         ``per_s``: gaps per second longer than each edge of :data:`STALL_EDGES_US`;
         ``lost_pct``: the share of the time in gaps over 20 us; ``gap_us``: p50 / p99 /
-        max of those gaps; ``seconds``: the time spun.
+        max of those gaps; ``periodic_over_100us``: :func:`gap_periodicity` of the
+        gaps over 100 us; ``seconds``: the time spun.
     """
     gaps = []
+    starts = []
     spun = 0
     end = time.monotonic() + seconds
     threshold = STALL_EDGES_US[0] * 1000
@@ -622,6 +673,7 @@ def stall_probe(seconds: float) -> dict:
             now = time.monotonic_ns()
             if now - last > threshold:
                 gaps.append(now - last)
+                starts.append(last)
             last = now
         spun += now - start
         time.sleep(STALL_REST_S)
@@ -633,6 +685,7 @@ def stall_probe(seconds: float) -> dict:
         "per_s": {f">{e}us": round(sum(1 for x in g if x > e * 1000) / spun_s, 1) for e in STALL_EDGES_US},
         "lost_pct": round(100 * sum(g) * 1e-9 / spun_s, 2),
         "gap_us": {"p50": pick(0.5), "p99": pick(0.99), "max": round(g[-1] / 1e3, 1) if g else 0.0},
+        "periodic_over_100us": gap_periodicity([t for t, x in zip(starts, gaps) if x > 100_000]),
     }
 
 

@@ -158,3 +158,37 @@ def test_put_cost_bench_measures_every_variant():
     for line in lines:
         p50, p90, p99 = (float(line.split(tag)[1].split()[0]) for tag in ("p50", "p90", "p99"))
         assert 0.0 < p50 <= p90 <= p99
+
+
+def test_gap_periodicity_finds_a_periodic_source_among_random_gaps():
+    # 300 gaps on a 2 ms grid at 1450 us (jitter +-20 us) and 100 at random phases: the
+    # busiest 100 us window of the 2 ms grid holds the periodic ones and a few random
+    # ones (100 x 5 %), the 4 ms grid splits them over two phases.
+    base = _bench_module().base
+    rng = np.random.default_rng(7)
+    periodic = [k * 2_000_000 + 1_450_000 + int(j) for k, j in enumerate(rng.uniform(-20_000, 20_000, 300))]
+    random = [int(t) for t in rng.uniform(0, 600 * 2_000_000, 100)]
+    out = base.gap_periodicity(periodic + random)
+    assert 0.75 <= out["2000us"]["share"] <= 0.80
+    assert 1370 <= out["2000us"]["phase_us"] <= 1430  # the window [phase, phase + 100 us] holds 1430-1470
+    assert out["4000us"]["share"] < 0.5
+    assert out["1000us"]["share"] >= 0.75  # 2 ms divides into 1 ms: as concentrated there
+
+
+def test_gap_periodicity_of_random_gaps_is_about_the_window_share():
+    base = _bench_module().base
+    rng = np.random.default_rng(3)
+    out = base.gap_periodicity([int(t) for t in rng.uniform(0, 10e9, 2000)])
+    for rec in out.values():
+        assert 0.05 <= rec["share"] <= 0.08  # the window is 5 % wide: a little over 5 % at the busiest
+
+
+def test_gap_periodicity_window_wraps_round_the_period():
+    base = _bench_module().base
+    starts = [k * 2_000_000 + (1_990_000 if k % 2 else 2_005_000) for k in range(100)]  # either side of 0
+    out = base.gap_periodicity(starts)
+    assert out["2000us"]["share"] == 1.0
+    assert out["2000us"]["phase_us"] == 1990.0
+    assert base.gap_periodicity([])["2000us"] == {"share": 0.0, "phase_us": 0.0}
+    with pytest.raises(ValueError, match="window_share"):
+        base.gap_periodicity(starts, window_share=1.5)
