@@ -16,7 +16,7 @@ key expression                              layout        publisher             
 ``rtdsst/<run>/soil/reference``             reference     soil                       every step
 ``rtdsst/<run>/table/command``              command       compensator                every step
 ``rtdsst/<run>/table/measurement``          measurement   emulator (or the lab)      every step
-``rtdsst/<run>/node/<name>/status``         status        every node                 ~10 Hz
+``rtdsst/<run>/node/<name>/status``         status        every node                 ~5 Hz
 ``rtdsst/<run>/control``                    control       ``rtdsst-up``              on demand
 ``rtdsst/<run>/abort``                      abort         any process                on a fault
 ``rtdsst/<run>/table/ramp``                 measurement   emulator                   safe ramp-down
@@ -46,7 +46,8 @@ Faults (``rtdsst.safety``): the first process that sees a fault (a limit with
 "step"}`` naming it; every node then goes to its safe state. The emulator ramps
 the table to rest and publishes the ramp samples on ``table/ramp`` (measurement
 layout, steps continuing from the fault); the status ``state`` becomes FAILED
-(or STOPPED for a signal/STOP). The status messages are the heartbeat: a node
+(or STOPPED for a signal/STOP). The status messages are the heartbeat (every
+``safety.heartbeat_period``, default 0.2 s, in every process): a node
 that hears nothing from a peer for ``safety.watchdog_periods`` heartbeat
 periods treats the peer as lost.
 

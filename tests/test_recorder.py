@@ -36,10 +36,12 @@ class FakeNodes:
                      for ch in DATA}
         self.control = self.session.declare_publisher(self.keys.control, **block)
         self.states: list[int] = []
+        self.heard_at: list[float] = []  # monotonic time of each recorder heartbeat
         self._sub = self.session.declare_subscriber(self.keys.status("recorder"), self._on_status)
 
     def _on_status(self, sample) -> None:
         self.states.append(int(wire.STATUS.unpack(sample.payload.to_bytes()).values[0]))
+        self.heard_at.append(time.monotonic())
 
     def wait_state(self, state: int, probe: bool = False) -> None:
         end = time.monotonic() + WAIT_S
@@ -304,3 +306,29 @@ def test_stop_waits_for_a_loop_nodes_last_messages(tmp_path, final_status):
     assert not thread.is_alive()
     assert result["report"].reason == "control STOP"
     _assert_recorded(run[nodes.keys.ramp], rows, wire.MEASUREMENT, np.arange(n))
+
+
+def test_the_recorders_heartbeat_after_start_follows_safety_heartbeat_period(tmp_path):
+    # Every heartbeat of the recorder wakes the three loop processes on the critical
+    # core: after START it beats every safety.heartbeat_period, as every process does,
+    # never faster (a beat is due a full period after the last one).
+    endpoint = free_loopback_endpoint()
+    nodes = FakeNodes("beat", endpoint, tap=True)
+    config = replace_in(_config("beat", tap=True), "safety.heartbeat_period", 0.3)
+    thread = threading.Thread(target=recorder_node.run_recorder, daemon=True,
+                              args=(config, tmp_path), kwargs=dict(connect=[endpoint], timeout=WAIT_S))
+    thread.start()
+    try:
+        nodes.wait_state(wire.NodeState.READY, probe=True)
+        nodes.start(10)
+        nodes.wait_state(wire.NodeState.RUNNING)
+        t0 = time.monotonic()
+        time.sleep(1.5)
+        beats = [t for t in nodes.heard_at if t > t0]
+        nodes.stop()
+    finally:
+        thread.join(WAIT_S)
+        nodes.close()
+    assert not thread.is_alive()
+    assert 1 <= len(beats) <= 6  # at most 1.5 / 0.3 + 1; 0.1 s would give ~15
+    assert min(np.diff(beats)) > 0.25 if len(beats) > 1 else True

@@ -51,8 +51,10 @@ from rtdsst.recording.schemas import EVENT_LEVELS
 
 RUN_FILE = "run.mcap"
 REPORT_FILE = "recorder.json"
+#: The recorder's heartbeat until START (READY is seen at once); after it, every
+#: ``safety.heartbeat_period`` like every process: each heartbeat wakes all three
+#: loop processes on the critical core.
 HANDSHAKE_STATUS_PERIOD_S = 0.02
-STATUS_PERIOD_S = 0.1
 IDLE_SLEEP_S = 0.002
 STOP_LINGER_S = 0.2
 #: Linger after STOP once a fault was announced: rtdsst-up sends STOP only after the
@@ -141,6 +143,7 @@ class _Recorder:
         self.writer.write_run_metadata(config, self.keys.run, time.time_ns(), argv)
         self.report = RecorderReport(path=str(self.writer.path))
         self.flush_interval = flush_interval
+        self.status_period = float(config.safety.heartbeat_period)
         self.state = wire.NodeState.WAITING
         self.tap = bool(config.recorder.tap)
         data_keys = [self.keys.data(ch) for ch in wire.NODE_INPUTS["recorder"]]
@@ -475,7 +478,7 @@ def _loop(recorder: _Recorder, status_pub, stop_event: threading.Event, timeout,
             return
         if now >= next_status:
             running = recorder.state == wire.NodeState.RUNNING
-            next_status = now + (STATUS_PERIOD_S if running else HANDSHAKE_STATUS_PERIOD_S)
+            next_status = now + (recorder.status_period if running else HANDSHAKE_STATUS_PERIOD_S)
             _publish_status(recorder, status_pub)
             if running:
                 if last_status is not None:
