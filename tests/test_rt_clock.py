@@ -189,3 +189,15 @@ def test_pacer_wait_follows_the_applied_policy(policy, wait):
     from rtdsst.rt import pacer_wait_for
 
     assert pacer_wait_for(policy) == wait
+
+
+def test_slack_is_the_time_left_before_the_next_deadline_on_the_grid():
+    clock = FakeClock()
+    pacer = make(clock)
+    clock.work(300_000)
+    assert pacer.slack_ns() == T - 300_000
+    pacer.wait_next()
+    clock.work(1_250_000)  # a quarter period past the next deadline: negative
+    assert pacer.slack_ns() == -250_000
+    pacer.wait_next()  # late (not an overrun): the deadline after it stays on the grid
+    assert pacer.slack_ns() == 750_000

@@ -7,10 +7,11 @@ t0 + k dt (:class:`rtdsst.rt.Pacer`, ``realtime.pacer``).
 Step k: wait for measurement k-1 (never stale data: at most the node timeout),
 compute reference k (it carries measurement k-1's table acceleration on to the
 compensator, which then needs no measurement subscription of its own), do the
-node's bookkeeping (heartbeat, STOP, aborts, the recorder's batch), *then* wait for
-the deadline and publish, so that the reference leaves on the grid, the compute time
-is not part of its lateness, and the compensator (below the soil in the chain of
-priorities) does not wait for the soil's bookkeeping after the put.
+node's bookkeeping (heartbeat, STOP, aborts, the recorder's batch) while there is time
+for it (:data:`TICK_SLACK_NS`; else after the put), *then* wait for the deadline and
+publish, so that the reference leaves on the grid, the compute time is not part of
+its lateness, and the compensator (below the soil in the chain of priorities) does not
+wait for the soil's bookkeeping after the put.
 Rule for a late step (the measurement came after the deadline): it is published
 at once and counted *late* when more than 10 % of a period behind; a step a full
 period or more behind is an *overrun*: the grid points already passed are counted
@@ -38,6 +39,11 @@ from rtdsst.rt.clock import Pacer, epoch_to_monotonic_ns, pacer_wait_for
 from rtdsst.nodes.base import leave, NodeOptions, NodeRuntime, NodeStopped, end_with, fail
 from rtdsst.nodes.common import blocks_module, dt_ns, write_node_files
 from rtdsst.safety.divergence import check_values, row_bounds
+
+
+#: Least time before the deadline for the bookkeeping to run before it [ns]: a tick
+#: that puts the recorder's batch and a heartbeat takes 60-90 us in the loop.
+TICK_SLACK_NS = 150_000
 
 
 def run_node(options: NodeOptions) -> int:
@@ -81,16 +87,22 @@ def run_node(options: NodeOptions) -> int:
             values = row.tolist()  # floats: checked and packed at half the cost of numpy scalars
             check_values(values, names, bounds, "soil reference", k)
             t_computed[k] = time.time_ns()
-            # Bookkeeping (heartbeat, STOP, aborts) before the deadline, not after the put:
-            # the compensator, below the soil in the chain, would wait for it.
-            runtime.tick(k)
+            # Bookkeeping (heartbeat, STOP, aborts, the recorder's batch) before the
+            # deadline, not after the put, where the compensator (below the soil in the
+            # chain) would wait for it; after the put when it could make the step late.
+            early = pacer is None or pacer.slack_ns() > TICK_SLACK_NS
+            if early:
+                runtime.tick(k)
             if pacer is not None:
                 lateness[k] = pacer.wait_next()
                 if k:  # step 0 waits for START's t0; it cannot be late
                     counts["late"] = pacer.late
                     counts["overruns"] = pacer.overruns
             sent[k] = runtime.publish("reference", k, k * step_ns, values, pacer.skipped if pacer is not None else 0)
-            counts["steps"] = k + 1
+            if early:
+                counts["steps"] = k + 1
+            else:
+                runtime.tick(k + 1)
         if n:
             runtime.receive("measurement", n - 1)
             recv[n - 1] = now = time.time_ns()

@@ -211,6 +211,10 @@ class Pacer:
             self.next_deadline_ns = deadline + self.period_ns
         return lateness
 
+    def slack_ns(self) -> int:
+        """Time left before the next deadline [ns] (negative once it has passed)."""
+        return self.next_deadline_ns - self._clock()
+
     def account(self, deadline_ns: int) -> int:
         """Count one step against a deadline given from outside; return its lateness [ns].
 
