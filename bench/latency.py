@@ -568,6 +568,8 @@ def _periodic_text(periodic) -> str:
     top = max(v["share"] for v in periodic.values())
     if not top:
         return ""
+    if top < 2 * base.STALL_WINDOW_SHARE:  # random phases put about the window's share in it
+        return f"; gaps > 100 us on no periodic grid ({100 * top:.0f} % at most in a 5 % window)"
     period, best = max(((k, v) for k, v in periodic.items() if v["share"] >= 0.8 * top),
                        key=lambda kv: int(kv[0][:-2]))
     return (f"; gaps > 100 us on a {int(period[:-2]) / 1000:g} ms grid: {100 * best['share']:.0f} % start within "

@@ -192,3 +192,14 @@ def test_gap_periodicity_window_wraps_round_the_period():
     assert base.gap_periodicity([])["2000us"] == {"share": 0.0, "phase_us": 0.0}
     with pytest.raises(ValueError, match="window_share"):
         base.gap_periodicity(starts, window_share=1.5)
+
+
+def test_the_summary_names_the_grid_of_periodic_gaps_and_says_when_there_is_none():
+    bench = _bench_module()
+    periodic = {"1000us": {"share": 0.9, "phase_us": 450.0}, "2000us": {"share": 0.88, "phase_us": 1450.0},
+                "4000us": {"share": 0.45, "phase_us": 1450.0}}
+    text = bench._periodic_text(periodic)  # a 2 ms source: as concentrated on 1 ms, split on 4 ms
+    assert "on a 2 ms grid: 88 % start within its busiest 5 % (at 1450 us)" in text
+    random = {k: {"share": 0.07, "phase_us": 10.0} for k in ("1000us", "2000us", "4000us")}
+    assert "no periodic grid" in bench._periodic_text(random)
+    assert bench._periodic_text(None) == ""

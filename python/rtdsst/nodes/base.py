@@ -283,8 +283,8 @@ class NodeRuntime:
         self.control = Inbox()
         self._subscribers.append(self.session.declare_subscriber(self.keys.control, self.control.callback))
         # The peers' heartbeats are read when the watchdog is checked, not by a Python
-        # callback per message: a callback thread holding the GIL when a data message
-        # arrives stalled its receipt by ~250 us (docs/timing.md, ninth pass).
+        # callback per message: with the callbacks, a data message arriving with a
+        # heartbeat was received up to ~250 us late (docs/timing.md, ninth pass).
         self._status = self.session.declare_subscriber(self.keys.status("*"),
                                                        zenoh.handlers.RingChannel(STATUS_RING_CAPACITY))
         self._subscribers.append(self._status)
