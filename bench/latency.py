@@ -10,7 +10,11 @@ shared-memory ring (the floor), the idle periodic loop (``sleep`` wait: the
 machine's own lateness) and the stall probe (a busy loop on the critical core that
 counts the gaps the host takes from it, at most :data:`STALL_SECONDS` per rate; the
 share of cycles such a gap falls into is its rate times the cycle's length, in the
-ratios as ``cycles hit by a host gap > 100 us``).
+ratios as ``cycles hit by a host gap > 100 us``). Last, ``zenoh-long``: the same Zenoh
+ring with busy work in its two forwarding hops, enough to make its cycle p50 as long
+as the loop's just measured (:func:`long_ring_work_us`). It has the loop's exposure to
+the host's gaps without the loop's software: a loop whose p99 equals that ring's adds
+no tail of its own, and only a shorter cycle would lower it.
 
 What is measured on the project's loop (all processes on one host, so the
 ``time.time_ns()`` stamps of different processes are comparable):
@@ -97,6 +101,9 @@ HOPS = ("soil->compensator", "compensator->emulator", "emulator->soil", "cycle",
 COMPUTE_PARTS = ("soil kernel", "soil bookkeeping", "compensator", "emulator")
 BASELINE_CASES = (("zenoh", base.ZENOH_RATE_SWEEP), ("udp", ""), ("unix", ""), ("shm", ""), ("idle", "sleep"),
                   ("idle", "hybrid"), ("stall", ""))
+#: The ring as long as the loop: its kind in the records, and the most work per hop (share of the period).
+LONG_RING = "zenoh-long"
+LONG_RING_MAX_WORK = 0.4
 #: Longest spin of the stall probe per rate [s]: the host's gap rate, not the rate's.
 STALL_SECONDS = 5.0
 #: Payload of each hop of the baseline rings: the project's reference, command and measurement [bytes].
@@ -439,17 +446,40 @@ def project_case(rate_hz: float, seconds: float, workdir: Path, config: str | No
     return record
 
 
-def baseline_cases(rate_hz: float, seconds: float, placement: str, warm: bool = False) -> list[dict]:
-    """The four rings and the idle loop at one rate, one after the other.
+def long_ring_work_us(loop_p50_us: float, ring_p50_us: float, rate_hz: float) -> float:
+    """Busy work per forwarding hop [us] that makes the Zenoh ring's cycle p50 the loop's.
+
+    The ring has two forwarding hops; the difference of the two cycles is shared
+    between them, capped at :data:`LONG_RING_MAX_WORK` of the period (a ring cycle
+    must fit its period), never negative.
+    """
+    work = max(0.0, (loop_p50_us - ring_p50_us) / 2.0)
+    return round(min(work, LONG_RING_MAX_WORK * 1e6 / rate_hz), 1)
+
+
+def baseline_cases(rate_hz: float, seconds: float, placement: str, warm: bool = False,
+                   loop_p50_us: float | None = None) -> list[dict]:
+    """The four rings, the idle loops and the stall probe at one rate, one after the other.
 
     ``warm``: with the warm-core loop on the critical core during each case, as
     rtdsst-up runs it beside the project's loop (``realtime.keep_warm``): the same placement.
+    ``loop_p50_us``: the project's cycle p50 in this run; given, and with the bare
+    Zenoh ring measured, the ring as long as the loop (:data:`LONG_RING`) runs last.
     """
     out = []
-    for kind, variant in BASELINE_CASES:
+    cases = list(BASELINE_CASES) + ([(LONG_RING, base.ZENOH_RATE_SWEEP)] if loop_p50_us else [])
+    for kind, variant in cases:
         t = time.monotonic()
         with base.warm_core(base.critical_cpu() if warm else None):
-            if kind == "idle":
+            if kind == LONG_RING:
+                zenoh = next((b for b in out if b["kind"] == "zenoh" and b.get("status") == "ok"), None)
+                if zenoh is None:
+                    continue
+                work = long_ring_work_us(loop_p50_us, zenoh["cycle_us"]["p50"], rate_hz)
+                rec = base.ring("zenoh", rate_hz, seconds, placement, variant, payloads=PROJECT_PAYLOADS,
+                                work_us=work)
+                rec.update(kind=LONG_RING, work_us_per_hop=work, loop_cycle_p50_us=loop_p50_us)
+            elif kind == "idle":
                 rec = base.idle_case(rate_hz, seconds, variant, placement)
             elif kind == "stall":
                 rec = base.stall_case(min(seconds, STALL_SECONDS), placement)
@@ -470,7 +500,7 @@ def ratios(project: dict, baselines: list[dict]) -> dict:
     out = {}
     if project.get("status") == "ok" or "hops_us" in project:
         cyc = project["hops_us"]["cycle"]
-        for kind in ("zenoh", "udp", "unix", "shm"):
+        for kind in ("zenoh", "udp", "unix", "shm", LONG_RING):
             ring = ok.get(kind)
             for q in ("p50", "p99"):
                 if ring and ring["cycle_us"][q] > 0:
@@ -543,10 +573,17 @@ def rate_table(entry: dict) -> str:
         elif b["kind"] == "stall":
             lines.append(f"{'stall probe (host gaps)':<34} " + _stall_text(b))
         else:
-            lines.append(f"{name + ' cycle':<34} {_cells(b['cycle_us'])}  lost {b['lost']}")
+            lines.append(f"{name + ' cycle':<34} {_cells(b['cycle_us'])}  lost {b['lost']}" + _work_text(b))
     if entry["ratios"]:
         lines.append("ratios: " + "; ".join(f"{k} {v:g}" for k, v in entry["ratios"].items()))
     return "\n".join(lines)
+
+
+def _work_text(b: dict) -> str:
+    if b["kind"] != LONG_RING:
+        return ""
+    return (f"; {b['work_us_per_hop']:g} us of work in each forwarding hop, for the loop's cycle p50 "
+            f"{b['loop_cycle_p50_us']:.0f} us")
 
 
 def _stall_text(b: dict) -> str:
@@ -585,13 +622,14 @@ def markdown(doc: dict) -> str:
     """The results of a run as Markdown tables (for docs/timing.md): a summary, then one table per rate."""
     out = ["| rate [Hz] | cycle p50 / p99 [us] | late % / overrun % | steps/s | zenoh ring p99 [us] "
            "| cycle p99 / zenoh p99 | idle late % / overrun % | late - idle late "
-           "| host gaps > 100 us per s: cycles hit, loop / ring |",
-           "|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+           "| host gaps > 100 us per s: cycles hit, loop / ring "
+           "| zenoh ring as long as the loop: p50 / p99 [us], cycle p99 / its p99 |",
+           "|---:|---:|---:|---:|---:|---:|---:|---:|---|---|"]
     for e in doc["rates"]:
         p, r = e["project"], e["ratios"]
         b = {x["kind"]: x for x in e["baselines"] if x.get("status") == "ok"}
         if "hops_us" not in p:
-            out.append(f"| {e['rate_hz']:g} | {p.get('status')} | | | | | | | |")
+            out.append(f"| {e['rate_hz']:g} | {p.get('status')} | | | | | | | | |")
             continue
         c, lat = p["hops_us"]["cycle"], p["lateness"]
         z = b.get("zenoh", {}).get("cycle_us", {}).get("p99")
@@ -606,7 +644,9 @@ def markdown(doc: dict) -> str:
             + f" ({wait}) | {r.get(f'late fraction - idle {wait} late fraction', '-')} | "
             + (f"{b['stall']['per_s']['>100us']:g}: "
                f"{100 * r.get('cycles hit by a host gap > 100 us (loop)', 0):.1f} / "
-               f"{100 * r.get('cycles hit by a host gap > 100 us (zenoh ring)', 0):.1f} % |" if "stall" in b else "- |"))
+               f"{100 * r.get('cycles hit by a host gap > 100 us (zenoh ring)', 0):.1f} % |" if "stall" in b else "- |")
+            + (f" {b[LONG_RING]['cycle_us']['p50']:.0f} / {b[LONG_RING]['cycle_us']['p99']:.0f}, "
+               f"{r.get(f'cycle p99 / {LONG_RING} ring p99', '-')} |" if LONG_RING in b else " - |"))
     for e in doc["rates"]:
         p = e["project"]
         out += ["", f"**{e['rate_hz']:g} Hz** (period {1e6 / e['rate_hz']:.0f} us, placement {e['placement']}) [us]", "",
@@ -646,7 +686,7 @@ def markdown(doc: dict) -> str:
                 out.append(_md_row(name + " lateness", b["lateness_us"],
                                    f"late {100 * b['late_fraction']:.1f} %, overrun {100 * b['overrun_fraction']:.1f} %"))
             else:
-                out.append(_md_row(name + " cycle", b["cycle_us"], f"lost {b['lost']}"))
+                out.append(_md_row(name + " cycle", b["cycle_us"], f"lost {b['lost']}" + _work_text(b)))
     return "\n".join(out)
 
 
@@ -674,7 +714,7 @@ def total_bound_s(n_rates: int, seconds: float, baseline_seconds: float) -> floa
     """Upper bound of the whole run's wall time [s] (every subprocess's timeout, plus model builds)."""
     per_rate = up_timeout_s(seconds) + UP_STOP_GRACE_S + 10.0  # the run, its forced stop
     per_rate += 5.0 + MAX_COMPUTE_STEPS * 20e-6 * 4  # model build + compute timing (~20 us per block-step)
-    per_rate += len(BASELINE_CASES) * (baseline_seconds + base.STARTUP_BOUND_S + 5.0)  # + spawn / kill
+    per_rate += (len(BASELINE_CASES) + 1) * (baseline_seconds + base.STARTUP_BOUND_S + 5.0)  # + spawn / kill
     return n_rates * per_rate
 
 
@@ -743,7 +783,8 @@ def main(argv=None) -> int:
         prebuild_model(config)
         for rate in rates:
             project = project_case(rate, seconds, Path(tmp), config)
-            baselines = baseline_cases(rate, baseline_seconds, placement, warm=warm)
+            loop_p50 = project.get("hops_us", {}).get("cycle", {}).get("p50")
+            baselines = baseline_cases(rate, baseline_seconds, placement, warm=warm, loop_p50_us=loop_p50)
             entry = {"rate_hz": rate, "placement": placement, "project": project, "baselines": baselines}
             entry["ratios"] = ratios(project, baselines)
             entries.append(entry)

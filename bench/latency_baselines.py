@@ -184,6 +184,33 @@ class RingPlan:
     sockdir: str = ""
     shm_name: str = ""
     payloads: tuple[int, ...] = (64, 64, 64)  # bytes sent by hop 0, 1, 2 (bench/latency: the project's)
+    work_ns: int = 0  # busy work of each forwarding hop before it sends: a ring as long as a given loop
+
+
+def work_loops(ns: int, trials: int = 20) -> int:
+    """Iterations of :func:`busy_work` that take ``ns`` nanoseconds on this core, uninterrupted.
+
+    Work, not a clock deadline: a host gap inside a spin on the clock would be
+    absorbed by it, while one inside real compute lengthens the step. The fastest of
+    ``trials`` timings is the uninterrupted one.
+    """
+    if ns <= 0:
+        return 0
+    probe = 20000
+    best = min(_timed(probe) for _ in range(trials))
+    return max(1, round(probe * ns / best))
+
+
+def _timed(loops: int) -> int:
+    t = time.perf_counter_ns()
+    busy_work(loops)
+    return max(1, time.perf_counter_ns() - t)
+
+
+def busy_work(loops: int) -> None:
+    """A hop's compute stand-in: ``loops`` iterations of the interpreter's loop (no cache misses)."""
+    for _ in range(loops):
+        pass
 
 
 def _zenoh_config(plan: RingPlan, index: int):
@@ -389,6 +416,7 @@ class _InlineForwarder:
         self.inbound, self.outbound = message(plan.payloads[index - 1]), message(plan.payloads[index])
         self.out = bytearray(self.outbound.size)
         self.width = self.outbound.size // 8 - 2
+        self.work = work_loops(plan.work_ns)
         self.n = 0
         self.last = time.monotonic()
         self.stopped = threading.Event()
@@ -398,6 +426,8 @@ class _InlineForwarder:
         values = [v + 1.0 for v in fields[2:2 + self.width]]
         values += [0.0] * (self.width - len(values))
         self.outbound.pack_into(self.out, 0, fields[0], fields[1], *values)
+        if self.work:
+            busy_work(self.work)
         self.hop.pub.put(bytes(self.out))
         self.n += 1
         self.last = time.monotonic()
@@ -418,6 +448,7 @@ def _forward(hop, plan: RingPlan, index: int) -> int:
     inbound, outbound = message(plan.payloads[index - 1]), message(plan.payloads[index])
     out = bytearray(outbound.size)
     width = outbound.size // 8 - 2
+    work = work_loops(plan.work_ns)
     n = 0
     idle_since = time.monotonic()
     while True:
@@ -431,6 +462,8 @@ def _forward(hop, plan: RingPlan, index: int) -> int:
         values = [v + 1.0 for v in fields[2:2 + width]]
         values += [0.0] * (width - len(values))
         outbound.pack_into(out, 0, fields[0], fields[1], *values)
+        if work:
+            busy_work(work)
         hop.send(out)
         n += 1
         if fields[0] == STOP:
@@ -781,7 +814,7 @@ def _free_tcp_ports(n: int) -> tuple[int, ...]:
 
 
 def ring(kind: str, rate_hz: float, seconds: float, placement: str = "unpinned",
-         variant: str = "", payloads: tuple[int, ...] = (64, 64, 64)) -> dict:
+         variant: str = "", payloads: tuple[int, ...] = (64, 64, 64), work_us: float = 0.0) -> dict:
     """Measure one three-process ring case; returns its record (``status`` ok/failed/skipped).
 
     Parameters
@@ -799,6 +832,11 @@ def ring(kind: str, rate_hz: float, seconds: float, placement: str = "unpinned",
     payloads : tuple of int
         Bytes sent by hop 0, 1 and 2 (``bench/latency.py`` passes the project's
         reference, command and measurement sizes: 88, 64, 160).
+    work_us : float
+        Busy work [us] of each of the two forwarding hops before it sends (the
+        driver's is outside the cycle). ``bench/latency.py`` sets it so that the
+        ring's cycle is as long as the project's loop: the same exposure to the
+        host's gaps, without the loop's software.
     """
     if kind not in RING_KINDS:
         raise ValueError(f"ring kind: found {kind!r}; expected one of {', '.join(RING_KINDS)}")
@@ -813,8 +851,12 @@ def ring(kind: str, rate_hz: float, seconds: float, placement: str = "unpinned",
         raise ValueError(f"ring payloads: found {len(payloads)} sizes; expected {RING_HOPS}")
     for b in payloads:
         message(b)
+    if not (work_us >= 0.0 and work_us * 1e-6 < 1.0 / rate_hz):
+        raise ValueError(f"ring work per hop: found {work_us!r} us; expected 0 <= work < the period")
     record = {"kind": kind, "variant": variant, "placement": placement, "rate_hz": rate_hz,
               "seconds": seconds, "payloads": list(payloads)}
+    if work_us:
+        record["work_us_per_hop"] = round(float(work_us), 1)
     if placement.startswith("core-fifo") and not fifo_permitted():
         return record | {"status": "skipped", "reason": "SCHED_FIFO not permitted for this user"}
     spins = kind == "shm" or (kind == "zenoh" and ZENOH_VARIANTS[variant].wait == "spin")
@@ -842,7 +884,8 @@ def ring(kind: str, rate_hz: float, seconds: float, placement: str = "unpinned",
             shm = shared_memory.SharedMemory(create=True, size=RING_HOPS * _ShmHop.SLOT)
             shm.buf[:] = bytes(len(shm.buf))
             plan_kw["shm_name"] = shm.name
-        plan = RingPlan(kind, variant, rate_hz, seconds, placement, tag, _ALL_CPUS, payloads=payloads, **plan_kw)
+        plan = RingPlan(kind, variant, rate_hz, seconds, placement, tag, _ALL_CPUS, payloads=payloads,
+                        work_ns=round(work_us * 1e3), **plan_kw)
         procs = [ctx.Process(target=_hop_process, args=(plan, i, results), daemon=True)
                  for i in range(RING_HOPS)]
         try:

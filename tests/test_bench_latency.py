@@ -73,8 +73,16 @@ def test_late_cycles_name_the_part_that_grew(tmp_path):
     assert parts == {"late_cycles": 0, "cycles": n - 1}
 
 
+def test_the_long_ring_shares_the_loops_extra_length_between_its_two_forwarding_hops():
+    bench = _bench_module()
+    assert bench.long_ring_work_us(229.0, 99.0, 1000.0) == 65.0
+    assert bench.long_ring_work_us(90.0, 99.0, 1000.0) == 0.0  # a loop shorter than the ring: no work
+    assert bench.long_ring_work_us(2000.0, 100.0, 4096.0) == pytest.approx(0.4 * 1e6 / 4096, abs=0.05)  # fits
+
+
 @pytest.mark.slow
 def test_quick_run_writes_every_case_and_field(tmp_path):
+    bench = _bench_module()
     out = tmp_path / "latency.json"
     proc = subprocess.run([sys.executable, str(BENCH), "--quick", "--out", str(out)],
                           capture_output=True, text=True, timeout=600)  # ~90 s model build on an empty cache
@@ -98,7 +106,7 @@ def test_quick_run_writes_every_case_and_field(tmp_path):
     for part in ("soil kernel", "soil bookkeeping", "compensator", "emulator", "total"):
         assert set(PERCENTILES) <= set(project["compute"]["per_step_us"][part]), part
     cases = {(b["kind"], b["variant"]) for b in entry["baselines"]}
-    assert {kind for kind, _ in cases} == {"zenoh", "udp", "unix", "shm", "idle", "stall"}
+    assert {kind for kind, _ in cases} == {"zenoh", "udp", "unix", "shm", "idle", "stall", "zenoh-long"}
     assert {("idle", "sleep"), ("idle", "hybrid")} <= cases
     for rec in entry["baselines"]:
         kind = rec["kind"]
@@ -113,6 +121,13 @@ def test_quick_run_writes_every_case_and_field(tmp_path):
         if kind != "idle":  # the rings carry the project's payloads
             assert rec["payloads"] == [88, 64, 160], kind  # reference 32 + 7 x 8, command 32 + 4 x 8, ...
     assert "cycle p99 / zenoh ring p99" in entry["ratios"]
+    # the ring as long as the loop: the work asked of its two hops, and a cycle at least that much longer
+    bare, long = (next(b for b in entry["baselines"] if b["kind"] == k) for k in ("zenoh", "zenoh-long"))
+    work = bench.long_ring_work_us(project["hops_us"]["cycle"]["p50"], bare["cycle_us"]["p50"], 1000.0)
+    assert long["work_us_per_hop"] == work and long["loop_cycle_p50_us"] == project["hops_us"]["cycle"]["p50"]
+    # (percentiles are bin upper edges, up to 6.25 % high; the work is calibrated on its fastest run)
+    assert long["cycle_us"]["p50"] >= 0.9 * (bare["cycle_us"]["p50"] / 1.0625 + 2 * work)
+    assert "cycle p99 / zenoh-long ring p99" in entry["ratios"]
     assert "late fraction - idle hybrid late fraction" in entry["ratios"]
     assert "cycles hit by a host gap > 100 us (loop)" in entry["ratios"]
     # the nodes' own traces: compute, put and transit of every node and hop

@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -37,6 +38,28 @@ def test_full_plan_covers_every_kind_rate_and_placement_without_spinning_fifo():
     assert len(cases) == len(set(cases))
     with pytest.raises(ValueError, match="ring kind"):
         lb.ring("carrier-pigeon", 1000.0, 0.1)
+    for work in (-1.0, 1000.0, float("nan")):  # a forwarding hop's work must fit the period
+        with pytest.raises(ValueError, match="ring work per hop"):
+            lb.ring("udp", 1000.0, 0.1, work_us=work)
+
+
+def test_a_hops_work_is_done_not_waited_for():
+    """The work is a count of iterations: a pause of the process inside it lengthens it, as it would real compute."""
+    import signal
+
+    lb = _bench_module()
+    assert lb.work_loops(0) == 0
+    loops = lb.work_loops(2_000_000)  # 2 ms of work, calibrated on an uninterrupted run
+    handler = signal.signal(signal.SIGALRM, lambda *_: time.sleep(0.005))
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.0005)  # a 5 ms "host gap" inside the work
+        t = time.perf_counter_ns()
+        lb.busy_work(loops)
+        took = time.perf_counter_ns() - t
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, handler)
+    assert took >= 5_000_000 + 1_500_000  # the pause, plus (nearly all) the work: a clock spin would take 2 ms
 
 
 def test_ratios_divide_the_zenoh_percentiles_by_the_floors():
