@@ -12,7 +12,8 @@ counts the gaps the host takes from it, at most :data:`STALL_SECONDS` per rate; 
 share of cycles such a gap falls into is its rate times the cycle's length, in the
 ratios as ``cycles hit by a host gap > 100 us``). Last, ``zenoh-long``: the same Zenoh
 ring with busy work in its two forwarding hops, enough to make its cycle p50 as long
-as the loop's just measured (:func:`long_ring_work_us`). It has the loop's exposure to
+as the loop's just measured (:func:`long_ring_work_us`; the work is tuned on a short
+first run of :data:`LONG_RING_TUNE_S`, since it runs slower in the ring than alone). It has the loop's exposure to
 the host's gaps without the loop's software: a loop whose p99 equals that ring's adds
 no tail of its own, and only a shorter cycle would lower it.
 
@@ -55,12 +56,13 @@ for both (``core-fifo``: the last core, SCHED_FIFO 10, mlockall, slack 1 us).
 
 Bound: every subprocess has a timeout. Per rate: the project run at most
 ``90 + 4 * seconds`` s (then SIGINT, 20 s for its safe stop, then SIGKILL), the
-in-process compute timing at most ``MAX_COMPUTE_STEPS`` steps, each of the five
-baseline cases at most ``seconds + 25`` s (then killed). Total at most about
-``n_rates * (255 + 9 * seconds)`` s (:func:`total_bound_s`, printed at the start;
-the in-process model build, ~2-3 s per rate, has no timeout of its own); typically
-``n_rates * (20 + 6 * seconds)`` s. ``--quick`` (CI smoke): 1000 Hz only, 1 s of
-loop and 0.3 s per baseline, 15-20 s here, bounded by 257 s.
+in-process compute timing at most ``MAX_COMPUTE_STEPS`` steps, each of the eight
+baseline cases at most ``seconds + 25`` s (then killed), and the long ring's tuning
+run at most 27 s. Total at most about ``n_rates * (355 + 12 * seconds)`` s
+(:func:`total_bound_s`, printed at the start; the in-process model build, ~2-3 s per
+rate, has no timeout of its own); typically ``n_rates * (25 + 8 * seconds)`` s
+(``--seconds 20``: 12 min). ``--quick`` (CI smoke): 1000 Hz only, 1 s of loop and
+0.3 s per baseline, 20-30 s here, bounded by 358 s.
 
 Usage::
 
@@ -104,6 +106,7 @@ BASELINE_CASES = (("zenoh", base.ZENOH_RATE_SWEEP), ("udp", ""), ("unix", ""), (
 #: The ring as long as the loop: its kind in the records, and the most work per hop (share of the period).
 LONG_RING = "zenoh-long"
 LONG_RING_MAX_WORK = 0.4
+LONG_RING_TUNE_S = 2.0
 #: Longest spin of the stall probe per rate [s]: the host's gap rate, not the rate's.
 STALL_SECONDS = 5.0
 #: Payload of each hop of the baseline rings: the project's reference, command and measurement [bytes].
@@ -446,15 +449,21 @@ def project_case(rate_hz: float, seconds: float, workdir: Path, config: str | No
     return record
 
 
-def long_ring_work_us(loop_p50_us: float, ring_p50_us: float, rate_hz: float) -> float:
+def long_ring_work_us(loop_p50_us: float, ring_p50_us: float, rate_hz: float,
+                      tried: tuple[float, float] | None = None) -> float:
     """Busy work per forwarding hop [us] that makes the Zenoh ring's cycle p50 the loop's.
 
     The ring has two forwarding hops; the difference of the two cycles is shared
-    between them, capped at :data:`LONG_RING_MAX_WORK` of the period (a ring cycle
-    must fit its period), never negative.
+    between them. ``tried`` = (work per hop, the ring's cycle p50 with it) from a
+    first run: the work is then scaled by how much it actually lengthened the cycle.
+    Capped at :data:`LONG_RING_MAX_WORK` of the period (a ring cycle must fit its
+    period), never negative.
     """
-    work = max(0.0, (loop_p50_us - ring_p50_us) / 2.0)
-    return round(min(work, LONG_RING_MAX_WORK * 1e6 / rate_hz), 1)
+    want = loop_p50_us - ring_p50_us
+    work = want / 2.0
+    if tried is not None and tried[0] > 0 and tried[1] > ring_p50_us:
+        work = tried[0] * want / (tried[1] - ring_p50_us)
+    return round(min(max(0.0, work), LONG_RING_MAX_WORK * 1e6 / rate_hz), 1)
 
 
 def baseline_cases(rate_hz: float, seconds: float, placement: str, warm: bool = False,
@@ -475,10 +484,16 @@ def baseline_cases(rate_hz: float, seconds: float, placement: str, warm: bool = 
                 zenoh = next((b for b in out if b["kind"] == "zenoh" and b.get("status") == "ok"), None)
                 if zenoh is None:
                     continue
-                work = long_ring_work_us(loop_p50_us, zenoh["cycle_us"]["p50"], rate_hz)
+                bare = zenoh["cycle_us"]["p50"]
+                first = long_ring_work_us(loop_p50_us, bare, rate_hz)
+                tune = base.ring("zenoh", rate_hz, min(seconds, LONG_RING_TUNE_S), placement, variant,
+                                 payloads=PROJECT_PAYLOADS, work_us=first) if first else {}
+                tried = (first, tune["cycle_us"]["p50"]) if tune.get("status") == "ok" else None
+                work = long_ring_work_us(loop_p50_us, bare, rate_hz, tried)
                 rec = base.ring("zenoh", rate_hz, seconds, placement, variant, payloads=PROJECT_PAYLOADS,
                                 work_us=work)
-                rec.update(kind=LONG_RING, work_us_per_hop=work, loop_cycle_p50_us=loop_p50_us)
+                rec.update(kind=LONG_RING, work_us_per_hop=work, loop_cycle_p50_us=loop_p50_us,
+                           tuning_run={"work_us_per_hop": first, "cycle_p50_us": tried[1] if tried else None})
             elif kind == "idle":
                 rec = base.idle_case(rate_hz, seconds, variant, placement)
             elif kind == "stall":
@@ -715,6 +730,7 @@ def total_bound_s(n_rates: int, seconds: float, baseline_seconds: float) -> floa
     per_rate = up_timeout_s(seconds) + UP_STOP_GRACE_S + 10.0  # the run, its forced stop
     per_rate += 5.0 + MAX_COMPUTE_STEPS * 20e-6 * 4  # model build + compute timing (~20 us per block-step)
     per_rate += (len(BASELINE_CASES) + 1) * (baseline_seconds + base.STARTUP_BOUND_S + 5.0)  # + spawn / kill
+    per_rate += min(baseline_seconds, LONG_RING_TUNE_S) + base.STARTUP_BOUND_S + 5.0  # the long ring's tuning run
     return n_rates * per_rate
 
 

@@ -78,6 +78,9 @@ def test_the_long_ring_shares_the_loops_extra_length_between_its_two_forwarding_
     assert bench.long_ring_work_us(229.0, 99.0, 1000.0) == 65.0
     assert bench.long_ring_work_us(90.0, 99.0, 1000.0) == 0.0  # a loop shorter than the ring: no work
     assert bench.long_ring_work_us(2000.0, 100.0, 4096.0) == pytest.approx(0.4 * 1e6 / 4096, abs=0.05)  # fits
+    # a first run with 65 us per hop made the cycle 260 us, not 229: 130 us of work added 161 us
+    assert bench.long_ring_work_us(229.0, 99.0, 1000.0, tried=(65.0, 260.0)) == pytest.approx(65.0 * 130 / 161, abs=0.05)
+    assert bench.long_ring_work_us(229.0, 99.0, 1000.0, tried=(65.0, 95.0)) == 65.0  # no lengthening seen: as first
 
 
 @pytest.mark.slow
@@ -123,8 +126,11 @@ def test_quick_run_writes_every_case_and_field(tmp_path):
     assert "cycle p99 / zenoh ring p99" in entry["ratios"]
     # the ring as long as the loop: the work asked of its two hops, and a cycle at least that much longer
     bare, long = (next(b for b in entry["baselines"] if b["kind"] == k) for k in ("zenoh", "zenoh-long"))
-    work = bench.long_ring_work_us(project["hops_us"]["cycle"]["p50"], bare["cycle_us"]["p50"], 1000.0)
-    assert long["work_us_per_hop"] == work and long["loop_cycle_p50_us"] == project["hops_us"]["cycle"]["p50"]
+    loop_p50, bare_p50, tuning = project["hops_us"]["cycle"]["p50"], bare["cycle_us"]["p50"], long["tuning_run"]
+    assert tuning["work_us_per_hop"] == bench.long_ring_work_us(loop_p50, bare_p50, 1000.0)
+    tried = (tuning["work_us_per_hop"], tuning["cycle_p50_us"]) if tuning["cycle_p50_us"] is not None else None
+    work = bench.long_ring_work_us(loop_p50, bare_p50, 1000.0, tried)
+    assert long["work_us_per_hop"] == work and long["loop_cycle_p50_us"] == loop_p50
     # (percentiles are bin upper edges, up to 6.25 % high; the work is calibrated on its fastest run)
     assert long["cycle_us"]["p50"] >= 0.9 * (bare["cycle_us"]["p50"] / 1.0625 + 2 * work)
     assert "cycle p99 / zenoh-long ring p99" in entry["ratios"]
