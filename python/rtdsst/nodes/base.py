@@ -33,13 +33,13 @@ import numpy as np
 
 from rtdsst.bridge import wire
 from rtdsst.bridge.zenoh_config import load_zenoh_config, set_zenoh_threads
+from rtdsst.config.schema import SafetySpec
 from rtdsst.errors import RtdsstError
 from rtdsst.safety.faults import Fault
 from rtdsst.safety.sequence import Arrival, SequenceCounter
 from rtdsst.safety.watchdog import PeerWatchdog
 
 PROBE_PERIOD_S = 0.02
-STATUS_PERIOD_NS = 100_000_000  # default heartbeat period (safety.heartbeat_period overrides)
 #: A time never reached [ns] (a tap that is off is never due).
 NEVER_NS = (1 << 63) - 1
 #: Peer heartbeats held between two reads (a few per read: 4 peers, one heartbeat period apart).
@@ -248,11 +248,11 @@ class NodeRuntime:
         self.sequence = {ch: SequenceCounter() for ch in self.inputs}
         self.abort_received: wire.Message | None = None
         self.abort_sent = False
-        safety = getattr(self.config, "safety", None)
-        period = safety.heartbeat_period if safety is not None else STATUS_PERIOD_NS * 1e-9
+        safety = getattr(self.config, "safety", None) or SafetySpec()  # the schema's defaults, not a second set
+        period = safety.heartbeat_period
         self.status_period_ns = int(round(period * 1e9))
         self._wait_slice_s = min(0.1, period)  # a blocked receive keeps the heartbeat at this pace
-        limit = (safety.watchdog_periods if safety is not None else 20) * period
+        limit = safety.watchdog_periods * period
         self.watchdog = PeerWatchdog([n for n in wire.NODES + (UP_NAME,) if n != self.name], limit)
         self._next_status_ns = 0
         self._t_send = self._t_done = None
