@@ -193,3 +193,37 @@ def test_the_recording_tap_goes_out_from_tick_not_from_a_receive(bus):
         time.sleep(0.01)
     assert len(batches) == 1 and len(wire.split_batch(batches[0])) == full
     sub.undeclare()
+
+
+def test_data_sent_before_this_node_s_start_is_kept_for_step_0(bus):
+    # A peer that got START sooner (in lockstep it sends at once) may send step 0 while
+    # this node is still in its handshake, waiting for its own copy of START (lost while
+    # the control route settled, so rtdsst-up repeats it). Step 0 must not be dropped
+    # with the probes: it was, and the run stopped with "no command message 0 within 20 s".
+    runtime, command, _abort = bus
+    control = runtime.peer_for_test.declare_publisher(runtime.keys.control)
+    started = threading.Event()
+
+    def peer():
+        for _ in range(5):  # probes: the node hears its input and reports READY
+            command.put(wire.PROBE.pack(0, 0, 0, ()))
+            time.sleep(0.02)
+        command.put(_command(0))  # the peer has started: step 0, before this node's START
+        time.sleep(0.3)  # several rounds of the node's handshake loop go by
+        start = wire.CONTROL.pack(0, time.time_ns(), time.time_ns(), (wire.ControlCode.START, 10))
+        end = time.monotonic() + 10.0
+        while not started.is_set() and time.monotonic() < end:
+            control.put(start)
+            time.sleep(0.05)
+
+    thread = threading.Thread(target=peer, daemon=True)
+    thread.start()
+    try:
+        _t0, n = runtime.handshake(timeout=10.0)
+    finally:
+        started.set()
+        thread.join(5.0)
+        control.undeclare()
+    assert n == 10 and runtime.state == wire.NodeState.RUNNING
+    msg = runtime.receive("command", 0, timeout=1.0)
+    assert msg.step == 0 and msg.values[0] == 0.0

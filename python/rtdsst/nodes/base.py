@@ -429,9 +429,8 @@ class NodeRuntime:
             if self.tap_publisher is not None:  # the recorder's route to the tap exists before START
                 self.tap_publisher.put(probe)
             for ch, inbox in self.inboxes.items():
-                while (data := inbox.get_nowait()) is not None:
-                    if data and wire.unpack_header(data).type_id == wire.MessageType.PROBE:
-                        heard[ch] = True
+                if self._drain_probes(inbox):
+                    heard[ch] = True
             if all(heard.values()):
                 self.state = wire.NodeState.READY
             self.publish_status(force=True)
@@ -442,7 +441,8 @@ class NodeRuntime:
                 msg = wire.CONTROL.unpack(data)
                 if msg.values[0] == wire.ControlCode.START and self.state == wire.NodeState.READY:
                     self.state = wire.NodeState.RUNNING
-                    self._drain_probes()
+                    for inbox in self.inboxes.values():
+                        self._drain_probes(inbox)
                     self.read_heartbeats()  # the peers heard so far are the ones watched
                     self.watchdog.arm()
                     return msg.sample_time_ns, int(msg.values[1])
@@ -457,15 +457,25 @@ class NodeRuntime:
                     if missing else f"handshake not done after {timeout:g} s: no START from rtdsst-up"
                 )
 
-    def _drain_probes(self) -> None:
-        # Late probes may still sit in the inboxes; data after them is what counts.
-        for inbox in self.inboxes.values():
-            pending = []
-            while (data := inbox.get_nowait()) is not None:
-                if data and wire.unpack_header(data).type_id != wire.MessageType.PROBE:
-                    pending.append(data)
-            for data in pending:
-                inbox.push_back(data)
+    @staticmethod
+    def _drain_probes(inbox) -> bool:
+        """Take the probes out of ``inbox``, keep everything else; True if a probe was there.
+
+        Data can come before this node's START: a peer that got START first (its copy
+        of the control message came sooner, or this node's was lost while the route
+        settled and rtdsst-up repeats it) may already have sent step 0, and in lockstep
+        it sends at once. It is kept for :meth:`receive`, never dropped with the probes.
+        """
+        probed = False
+        pending = []
+        while (data := inbox.get_nowait()) is not None:
+            if data and wire.unpack_header(data).type_id == wire.MessageType.PROBE:
+                probed = True
+            elif data:
+                pending.append(data)
+        for data in pending:
+            inbox.push_back(data)
+        return probed
 
     # --- data -------------------------------------------------------------------------
     def allocate_timing(self, n: int) -> None:
