@@ -41,6 +41,10 @@ def bus(request):
                 break
         else:
             pytest.fail("no route between the test peer and the node in 10 s")
+        # The command route says nothing of the abort key's: the node declares that
+        # subscriber later, and a put before the peer knows of it is dropped (the test
+        # of the abort wake failed so ~1 in 20 runs).
+        _wait_for_subscriber(abort, "abort")
         runtime.peer_for_test = peer
         yield runtime, command, abort
     finally:
@@ -48,6 +52,15 @@ def bus(request):
         peer.close()
         for s, h in handlers.items():
             signal.signal(s, h)
+
+
+def _wait_for_subscriber(publisher, what: str, timeout: float = 10.0) -> None:
+    """Return once the publisher's session knows of a subscriber to its key (Zenoh's matching status)."""
+    end = time.monotonic() + timeout
+    while not publisher.matching_status.matching:
+        if time.monotonic() > end:
+            pytest.fail(f"no subscriber to the {what} key reached the publisher in {timeout:g} s")
+        time.sleep(0.01)
 
 
 def _command(step):
@@ -167,7 +180,7 @@ def test_the_recording_tap_goes_out_from_tick_not_from_a_receive(bus):
     batches = []
     sub = runtime.peer_for_test.declare_subscriber(runtime.keys.tap(runtime.name),
                                                    lambda s: batches.append(s.payload.to_bytes()))
-    time.sleep(0.3)  # the route to the new subscriber
+    _wait_for_subscriber(runtime.tap_publisher, "tap")
     runtime.flush_tap()
     time.sleep(0.1)
     batches.clear()
