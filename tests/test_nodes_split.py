@@ -72,6 +72,7 @@ def test_realtime_with_the_sample_clock_equals_lockstep_bit_for_bit(lockstep, tm
     _out, _summary, locked = lockstep
     summary, trace = _run(tmp_path, "--mode", "realtime", "--clock", "sample", "--no-recorder")
     assert summary["mode"] == "realtime" and summary["lost_total"] == 0
+    assert json.loads((tmp_path / "config.json").read_text())["recorder"]["tap"] is False  # no recorder, no taps
     for channel in ("reference", "command", "measurement"):
         assert np.array_equal(getattr(trace, channel), getattr(locked, channel)), channel
     applied = {n: json.loads((tmp_path / f"{n}.json").read_text())["realtime"] for n in ("soil", "compensator",

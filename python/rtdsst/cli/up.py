@@ -111,7 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--endpoint", help="a rendezvous endpoint outside tools can connect to and watch the run, e.g. "
                    "tcp/127.0.0.1:7447: the run then uses the local profile (zenoh.profile auto or local; the "
                    "default, without it, links the processes by unix sockets that take no outside peer)")
-    p.add_argument("--no-recorder", action="store_true", help="do not start the recorder (no run.mcap)")
+    p.add_argument("--no-recorder", action="store_true",
+                   help="do not start the recorder (no run.mcap); on the mesh or local profile without "
+                   "--endpoint the nodes' recording taps are turned off too (recorder.tap = false)")
     p.add_argument("--timeout", type=float, default=20.0, help="longest wait for one message once running [s]")
     p.add_argument("--start-timeout", type=float, default=300.0,
                    help="longest wait for every node to build its model and answer the handshake [s]")
@@ -134,6 +136,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if argv is None and os.path.basename(sys.argv[0]) == "rtdsst-up":
         _exit_now(code)
     return code
+
+
+#: Profiles on which, without ``--endpoint``, no process but rtdsst-up's own can join the run
+#: (a lab's multi-host or secured profile may have a recorder elsewhere).
+NO_OUTSIDE_PEER_PROFILES = ("mesh", "local")
 
 
 def _exit_now(code: int) -> None:
@@ -178,6 +185,11 @@ class Up:
             raise ConfigError(f"--endpoint {args.endpoint}: only with zenoh.profile = \"auto\" or \"local\" (found "
                               f"{self.config.zenoh.profile!r}); the rendezvous that outside tools can join is "
                               "the local profile's")
+        if args.no_recorder and not args.endpoint and self.config.zenoh.profile in NO_OUTSIDE_PEER_PROFILES \
+                and self.config.recorder.tap:
+            # No recorder and none can join: the taps' batches would go to nobody, at 14-23 us
+            # of every cycle's p50 (docs/timing.md, tenth pass). config.json shows it.
+            self.config = replace_in(self.config, "recorder.tap", False, source="rtdsst-up --no-recorder")
         self.run_dir = Path(args.out) if args.out else _default_run_dir()
         self.names = LOOP_NODES + (() if args.no_recorder else ("recorder",))
         self.procs: dict[str, subprocess.Popen] = {}
