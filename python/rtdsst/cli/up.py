@@ -61,7 +61,10 @@ PROGRESS_PERIOD_S = 0.5
 #: STARTUP_NOTE_PERIOD_S.
 STARTUP_NOTE_S = 2.0
 STARTUP_NOTE_PERIOD_S = 5.0
-EVENT_WAIT_S = 0.05  # for the words of an announced fault (its event follows the abort message)
+#: Longest wait for the words of an announced fault (the node's event follows its abort
+#: message at once, but this process, off the critical core, may read it much later: once
+#: over 50 ms in CI). It is waited for after the abort went out, never before.
+EVENT_WAIT_S = 1.0
 #: How long a process's safe stop (exit code 3: it followed another's abort, a STOP or a
 #: signal) waits for the cause before it is reported as the fault itself. The abort
 #: reaches the loop's FIFO processes on the critical core before this one (SCHED_OTHER,
@@ -86,6 +89,7 @@ class UpFault:
         self.step = int(step)
         self.follower = follower  # a safe stop after someone else's fault: the cause is elsewhere
         self.detected_ns = time.time_ns()
+        self.awaiting_words = False  # announced on the abort key; the node's event (its words) not read yet
 
     def record(self) -> dict:
         return dict(process=self.process, cause=self.cause.name.lower(), message=self.message, step=self.step,
@@ -496,14 +500,23 @@ class Up:
             return None
         cause = int(msg.values[0])
         cause = wire.AbortCause(cause) if cause in wire.AbortCause._value2member_map_ else wire.AbortCause.UNKNOWN
-        name = wire.node_name(int(msg.values[1]))
-        end = time.monotonic() + EVENT_WAIT_S  # the JSON event that says it in words follows the abort
+        fault = UpFault(wire.node_name(int(msg.values[1])), cause, "", int(msg.values[2]))
+        self._put_words(fault)
+        return fault
+
+    def _put_words(self, fault: UpFault) -> None:
+        """The message of an announced fault: the reporting node's words when its event has come."""
+        # (a lost peer is reported by another node than the one named)
+        text = self.events.get(fault.process) or next(iter(self.events.values()), "")
+        kind = fault.cause.name.lower().replace("_", " ")
+        fault.awaiting_words = not text
+        fault.message = f"process {fault.process} reported {kind}: {text or f'{kind} at step {fault.step}'}"
+
+    def _wait_for_words(self, fault: UpFault) -> None:
+        end = time.monotonic() + EVENT_WAIT_S
         while not self.events and time.monotonic() < end:
             time.sleep(0.002)
-        # the reporting node's words (a lost peer is reported by another node than the one named)
-        text = self.events.get(name) or next(iter(self.events.values()), "") or cause.name.lower()
-        return UpFault(name, cause, f"process {name} reported {cause.name.lower().replace('_', ' ')}: {text}",
-                       int(msg.values[2]))
+        self._put_words(fault)
 
     def _monitor(self, n_steps: int) -> UpFault | None:
         next_progress = 0.0
@@ -540,15 +553,17 @@ class Up:
 
     def _safe_stop(self, fault: UpFault) -> int:
         """The one safe path: abort on the bus, loop nodes to their safe state, recorder closed; exit code."""
-        if not self.args.quiet:
-            print(file=sys.stderr)
-        print(f"rtdsst-up: fault: {fault.message}; stopping the test safely", file=sys.stderr, flush=True)
         abort = wire.ABORT.pack(max(fault.step, 0), 0, time.time_ns(),
                                 (int(fault.cause), wire.node_index(fault.process), fault.step))
         try:
             self.abort_pub.put(abort)
         except Exception:
             pass
+        if fault.awaiting_words:  # only now: the abort is out
+            self._wait_for_words(fault)
+        if not self.args.quiet:
+            print(file=sys.stderr)
+        print(f"rtdsst-up: fault: {fault.message}; stopping the test safely", file=sys.stderr, flush=True)
         # the emulator ramps the table down first: in real time with the wall clock
         ramp = self.config.limits.ramp_down if self.config.emulator.clock == "wall" else 0.0
         end = time.monotonic() + ramp + SAFE_STOP_GRACE_S
@@ -581,6 +596,8 @@ class Up:
             print(f"rtdsst-up: interrupted ({self.interrupted or 'signal'}); table ramped down, processes stopped",
                   file=sys.stderr, flush=True)
             return EXIT_INTERRUPTED
+        if fault.awaiting_words:  # they may have come during the safe stop
+            self._put_words(fault)
         print(f"rtdsst-up: failed: {fault.message}", file=sys.stderr, flush=True)
         return EXIT_FAILED
 

@@ -1,0 +1,51 @@
+"""rtdsst-up's words for a fault a node announced: the node's own, or the cause and step when they are late.
+
+The node puts its abort message, then its event (the words). rtdsst-up, off the
+critical core, once read the event more than 50 ms after the abort (CI): the fault was
+then reported as "divergence: divergence", without the node's words or the step.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+
+from rtdsst.bridge import wire
+from rtdsst.cli.up import EVENT_WAIT_S, Up, build_parser
+
+
+def _up_with_abort(step=400, node="compensator"):
+    up = Up(build_parser().parse_args([]))
+    up.abort_queue = queue.SimpleQueue()
+    up.abort_queue.put(wire.ABORT.pack(step, 0, time.time_ns(),
+                                       (int(wire.AbortCause.DIVERGENCE), wire.node_index(node), step)))
+    return up
+
+
+def test_the_node_s_words_are_the_message_when_they_came_with_the_abort():
+    up = _up_with_abort()
+    up.events["compensator"] = "compensator command diverged at step 400: drive = 1e9"
+    fault = up._abort_seen()
+    assert fault.message == "process compensator reported divergence: compensator command diverged at step 400: " \
+                            "drive = 1e9"
+    assert not fault.awaiting_words and fault.step == 400 and fault.process == "compensator"
+
+
+def test_without_the_words_yet_the_message_still_names_the_cause_and_step():
+    fault = _up_with_abort()._abort_seen()
+    assert fault.message == "process compensator reported divergence: divergence at step 400"
+    assert fault.awaiting_words
+
+
+def test_words_that_come_late_are_waited_for_after_the_abort():
+    up = _up_with_abort()
+    fault = up._abort_seen()
+    words = "compensator command diverged at step 400: drive = 1e9"
+    timer = threading.Timer(EVENT_WAIT_S / 10, up.events.__setitem__, ("compensator", words))
+    timer.start()
+    try:
+        up._wait_for_words(fault)
+    finally:
+        timer.cancel()
+    assert fault.message.endswith(words) and not fault.awaiting_words
