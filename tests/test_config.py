@@ -61,6 +61,8 @@ def test_config_is_immutable():
         ("[soil\n", "", "not valid TOML"),
         ("[soil]\ndamping_ratio = nan", "soil.damping_ratio", "finite"),
         ("[realtime]\npriority = 98", "realtime.priority", "at most 97 with chain"),
+        ("[loop]\nload_filter_hz = 250.0", "loop.load_filter_hz", "below a quarter of loop.rate (250 Hz)"),
+        ("[loop]\nload_filter_hz = 30.0\nload_filter_order = 9", "loop.load_filter_order", "<= 6"),
     ],
 )
 def test_bad_values_name_file_key_and_expectation(text, key, expected):

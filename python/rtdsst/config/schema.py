@@ -227,6 +227,15 @@ class LoopSpec:
 
     rate: float = param(1000.0, unit="Hz", ge=500.0, le=5000.0)
     mode: str = param("realtime", choices=("realtime", "lockstep"))
+    load_filter_hz: float = param(0.0, unit="Hz", ge=0.0,
+                                  doc="low-pass of the interface load the soil receives (Butterworth, its delay "
+                                      "predicted): for noisy accelerometers; 0: off (rtdsst.loop.load_filter)")
+    load_filter_order: int = param(3, ge=1, le=6, doc="order of that low-pass")
+
+    def check(self) -> list[tuple[str, str]]:
+        if self.load_filter_hz and not self.load_filter_hz < 0.25 * self.rate:
+            return [("load_filter_hz", f"0 (off) or below a quarter of loop.rate ({0.25 * self.rate:g} Hz)")]
+        return []
 
 
 # ---------------------------------------------------------------------------

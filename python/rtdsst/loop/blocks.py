@@ -148,10 +148,16 @@ class PredictiveSoilBlock(SoilBlock):
         Built on the absolute-interface soil model with the test's ground motion.
     ground_acceleration, masses, heights, hbar
         As for :class:`SoilBlock`.
+    load_filter : tuple of arrays, optional
+        (A, B, C, D) of a discrete SISO filter applied to V and to M before the soil
+        (:func:`rtdsst.loop.load_filter.load_filter`); None: the load as measured. The
+        reference row's V and M are then the filtered load, as the soil used it.
     """
 
-    def __init__(self, stepper, ground_acceleration, masses, heights, hbar: float | None = None):
+    def __init__(self, stepper, ground_acceleration, masses, heights, hbar: float | None = None,
+                 load_filter=None):
         super().__init__(stepper, ground_acceleration, masses, heights, hbar)
+        self.load_filter = load_filter
         self.lead = int(stepper.lead)
         self._ug_ahead = np.concatenate([self.ground_acceleration, np.full(self.lead + 1, self.ground_acceleration[-1])])
         self._init_row_kernel(stepper)
@@ -167,34 +173,47 @@ class PredictiveSoilBlock(SoilBlock):
         taken as they arrive) and outputs the REFERENCE row in wire order. In the loop
         this replaced about ten numpy and Python calls (interface load, stepper, row):
         the soil process's compute p50 went from 35.5 to 27.7 us at 2 kHz.
+
+        With a load filter its state joins the soil's: the stepper's input is
+        S_x x_f + S_v v, and the filter's x_f' = A_f x_f + B_f (V, M).
         """
         from rtdsst.kernel import StateSpaceKernel
 
         Ad, Bd, Cd, Dd = stepper.discrete_matrices()
         n1 = stepper.n_ahead + 1  # ug(k..k+L')
         n_in = n1 + 1 + N_FLOORS  # + a_table, a_1..a_5
-        load = np.vstack([self.masses, self._mh])  # (V, M) = load @ a
-        to_stepper = np.zeros((n1 + 2, n_in))  # stepper input = to_stepper @ v
-        to_stepper[:n1, :n1] = np.eye(n1)
-        to_stepper[n1:, n1 + 1:] = load
-        B, D = Bd @ to_stepper, Dd @ to_stepper
-        n = Ad.shape[0]
-        zero_c = np.zeros(n)
+        to_load = np.zeros((2, n_in))  # (V, M) = to_load @ v
+        to_load[:, n1 + 1:] = np.vstack([self.masses, self._mh])
+        Af, Bf, Cf, Df = _load_filter_pair(self.load_filter)
+        into = np.zeros((n1 + 2, 2))  # where the (filtered) load enters the stepper's input
+        into[n1:] = np.eye(2)
+        S_v = into @ Df @ to_load  # stepper input = S_x x_f + S_v v
+        S_v[:n1, :n1] = np.eye(n1)
+        S_x = into @ Cf
+        n, nf = Ad.shape[0], Af.shape[0]
+        A = np.block([[Ad, Bd @ S_x], [np.zeros((nf, n)), Af]])
+        B = np.vstack([Bd @ S_v, Bf @ to_load])
         unit = np.eye(n_in)
         eq = np.array([1.0, self.hbar])  # u_eq = ug + uh + hbar uphi
+        zero_c = np.zeros(n + nf)
+
+        def soil_row(c, d):  # an output c xs + d (stepper input)
+            return np.concatenate([c, d @ S_x]), d @ S_v
+
+        c_eq, d_eq = soil_row(eq @ Cd, eq @ Dd)
         rows = {
-            "u_eq": (eq @ Cd, unit[self.lead] + eq @ D),
+            "u_eq": (c_eq, unit[self.lead] + d_eq),
             "ug": (zero_c, unit[self.lead]),
-            "uh_ddot": (Cd[0], D[0]),
-            "uphi_ddot": (Cd[1], D[1]),
-            "V": (zero_c, to_stepper[n1]),  # the stepper's own V and M inputs, as used
-            "M": (zero_c, to_stepper[n1 + 1]),
+            "uh_ddot": soil_row(Cd[0], Dd[0]),
+            "uphi_ddot": soil_row(Cd[1], Dd[1]),
+            "V": (np.concatenate([np.zeros(n), S_x[n1]]), S_v[n1]),  # the stepper's own V and M inputs, as used
+            "M": (np.concatenate([np.zeros(n), S_x[n1 + 1]]), S_v[n1 + 1]),
             "a_table": (zero_c, unit[n1]),
         }
         names = wire.REFERENCE.field_names
         C = np.vstack([rows[name][0] for name in names])
         D_row = np.vstack([rows[name][1] for name in names])
-        self._row_kernel = StateSpaceKernel.from_discrete(Ad, B, C, D_row, stepper.kernel.dt, on_unstable="raise")
+        self._row_kernel = StateSpaceKernel.from_discrete(A, B, C, D_row, stepper.kernel.dt, on_unstable="raise")
         self._n_ug = n1
         self._ug_window = stepper.ground_padded
         self._v = np.zeros(n_in)
@@ -225,12 +244,25 @@ class PredictiveSoilBlock(SoilBlock):
         return float(self.masses @ acc), float(self._mh @ acc)
 
     def step(self, k: int, V: float, M: float, out) -> None:
-        """Advance to t_(k+1); write the reference row predicted at t_(k + lead)."""
+        """Advance to t_(k+1); write the reference row predicted at t_(k + lead).
+
+        (V, M) as the soil uses them: with a load filter, already filtered (the loop
+        itself calls :meth:`step_measured`, which filters).
+        """
         y = self.kernel.step(k, (V, M))
         ug = self._ug_ahead[k + self.lead]
         uh, uphi = float(y[0]), float(y[1])
         out[0] = ug + uh + self.hbar * uphi
         out[1], out[2], out[3], out[4], out[5] = ug, uh, uphi, V, M
+
+
+def _load_filter_pair(load_filter):
+    """(A, B, C, D) of the load filter on V and on M (block-diagonal); none: a pass-through."""
+    if load_filter is None:
+        return np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((2, 0)), np.eye(2)
+    A, B, C, D = (np.atleast_2d(np.asarray(m, dtype=np.float64)) for m in load_filter)
+    pair = np.eye(2)
+    return np.kron(pair, A), np.kron(pair, B), np.kron(pair, C), np.kron(pair, D)
 
 
 class CompensatorBlock:

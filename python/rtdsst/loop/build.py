@@ -71,13 +71,16 @@ def soil_lead(config) -> int:
 def build_soil_block(config, state_space=None, ground=None) -> SoilBlock:
     """The soil block: reduced soil (FOH, absolute interface, predicted reference) + ground motion."""
     from rtdsst.loop.blocks import PredictiveSoilBlock
+    from rtdsst.loop.load_filter import load_filter
     from rtdsst.loop.soil_foh import FohSoil, absolute_interface
 
     ss = soil_state_space(config) if state_space is None else state_space
     dt = loop_dt(config)
     ug = loop_ground_motion(config) if ground is None else np.asarray(ground, dtype=float)
     stepper = FohSoil(*absolute_interface(ss), dt, ug, lead=soil_lead(config))
-    return PredictiveSoilBlock(stepper, ug, ss.masses, ss.heights, hbar=ss.h_bar)
+    cutoff = config.loop.load_filter_hz
+    filt = load_filter(cutoff, config.loop.load_filter_order, dt) if cutoff > 0.0 else None
+    return PredictiveSoilBlock(stepper, ug, ss.masses, ss.heights, hbar=ss.h_bar, load_filter=filt)
 
 
 def build_compensator_block(config) -> CompensatorBlock:
