@@ -49,3 +49,15 @@ def test_words_that_come_late_are_waited_for_after_the_abort():
     finally:
         timer.cancel()
     assert fault.message.endswith(words) and not fault.awaiting_words
+
+
+def test_a_diverged_inverting_compensator_with_the_load_unfiltered_gets_the_load_filter_hint():
+    from rtdsst.cli.up import divergence_hint
+    from rtdsst.config import TestConfig, replace_in
+
+    fault = _up_with_abort()._abort_seen()  # divergence in the compensator
+    assert "loop.load_filter_hz" in divergence_hint(fault, TestConfig())  # idcs, no filter
+    assert divergence_hint(fault, replace_in(TestConfig(), "loop.load_filter_hz", 30.0)) == ""
+    assert divergence_hint(fault, replace_in(TestConfig(), "compensator.method", "none")) == ""
+    soil = _up_with_abort(node="soil")._abort_seen()
+    assert divergence_hint(soil, TestConfig()) == ""

@@ -96,6 +96,21 @@ class UpFault:
                     detected_ns=self.detected_ns)
 
 
+#: Compensators that invert the table's dynamics: they amplify the reference's high
+#: frequencies, and so the accelerometers' noise that the soil feeds through (docs/fidelity.md).
+INVERTING_COMPENSATORS = ("idcs", "inverse_ff", "adaptive")
+
+
+def divergence_hint(fault: UpFault, config) -> str:
+    """What to try when the compensator's drive diverged with the load unfiltered ("" otherwise)."""
+    if (fault.cause != wire.AbortCause.DIVERGENCE or fault.process != "compensator"
+            or config.compensator.method not in INVERTING_COMPENSATORS or config.loop.load_filter_hz > 0.0):
+        return ""
+    return (f"{config.compensator.method} amplifies noise on the accelerometers ~1e4 near 200 Hz (it reaches the "
+            "reference through the soil); if the sensors are noisy, low-pass the interface load with "
+            "loop.load_filter_hz, e.g. 30 (docs/fidelity.md, section 4)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="rtdsst-up",
@@ -599,6 +614,9 @@ class Up:
         if fault.awaiting_words:  # they may have come during the safe stop
             self._put_words(fault)
         print(f"rtdsst-up: failed: {fault.message}", file=sys.stderr, flush=True)
+        hint = divergence_hint(fault, self.config)
+        if hint:
+            print(f"rtdsst-up: hint: {hint}", file=sys.stderr, flush=True)
         return EXIT_FAILED
 
     def _fault_summary(self, n_steps: int, wall_s: float, code: int) -> None:
