@@ -154,7 +154,9 @@ def _base(mode: str, tls: TlsFiles) -> dict:
         "mode": mode,
         # The lab network decides who talks to whom: no multicast, no peer discovery.
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {"link": {"protocols": ["tls"], "tls": tls.tls_section()}},
+        # Shared memory off, as in the bundled profiles: on, the recording taps' batches start
+        # two SHM watchdog threads per process, waking on the critical core (docs/timing.md).
+        "transport": {"link": {"protocols": ["tls"], "tls": tls.tls_section()}, "shared_memory": {"enabled": False}},
     }
 
 

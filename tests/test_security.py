@@ -174,7 +174,7 @@ def test_open_channels_work_for_every_identity(pki, router):
     assert KEYS.status("intruder") in got
 
 
-def test_shipped_templates_match_the_helpers():
+def test_shipped_templates_match_the_helpers(pki):
     """bridge/zenoh/secure-*.json5 load in Zenoh and carry the same ACL as access_control()."""
     from rtdsst.bridge.zenoh_config import profile_path
 
@@ -185,6 +185,10 @@ def test_shipped_templates_match_the_helpers():
     client = zenoh.Config.from_file(str(profile_path("local").with_name("secure-client.json5")))
     assert json.loads(client.get_json("mode")) == "client"
     assert json.loads(client.get_json("connect/endpoints"))[0].startswith("tls/")
+    # shared memory off, as in the bundled profiles (its watchdog threads wake the critical core)
+    for conf in (router, client, security.to_zenoh_config(security.client_config(pki["soil"], ["tls/10.0.0.1:7447"])),
+                 security.to_zenoh_config(security.router_config(pki["router"], ["tls/127.0.0.1:7447"]))):
+        assert json.loads(conf.get_json("transport/shared_memory/enabled")) is False
 
 
 def test_profile_with_a_missing_certificate_names_the_key(tmp_path, pki):
