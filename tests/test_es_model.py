@@ -188,3 +188,51 @@ def test_bilinear_spring_follows_the_analytic_cycle():
 def test_hysteresis_rejects_missing_yield_displacements():
     with pytest.raises(ModelError):
         HystereticSprings([1.0], model="bilinear")
+
+
+@pytest.mark.parametrize("law", ["bilinear", "bouc-wen"])
+def test_the_native_nonlinear_step_follows_the_python_newmark_newton_step_for_step(law):
+    """ESStepper's C++ path against rtdsst.sim.newmark.NewmarkNewton (the reference runs' integrator)."""
+    from rtdsst.sim.newmark import NewmarkNewton
+
+    es = ESModel.from_spec(StructureSpec(nonlinear=NonlinearSpec(model=law)))
+    n, dt, sub = es.n_dofs, 1e-3, 10
+    t = np.arange(1500) * dt
+    ag = 3.0 * np.sin(2 * np.pi * 3.0 * t) * np.minimum(1.0, t / 0.5)  # yields every spring
+    native = ESStepper(es, dt, sub, nonlinear=True)
+    python = NewmarkNewton(es.M, es.C, np.zeros((n, n)), es.T, es.springs(), dt / sub)
+    m = np.asarray(es.masses)
+    python.start(-m * ag[0])
+    worst = peak = drift = 0.0
+    for k in range(1, t.size):
+        native.step(ag[k - 1], ag[k])
+        for j in range(1, sub + 1):
+            python.step(-m * (ag[k - 1] + (ag[k] - ag[k - 1]) * j / sub))
+        worst = max(worst, np.max(np.abs(native.absolute_acceleration - (python.a + ag[k]))))
+        peak = max(peak, np.max(np.abs(python.a + ag[k])))
+        drift = max(drift, np.max(np.abs(es.T @ python.u) / es.yield_displacements()))
+    assert drift > 2.0  # the springs went well past yield: the test is about the nonlinear path
+    assert worst <= 1e-7 * peak
+    np.testing.assert_allclose(native.displacement, python.u, rtol=0, atol=1e-9 * np.max(np.abs(python.u)))
+
+
+def test_a_substep_that_does_not_converge_is_a_model_error_naming_the_substeps():
+    from rtdsst.errors import ModelError
+    from rtdsst.kernel import HystereticStepper
+
+    es = ESModel.from_spec(StructureSpec(nonlinear=NonlinearSpec(model="bilinear")))
+    springs = es.springs()
+    one_iteration = HystereticStepper(es.M, es.C, np.zeros((5, 5)), es.T, es.masses, "bilinear", springs.k0,
+                                      springs.d_y, dt=1e-3, n_substeps=1, max_iter=1)
+    out = np.zeros(15)
+    assert one_iteration.step_into(0.0, 5.0, out) is False and one_iteration.last_correction > 0.0
+    stepper = ESStepper(es, 1e-3, 1, nonlinear=True)
+    stepper._native = one_iteration
+    with pytest.raises(ModelError, match="emulator.substeps"):
+        stepper.step(0.0, 5.0)
+    with pytest.raises(ModelError, match="law must be 'linear', 'bilinear' or 'bouc-wen'"):
+        HystereticStepper(es.M, es.C, np.zeros((5, 5)), es.T, es.masses, "elastic", springs.k0, None,
+                          dt=1e-3, n_substeps=1)
+    with pytest.raises(ModelError, match="one k0"):
+        HystereticStepper(es.M, es.C, np.zeros((5, 5)), es.T, es.masses, "bilinear", springs.k0[:3],
+                          springs.d_y, dt=1e-3, n_substeps=1)

@@ -288,7 +288,7 @@ def test_type_stub_matches_the_compiled_module():
     classes = {node.name: node for node in tree.body if isinstance(node, ast.ClassDef)}
     compiled_classes = {name for name, obj in vars(compiled).items() if isinstance(obj, type)}
     assert set(classes) == compiled_classes == {"StateSpaceKernel", "UnstableSystemWarning", "CommandGovernor",
-                                                "PlantStep"}
+                                                "PlantStep", "HystereticStepper"}
     for name in compiled_classes - {"UnstableSystemWarning"}:
         stub_members = {node.name for node in classes[name].body if isinstance(node, ast.FunctionDef)}
         runtime_members = {m for m in dir(getattr(compiled, name)) if not m.startswith("_")}

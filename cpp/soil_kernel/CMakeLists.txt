@@ -3,6 +3,7 @@
 set(RTDSST_KERNEL_SOURCES
     src/command_governor.cpp
     src/discretisation.cpp
+    src/hysteretic_stepper.cpp
     src/modal_structure.cpp
     src/plant_step.cpp
     src/state_space_kernel.cpp

@@ -129,3 +129,35 @@ class PlantStep:
     def quantization(self) -> float: ...
     @property
     def noisy(self) -> bool: ...
+
+class HystereticStepper:
+    def __init__(
+        self,
+        M: npt.ArrayLike,
+        C: npt.ArrayLike,
+        K_lin: npt.ArrayLike,
+        T: npt.ArrayLike,
+        masses: npt.ArrayLike,
+        law: Literal["linear", "bilinear", "bouc-wen"],
+        k0: npt.ArrayLike,
+        d_y: npt.ArrayLike | None,
+        alpha: float = ...,
+        bw_n: float = ...,
+        bw_beta: float = ...,
+        bw_gamma: float = ...,
+        *,
+        dt: float,
+        n_substeps: int,
+        tol: float = ...,
+        max_iter: int = ...,
+    ) -> None: ...
+    def step_into(self, a_start: float, a_end: float, out: npt.NDArray[np.float64]) -> bool: ...
+    def reset(self) -> None: ...
+    @property
+    def n_dofs(self) -> int: ...
+    @property
+    def n_substeps(self) -> int: ...
+    @property
+    def dt(self) -> float: ...
+    @property
+    def last_correction(self) -> float: ...

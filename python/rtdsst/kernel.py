@@ -35,7 +35,7 @@ Examples
 from __future__ import annotations
 
 try:
-    from rtdsst._soil_kernel import StateSpaceKernel, UnstableSystemWarning
+    from rtdsst._soil_kernel import HystereticStepper, StateSpaceKernel, UnstableSystemWarning
 except ImportError as error:  # pragma: no cover - only without a built extension
     raise ImportError(
         "rtdsst._soil_kernel (the compiled soil kernel) is not built or not importable; "
@@ -43,4 +43,4 @@ except ImportError as error:  # pragma: no cover - only without a built extensio
         f"(original error: {error})"
     ) from error
 
-__all__ = ["StateSpaceKernel", "UnstableSystemWarning"]
+__all__ = ["HystereticStepper", "StateSpaceKernel", "UnstableSystemWarning"]

@@ -15,6 +15,7 @@
 
 #include "rtdsst/soil_kernel/command_governor.hpp"
 #include "rtdsst/soil_kernel/errors.hpp"
+#include "rtdsst/soil_kernel/hysteretic_stepper.hpp"
 #include "rtdsst/soil_kernel/plant_step.hpp"
 #include "rtdsst/soil_kernel/state_space_kernel.hpp"
 #include "rtdsst/soil_kernel/validation.hpp"
@@ -25,6 +26,7 @@ namespace {
 
 using rtdsst::ArgumentInvalid;
 using rtdsst::CommandGovernor;
+using rtdsst::HystereticStepper;
 using rtdsst::ModelInvalid;
 using rtdsst::PlantStep;
 using rtdsst::StateSpaceKernel;
@@ -342,6 +344,68 @@ void plant_step(PlantStep& plant, double command, py::handle out, double noise) 
   plant.step(command, output_vector(out, plant.n_outputs(), "out"), noise);
 }
 
+Eigen::VectorXd to_vector(py::handle obj, const std::string& name) {
+  DoubleArray array = as_float64<ModelInvalid>(obj, name, "(n,)");
+  if (array.ndim() != 1) {
+    throw ModelInvalid(name + " must be a 1-D array; got shape " + shape_of(array));
+  }
+  return Eigen::Map<const Eigen::VectorXd>(array.data(), array.shape(0));
+}
+
+std::unique_ptr<HystereticStepper> make_hysteretic(py::handle M, py::handle C, py::handle K_lin, py::handle T,
+                                                   py::handle masses, const std::string& law, py::handle k0,
+                                                   py::handle d_y, double alpha, double bw_n, double bw_beta,
+                                                   double bw_gamma, double dt, int n_substeps, double tol,
+                                                   int max_iter) {
+  rtdsst::SpringParams springs;
+  if (law == "linear") {
+    springs.law = rtdsst::SpringLaw::linear;
+  } else if (law == "bilinear") {
+    springs.law = rtdsst::SpringLaw::bilinear;
+  } else if (law == "bouc-wen") {
+    springs.law = rtdsst::SpringLaw::bouc_wen;
+  } else {
+    throw ModelInvalid("hysteretic stepper: law must be 'linear', 'bilinear' or 'bouc-wen'; got '" + law + "'");
+  }
+  springs.k0 = to_vector(k0, "k0");
+  if (!d_y.is_none()) springs.d_y = to_vector(d_y, "d_y");
+  springs.alpha = alpha;
+  springs.bw_n = bw_n;
+  springs.bw_beta = bw_beta;
+  springs.bw_gamma = bw_gamma;
+  return std::make_unique<HystereticStepper>(
+      to_matrix(M, "M", "(n, n)"), to_matrix(C, "C", "(n, n)"), to_matrix(K_lin, "K_lin", "(n, n)"),
+      to_matrix(T, "T", "(n_springs, n)"), to_vector(masses, "masses"), std::move(springs), dt, n_substeps, tol,
+      max_iter);
+}
+
+// [u; v; a_rel] (3 n) into out; True when every substep converged.
+bool hysteretic_step_into(HystereticStepper& stepper, double a_start, double a_end, py::handle out) {
+  const Eigen::Index n = stepper.n_dofs();
+  double* y = output_vector(out, 3 * n, "out");
+  const bool ok = stepper.step(a_start, a_end) == rtdsst::StepStatus::ok;
+  Eigen::Map<Eigen::VectorXd>(y, n) = stepper.displacement();
+  Eigen::Map<Eigen::VectorXd>(y + n, n) = stepper.velocity();
+  Eigen::Map<Eigen::VectorXd>(y + 2 * n, n) = stepper.relative_acceleration();
+  return ok;
+}
+
+const char* const kHystereticDoc = R"doc(
+One sample of a hysteretic multi-DOF structure on a moving base (Newmark-Newton).
+
+``M a + C v + K_lin u + T^T f_s(T u) = -masses a_g``, average-acceleration Newmark on
+``n_substeps`` substeps per sample (the base acceleration linear over the sample),
+Newton with the consistent tangent, springs of one law: ``"linear"``, ``"bilinear"``
+(kinematic hardening, post-yield ratio ``alpha``) or ``"bouc-wen"`` (backward Euler;
+``bw_n``, ``bw_beta``, ``bw_gamma``). The algorithm of
+:class:`rtdsst.sim.newmark.NewmarkNewton` with :mod:`rtdsst.models.hysteresis`, in C++.
+
+``step_into(a_start, a_end, out)`` writes [u; v; a] (relative to the base) and returns
+False if a substep's Newton did not converge in ``max_iter`` iterations (the state is
+then that of the last converged substep; ``last_correction`` says by how much). It
+allocates nothing and raises nothing once ``out`` is valid.
+)doc";
+
 const char* const kGovernorDoc = R"doc(
 Clip acceleration commands so that the commanded motion stays viable.
 
@@ -634,6 +698,20 @@ modify it from another thread during the call.
              << ", acceleration=" << g.acceleration() << ", dt=" << g.dt() << ")";
         return text.str();
       });
+
+  py::class_<HystereticStepper>(module, "HystereticStepper", kHystereticDoc)
+      .def(py::init(&make_hysteretic), py::arg("M"), py::arg("C"), py::arg("K_lin"), py::arg("T"),
+           py::arg("masses"), py::arg("law"), py::arg("k0"), py::arg("d_y"), py::arg("alpha") = 0.05,
+           py::arg("bw_n") = 2.0, py::arg("bw_beta") = 0.5, py::arg("bw_gamma") = 0.5, py::kw_only(), py::arg("dt"),
+           py::arg("n_substeps"), py::arg("tol") = 1e-10, py::arg("max_iter") = 30)
+      .def("step_into", &hysteretic_step_into, py::arg("a_start"), py::arg("a_end"), py::arg("out"),
+           "Advance one sample; write [u; v; a_rel] (3 n_dofs) to ``out``; False: no convergence.")
+      .def("reset", &HystereticStepper::reset, "At rest, springs virgin and unloaded.")
+      .def_property_readonly("n_dofs", &HystereticStepper::n_dofs)
+      .def_property_readonly("n_substeps", &HystereticStepper::n_substeps)
+      .def_property_readonly("dt", &HystereticStepper::dt)
+      .def_property_readonly("last_correction", &HystereticStepper::last_correction,
+                             "Largest Newton correction of the substep that failed [m] (0 after success).");
 
   py::class_<PlantStep>(module, "PlantStep", kPlantDoc)
       .def(py::init(&make_plant), py::arg("kernel"), py::arg("governor"), py::arg("delay_samples"),

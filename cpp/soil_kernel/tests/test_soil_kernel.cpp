@@ -13,6 +13,7 @@
 
 #include "rtdsst/soil_kernel/errors.hpp"
 #include "rtdsst/soil_kernel/command_governor.hpp"
+#include "rtdsst/soil_kernel/hysteretic_stepper.hpp"
 #include "rtdsst/soil_kernel/plant_step.hpp"
 #include "rtdsst/soil_kernel/state_space_kernel.hpp"
 
@@ -330,6 +331,64 @@ void test_plant_step_delay_and_governor() {
   CHECK(throws<rtdsst::ModelInvalid>([&] { rtdsst::PlantStep(kernel, nullptr, -1, 0.0); }));
 }
 
+// Undamped SDOF, linear spring, a constant base acceleration from rest: average-acceleration
+// Newmark gives u_k = -(a_g / w^2) (1 - cos(w~ t_k)) exactly, w~ = (2 / h) atan(w h / 2).
+void test_hysteretic_sdof_against_the_discrete_solution() {
+  const double w = 2.0 * M_PI * 2.0, dt = 1e-3, a_g = 1.0;
+  const int substeps = 4;
+  rtdsst::SpringParams springs;
+  springs.law = rtdsst::SpringLaw::linear;
+  springs.k0 = VectorXd::Constant(1, w * w);
+  rtdsst::HystereticStepper stepper(scalar(1.0), scalar(0.0), scalar(0.0), scalar(1.0), VectorXd::Ones(1),
+                                    springs, dt, substeps);
+  const double h = dt / substeps, w_num = 2.0 / h * std::atan(w * h / 2.0);
+  double worst = 0.0;
+  for (int k = 1; k <= 2000; ++k) {
+    CHECK(stepper.step(a_g, a_g) == rtdsst::StepStatus::ok);
+    const double exact = -(a_g / (w * w)) * (1.0 - std::cos(w_num * k * dt));
+    worst = std::max(worst, std::abs(stepper.displacement()[0] - exact));
+  }
+  CHECK(worst <= 1e-9 * a_g / (w * w));
+}
+
+// Two storeys, bilinear springs past yield: step() allocates nothing; far from yield the
+// bilinear law is the linear one (to round-off: its force is an increment on the last one).
+void test_hysteretic_no_heap_and_elastic_range() {
+  MatrixXd M = MatrixXd::Identity(2, 2) * 100.0, C = MatrixXd::Identity(2, 2) * 50.0;
+  MatrixXd T(2, 2);
+  T << 1.0, 0.0, -1.0, 1.0;
+  rtdsst::SpringParams bilinear;
+  bilinear.law = rtdsst::SpringLaw::bilinear;
+  bilinear.k0 = VectorXd::Constant(2, 4.0e5);
+  bilinear.d_y = VectorXd::Constant(2, 1e-3);
+  rtdsst::HystereticStepper yielding(M, C, MatrixXd::Zero(2, 2), T, VectorXd::Constant(2, 100.0), bilinear, 1e-3, 5);
+  rtdsst::SpringParams elastic = bilinear;
+  elastic.d_y = VectorXd::Constant(2, 1e3);
+  rtdsst::SpringParams linear = bilinear;
+  linear.law = rtdsst::SpringLaw::linear;
+  rtdsst::HystereticStepper big_yield(M, C, MatrixXd::Zero(2, 2), T, VectorXd::Constant(2, 100.0), elastic, 1e-3, 5);
+  rtdsst::HystereticStepper plain(M, C, MatrixXd::Zero(2, 2), T, VectorXd::Constant(2, 100.0), linear, 1e-3, 5);
+  double peak_drift = 0.0, worst = 0.0, peak_plain = 0.0;
+  Eigen::internal::set_is_malloc_allowed(false);
+  for (int k = 1; k <= 1000; ++k) {
+    const double a0 = 8.0 * std::sin(2.0 * M_PI * 5.0 * (k - 1) * 1e-3), a1 = 8.0 * std::sin(2.0 * M_PI * 5.0 * k * 1e-3);
+    CHECK(yielding.step(a0, a1) == rtdsst::StepStatus::ok);
+    CHECK(big_yield.step(a0, a1) == rtdsst::StepStatus::ok);
+    CHECK(plain.step(a0, a1) == rtdsst::StepStatus::ok);
+    peak_drift = std::max(peak_drift, std::abs(yielding.displacement()[0]));
+    worst = std::max(worst, (big_yield.displacement() - plain.displacement()).cwiseAbs().maxCoeff());
+    peak_plain = std::max(peak_plain, plain.displacement().cwiseAbs().maxCoeff());
+  }
+  Eigen::internal::set_is_malloc_allowed(true);
+  CHECK(peak_drift > 2e-3);  // well past the 1 mm yield
+  CHECK(worst <= 1e-9 * peak_plain);
+  CHECK(throws<rtdsst::ModelInvalid>([&] {
+    rtdsst::SpringParams bad = bilinear;
+    bad.d_y = VectorXd::Constant(2, -1.0);
+    rtdsst::HystereticStepper s(M, C, MatrixXd::Zero(2, 2), T, VectorXd::Constant(2, 100.0), bad, 1e-3, 5);
+  }));
+}
+
 int main() {
   const std::vector<std::pair<const char*, void (*)()>> tests = {
       {"scalar_zoh", test_scalar_zoh},
@@ -342,6 +401,8 @@ int main() {
       {"aliasing_and_run", test_aliasing_and_run},
       {"validation", test_validation},
       {"plant_step_delay_and_governor", test_plant_step_delay_and_governor},
+      {"hysteretic_sdof_against_the_discrete_solution", test_hysteretic_sdof_against_the_discrete_solution},
+      {"hysteretic_no_heap_and_elastic_range", test_hysteretic_no_heap_and_elastic_range},
   };
   for (const auto& [name, test] : tests) {
     const int before = g_failures;

@@ -227,19 +227,30 @@ class ESStepper:
         n = model.n_dofs
         self._masses = np.asarray(model.masses)
         if self.nonlinear:
-            from rtdsst.sim.newmark import NewmarkNewton  # sim builds on models, not the reverse
-
-            self.displacement = np.zeros(n)
-            self.velocity = np.zeros(n)
-            self.relative_acceleration = np.zeros(n)
-            self.absolute_acceleration = np.zeros(n)
-            self.base_shear = np.zeros(1)
-            h = self.dt / self.n_substeps
-            self._nm = NewmarkNewton(model.M, model.C, np.zeros((n, n)), model.T, model.springs(), h)
-            self._load = np.zeros(n)
+            self._init_nonlinear(model, n)
         else:
             self._init_linear(model, n)
-        self._started = False
+
+    def _init_nonlinear(self, model: ESModel, n: int) -> None:
+        """Newmark-Newton with the hysteretic springs in C++, one call per sample.
+
+        The algorithm of :class:`rtdsst.sim.newmark.NewmarkNewton` (the reference runs'
+        integrator); in Python it cost 60-230 us per substep (linear to Bouc-Wen springs),
+        600-2300 us per sample at the default 10 substeps, too slow for the real-time emulator.
+        """
+        from rtdsst.kernel import HystereticStepper
+
+        springs = model.springs()
+        self._native = HystereticStepper(
+            model.M, model.C, np.zeros((n, n)), model.T, self._masses, springs.model, springs.k0,
+            None if springs.is_linear else springs.d_y, springs.alpha, springs.bw_n, springs.bw_beta,
+            springs.bw_gamma, dt=self.dt, n_substeps=self.n_substeps)
+        self._state = np.zeros(3 * n)  # [u; v; a_rel], written by the native step
+        self.displacement = self._state[:n]
+        self.velocity = self._state[n : 2 * n]
+        self.relative_acceleration = self._state[2 * n :]
+        self.absolute_acceleration = np.zeros(n)
+        self.base_shear = np.zeros(1)
 
     def _init_linear(self, model: ESModel, n: int) -> None:
         """The exact FOH step as one C++ kernel call (a dozen numpy calls cost ~15 us per sample).
@@ -281,27 +292,18 @@ class ESStepper:
         for a in (*outputs, self.base_shear):
             a.fill(0.0)
         if self.nonlinear:
-            self._nm.reset()
+            self._native.reset()
         else:
             self._kernel.reset()
-        self._started = False
 
     def step(self, base_acc_start: float, base_acc_end: float) -> None:
         """Advance one sample with the base acceleration linear from start to end [m/s^2]."""
         if self.nonlinear:
-            nm = self._nm
-            if not self._started:
-                np.multiply(self._masses, -base_acc_start, out=self._load)
-                nm.start(self._load)
-                self._started = True
-            for j in range(1, self.n_substeps + 1):
-                a_g = base_acc_start + (base_acc_end - base_acc_start) * j / self.n_substeps
-                np.multiply(self._masses, -a_g, out=self._load)
-                nm.step(self._load)
-            self.displacement[:] = nm.u
-            self.velocity[:] = nm.v
-            self.relative_acceleration[:] = nm.a
-            np.add(nm.a, base_acc_end, out=self.absolute_acceleration)
+            if not self._native.step_into(base_acc_start, base_acc_end, self._state):
+                raise ModelError(
+                    f"Newmark-Newton: no convergence in a substep (last correction "
+                    f"{self._native.last_correction:.3g} m); reduce the time step (emulator.substeps)")
+            np.add(self.relative_acceleration, base_acc_end, out=self.absolute_acceleration)
             self.base_shear[0] = self._masses @ self.absolute_acceleration
         else:  # every output attribute is a view of the kernel's output row
             u = self._u
