@@ -302,7 +302,7 @@ class ESStepper:
             if not self._native.step_into(base_acc_start, base_acc_end, self._state):
                 raise ModelError(
                     f"Newmark-Newton: no convergence in a substep (last correction "
-                    f"{self._native.last_correction:.3g} m); reduce the time step (emulator.substeps)")
+                    f"{self._native.last_correction:.3g} m); raise emulator.substeps for a shorter substep")
             np.add(self.relative_acceleration, base_acc_end, out=self.absolute_acceleration)
             self.base_shear[0] = self._masses @ self.absolute_acceleration
         else:  # every output attribute is a view of the kernel's output row
