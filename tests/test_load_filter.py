@@ -10,6 +10,8 @@ import scipy.signal
 from rtdsst.errors import ConfigError
 from rtdsst.loop.load_filter import load_filter, load_filter_coefficients
 
+from test_soil_foh import FLOOR_HEIGHTS, FLOOR_MASSES, random_loop_soil
+
 DT = 1e-3
 
 
@@ -54,12 +56,9 @@ def test_the_composed_soil_step_equals_the_load_filtered_apart_then_stepped():
     from rtdsst.loop.blocks import I_REF_A_TABLE, N_MEASUREMENT, N_REFERENCE, PredictiveSoilBlock
     from rtdsst.loop.soil_foh import FohSoil
 
-    rng = np.random.default_rng(11)
-    n_states, n = 6, 500
-    a = -np.diag(rng.uniform(5, 50, n_states)) + 0.3 * rng.standard_normal((n_states, n_states))
-    b, c, d = rng.standard_normal((n_states, 3)), rng.standard_normal((2, n_states)), 1e-3 * rng.standard_normal((2, 3))
-    ug = rng.standard_normal(n)
-    masses, heights = [1700.0, 1700.0, 1700.0, 1540.0, 90.0], [0.55, 1.15, 1.75, 2.35, 2.95]
+    rng, n = np.random.default_rng(11), 500
+    a, b, c, d, ug = random_loop_soil(rng, n)
+    masses, heights = FLOOR_MASSES, FLOOR_HEIGHTS
     composed = PredictiveSoilBlock(FohSoil(a, b, c, d, DT, ug, lead=2), ug, masses, heights,
                                    load_filter=load_filter(30.0, 3, DT))
     plain = PredictiveSoilBlock(FohSoil(a, b, c, d, DT, ug, lead=2), ug, masses, heights)

@@ -66,16 +66,25 @@ def test_reset_returns_to_rest():
     np.testing.assert_array_equal(first, again)
 
 
+#: The paper's storey masses [kg] and heights [m] (the wire layout's five floors).
+FLOOR_MASSES, FLOOR_HEIGHTS = [1700.0, 1700.0, 1700.0, 1540.0, 90.0], [0.55, 1.15, 1.75, 2.35, 2.95]
+
+
+def random_loop_soil(rng, n_steps: int, n_states: int = 6):
+    """A stable random soil (a, b, c, d) with inputs (ug, V, M) and a ground motion of ``n_steps``."""
+    a = -np.diag(rng.uniform(5, 50, n_states)) + 0.3 * rng.standard_normal((n_states, n_states))
+    b, c, d = rng.standard_normal((n_states, 3)), rng.standard_normal((2, n_states)), 1e-3 * rng.standard_normal((2, 3))
+    return a, b, c, d, rng.standard_normal(n_steps)
+
+
 def test_the_loop_step_from_the_measurement_equals_interface_load_and_stepper():
     """PredictiveSoilBlock.step_measured (one composed kernel) = interface_load + step + a_table."""
     from rtdsst.loop.blocks import I_REF_A_TABLE, N_MEASUREMENT, N_REFERENCE, PredictiveSoilBlock
 
     rng = np.random.default_rng(4)
-    n_states, n = 6, 400
-    a = -np.diag(rng.uniform(5, 50, n_states)) + 0.3 * rng.standard_normal((n_states, n_states))
-    b, c, d = rng.standard_normal((n_states, 3)), rng.standard_normal((2, n_states)), 1e-3 * rng.standard_normal((2, 3))
-    ug = rng.standard_normal(n)
-    masses, heights = [1700.0, 1700.0, 1700.0, 1540.0, 90.0], [0.55, 1.15, 1.75, 2.35, 2.95]
+    n = 400
+    a, b, c, d, ug = random_loop_soil(rng, n)
+    masses, heights = FLOOR_MASSES, FLOOR_HEIGHTS
     blocks = [PredictiveSoilBlock(FohSoil(a, b, c, d, 1e-3, ug, lead=lead), ug, masses, heights) for lead in (0, 1, 2, 3)
               for _twice in range(2)]
     meas = rng.standard_normal((n, N_MEASUREMENT))
