@@ -530,6 +530,7 @@ class Up:
     def _wait_for_words(self, fault: UpFault) -> None:
         end = time.monotonic() + EVENT_WAIT_S
         while not self.events and time.monotonic() < end:
+            self._heartbeat(wire.NodeState.STOPPED)  # the nodes watch this process while they stop
             time.sleep(0.002)
         self._put_words(fault)
 
