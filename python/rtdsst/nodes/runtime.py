@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import collections
 import json
+import os
 import queue
 import sys
 import threading
@@ -46,7 +47,7 @@ from rtdsst.nodes.session import (
     side_publisher_options,
     status_values,
 )
-from rtdsst.rt.clock import Pacer, epoch_to_monotonic_ns, pacer_wait_for
+from rtdsst.rt.clock import Pacer, abs_sleeper, epoch_to_monotonic_ns, pacer_wait_for
 from rtdsst.safety.faults import Fault
 from rtdsst.safety.sequence import Arrival, SequenceCounter
 from rtdsst.safety.watchdog import PeerWatchdog
@@ -65,12 +66,61 @@ LOOP_PATH = ("reference", "command", "measurement")
 TICK_SLACK_NS = 150_000
 
 
+#: Longest run of consecutive held inputs before a node stops (the wall-clock emulator, the pipelined grid).
+HOLD_LIMIT = 100
+
+
 class NodeStopped(Exception):
     """The node was asked to stop (control STOP, SIGINT/SIGTERM) before the end."""
 
 
 class NodeFailure(RuntimeError):
     """The node cannot go on (an input timed out, a limit, a broken contract)."""
+
+
+class HoldLimitExceeded(Fault, NodeFailure):
+    """A node held an old input for more than :data:`HOLD_LIMIT` steps in a row."""
+
+
+class HoldRule:
+    """Zero-order hold of an input a node takes at its own instant, as a DAC's: at most ``limit`` steps in a row.
+
+    The wall-clock emulator's drive, and in real time on the pipelined schedule every
+    node's input (:meth:`NodeRuntime.wait_grid`): the newest message received is used;
+    when it is not the one the step wants, the last one taken is used again, counted
+    ``held`` and ``late``; a message older than the one held is never applied.
+    """
+
+    def __init__(self, limit: int, channel: str = "command"):
+        self.limit = int(limit)
+        self.channel = channel
+        self.msg, self.drive, self.drive_step, self.run = None, 0.0, -1, 0
+
+    def take_message(self, msg, k: int, counts: dict):
+        """The message to use for step ``k`` of the input, from the newest ``msg`` received (or None).
+
+        None before any message (the loop at rest); :attr:`drive_step` is its step (-1 before any).
+        """
+        if msg is not None and msg.step > self.drive_step:  # an input after its step is never applied
+            self.msg, self.drive, self.drive_step = msg, msg.values[0], msg.step
+        if self.drive_step != k:
+            counts["held"] += 1
+            counts["late"] += 1
+            self.run += 1
+            if self.run > self.limit:
+                raise HoldLimitExceeded(
+                    wire.AbortCause.HOLD,
+                    f"{self.channel} {k} missing at its step for {self.run} consecutive steps (hold limit "
+                    f"{self.limit}); newest {self.channel} received: step {self.drive_step}", k,
+                )
+        else:
+            self.run = 0
+        return self.msg
+
+    def take(self, msg, k: int, counts: dict) -> tuple[float, int]:
+        """(drive, its step) for the sample that applies command ``k``, from the newest ``msg`` received (or None)."""
+        self.take_message(msg, k, counts)
+        return self.drive, self.drive_step
 
 
 @dataclass(frozen=True)
@@ -545,6 +595,11 @@ class NodeRuntime:
                     wait = pacer_wait_for(self.applied.policy if self.applied is not None else "other")
                 # the Pacer's first deadline is its t0 + one period: start its grid one period early
                 self.pacer = Pacer(self.step_ns, epoch_to_monotonic_ns(self.t0_ns) - self.step_ns, wait=wait)
+        elif clock == "grid" and realtime:  # its own deadlines t0 + (k + slip) dt (the pipelined schedule)
+            self.timing["lateness_ns"] = np.zeros(self.n_steps, dtype=np.int64)
+            self.pacer = Pacer(self.step_ns, epoch_to_monotonic_ns(self.t0_ns), wait="block")  # it counts only
+            self._grid_t0_ns = self.pacer.t0_ns
+            self._sleep_until = abs_sleeper()
         elif clock == "follows" and realtime:
             # deadline of step k: the end of the period its input opened, t0 + (k + 1 + slip) dt
             self.pacer = Pacer(self.step_ns, epoch_to_monotonic_ns(self.t0_ns), wait="block")
@@ -591,6 +646,50 @@ class NodeRuntime:
             self.pacer.account(self._first_deadline_ns + (step + self._slip) * self.step_ns)
             self.counts["late"] = self.pacer.late
             self.counts["overruns"] = self.pacer.overruns
+        return self._slip
+
+    def wait_deadline(self, step: int) -> int:
+        """The clock owner on the pipelined schedule: wait for step ``step``'s deadline; returns the slip.
+
+        Its input is then taken at the deadline, never waited for (:class:`HoldRule`),
+        and the output published at once (:meth:`publish`). The skip rule is
+        :meth:`publish_paced`'s. Without a pacer (lockstep) it returns at once.
+        """
+        pacer = self.pacer
+        if pacer is None:
+            return 0
+        late, overruns = pacer.late, pacer.overruns
+        self.timing["computed_ns"][step] = time.time_ns()
+        self.timing["lateness_ns"][step] = pacer.wait_next()
+        if step:  # step 0 waits for START's t0; it cannot be late
+            self.counts["late"] += pacer.late - late
+            self.counts["overruns"] += pacer.overruns - overruns
+        return pacer.skipped
+
+    def wait_grid(self, step: int) -> None:
+        """A follower on the pipelined schedule: wait for its own deadline t0 + (step + slip) dt and count it.
+
+        ``slip`` is the clock owner's skipped periods, from the newest input taken
+        (:meth:`follow_slip`): its grid moves on with the owner's. Without a pacer
+        (lockstep) it returns at once.
+        """
+        pacer = self.pacer
+        if pacer is None:
+            return
+        deadline = self._grid_t0_ns + (step + self._slip) * self.step_ns
+        if time.monotonic_ns() < deadline:
+            self._sleep_until(deadline)
+        else:  # behind its grid it never sleeps: let its own Zenoh threads (same FIFO priority) deliver
+            os.sched_yield()
+        late, overruns = pacer.late, pacer.overruns
+        self.timing["lateness_ns"][step] = pacer.account(deadline)
+        self.counts["late"] += pacer.late - late
+        self.counts["overruns"] += pacer.overruns - overruns
+
+    def follow_slip(self, msg) -> int:
+        """The clock owner's skipped periods, from the header of the input ``msg`` taken (None: unchanged)."""
+        if msg is not None:
+            self._slip = wire.unwrap_slip(self._slip, msg.slip)
         return self._slip
 
     def end_step(self, step: int) -> None:

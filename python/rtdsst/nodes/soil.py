@@ -15,6 +15,13 @@ back-to-back steps to catch up would hit the table as a jerk). The physics never
 skips a step: the soil always integrates every dt; after an overrun the test runs
 that many periods behind the START clock.
 
+On the pipelined schedule in real time (:mod:`rtdsst.loop.schedule`) it does not wait
+for the measurement: at its deadline (the same grid and skip rule) it takes the newest
+measurement received; when that is not k-1 the last one taken is used again, counted
+*held* and *late* (:class:`rtdsst.nodes.runtime.HoldRule`: more than its limit in a
+row stops the test), then it computes and publishes reference k at once. In lockstep
+it waits for measurement k-1, as in the ring.
+
 Safety: a non-finite or out-of-bound reference (``safety.max_acceleration``) is a
 divergence: it is never sent. Its safe state is to send nothing more (the table node
 ramps the table down).
@@ -27,7 +34,7 @@ import time
 from rtdsst.bridge import wire
 from rtdsst.loop.blocks import N_REFERENCE
 from rtdsst.nodes.runner import LoopNode
-from rtdsst.nodes.runtime import NodeFailure
+from rtdsst.nodes.runtime import HOLD_LIMIT, HoldRule, NodeFailure
 from rtdsst.safety.divergence import check_values, row_bounds
 
 
@@ -44,6 +51,9 @@ class SoilNode(LoopNode):
         self.bounds = row_bounds(wire.REFERENCE, config.safety)
         self.names = wire.REFERENCE.field_names
         self.previous = None  # measurement k-1's values (none before step 0)
+        # pipelined in real time: its input taken at its deadline, never waited for
+        self.grid = self.realtime and config.loop.schedule == "pipelined"
+        self.hold = HoldRule(HOLD_LIMIT, "measurement")
         self.elapsed_s = None
 
     def start(self, n_steps: int) -> None:
@@ -54,7 +64,14 @@ class SoilNode(LoopNode):
     def step(self, k: int) -> None:
         io = self.io
         sent, received = self.trace["sent_ns"], self.trace["received_ns"]
-        if k > 0:
+        slip = io.wait_deadline(k) if self.grid else 0
+        if self.grid:
+            msg = self.hold.take_message(io.latest("measurement", k - 1), k - 1, io.counts)
+            if msg is not None and self.hold.run == 0:  # measurement k-1 itself, not a held one
+                self.previous = msg.values
+                received[k - 1] = now = time.time_ns()
+                io.note_cycle(now - sent[k - 1])
+        elif k > 0:
             self.previous = io.receive("measurement", k - 1).values
             received[k - 1] = now = time.time_ns()
             io.note_cycle(now - sent[k - 1])
@@ -63,7 +80,10 @@ class SoilNode(LoopNode):
         self.block.step_measured(k, self.previous, row)  # a_table (the compensator's feedback) travels with it
         values = row.tolist()  # floats: checked and packed at half the cost of numpy scalars
         check_values(values, self.names, self.bounds, "soil reference", k)
-        sent[k] = io.publish_paced("reference", k, values)
+        if self.grid:
+            sent[k] = io.publish("reference", k, k * self.step_ns, values, slip)
+        else:
+            sent[k] = io.publish_paced("reference", k, values)
         if k == io.n_steps - 1:  # the last measurement closes the last cycle
             io.receive("measurement", k)
             received[k] = now = time.time_ns()
