@@ -97,32 +97,4 @@ def test_the_link_node_and_a_lab_table_refuse_the_pipelined_schedule():
         check_split_schedule(config, "link")
     with pytest.raises(ConfigError, match='table.link.kind = "udp"'):
         check_split_schedule(replace_in(config, "table.link.kind", "udp"))
-    check_split_schedule(replace_in(config, "loop.mode", "realtime"))  # in both modes
     check_split_schedule(replace_in(config, "loop.schedule", "ring"), "link")  # the ring: always
-
-
-@pytest.mark.slow
-@pytest.mark.realtime
-def test_pipelined_in_real_time_completes_close_to_the_integrated_solution(pipelined, tmp_path):
-    """Every node on its own grid: the run completes and stays near ess-eq; no timing is asserted.
-
-    A late message is held and counted, so the result may differ from lockstep's by
-    the steps held: the bound is loose (the lockstep run's error plus 5 points).
-    """
-    _out, locked, _trace = pipelined
-    toml = tmp_path / "pipelined.toml"
-    toml.write_text('[loop]\nschedule = "pipelined"\n')
-    proc, out = _run(tmp_path / "run", "--config", str(toml), "--mode", "realtime", "--clock", "sample",
-                     "--no-recorder")
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["mode"] == "realtime" and summary["steps"] == summary["n_steps"] == N_STEPS
-    assert summary["lost_total"] == 0
-    nodes = {n: json.loads((out / f"{n}.json").read_text()) for n in ("soil", "compensator", "emulator")}
-    assert all(node["state"] == "done" for node in nodes.values())
-    # held steps are counted where they happened: the table's trace says which command each sample applied
-    trace = LoopTrace.load(out / "trace.npz")
-    steps = trace.column("measurement", "command_step")
-    assert int(np.sum(steps < np.arange(N_STEPS) - 1.5)) == nodes["emulator"]["held"]
-    nrms = summary["comparison"]["ess-eq"]["equipment_top"]["nrms_pct"]
-    assert np.isfinite(nrms) and nrms <= locked["comparison"]["ess-eq"]["equipment_top"]["nrms_pct"] + 5.0

@@ -108,10 +108,9 @@ def blocks_module(spec: str):
 def check_split_schedule(config, node: str = "") -> None:
     """The schedules the split processes run: the ring always, ``pipelined`` with rtdsst's own table.
 
-    ``pipelined`` runs in both modes (:mod:`rtdsst.loop.schedule`; each node's step k
-    takes step k-1 of its input; in real time at its own deadline, never waiting).
-    The lab's table (``table.link.kind = "udp"``, the link node) runs the ring only:
-    its controller applies command k over sample k.
+    ``pipelined`` runs in lockstep (:mod:`rtdsst.loop.schedule`; each node's step k
+    takes step k-1 of its input). The lab's table (``table.link.kind = "udp"``, the
+    link node) runs the ring only: its controller applies command k over sample k.
 
     Parameters
     ----------
@@ -132,6 +131,9 @@ def check_split_schedule(config, node: str = "") -> None:
         raise ConfigError(f'loop.schedule: found {schedule!r}, expected "ring" with a lab\'s table '
                           f'(table.link.kind = "udp": its controller applies command k over sample k, the '
                           f"ring's timing; the in-process loop, rtdsst loop, runs {schedule!r})")
+    if config.loop.mode != "lockstep":
+        raise ConfigError(f'loop.mode: found {config.loop.mode!r} with loop.schedule = {schedule!r}, expected '
+                          f'"lockstep" (the split processes run the pipelined schedule in lockstep only)')
 
 
 def run_node(node: LoopNode, options: NodeOptions, runtime=NodeRuntime) -> int:
