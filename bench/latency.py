@@ -342,7 +342,7 @@ def compute_cost(config_json: Path, max_steps: int = MAX_COMPUTE_STEPS) -> dict:
     """
     from rtdsst.bridge import wire
     from rtdsst.config import load_config as read_config
-    from rtdsst.loop.blocks import I_REF_A_TABLE, N_COMMAND, N_MEASUREMENT, N_REFERENCE
+    from rtdsst.loop.blocks import I_REF_A_TABLE, N_COMMAND, N_REFERENCE
     from rtdsst.loop.build import build_blocks
     from rtdsst.safety.divergence import check_values, row_bounds
     from rtdsst.safety.kinematics import CommandLimiter
@@ -356,9 +356,10 @@ def compute_cost(config_json: Path, max_steps: int = MAX_COMPUTE_STEPS) -> dict:
     limiter = CommandLimiter(config.limits, step_ns * 1e-9)
     ref_bounds, cmd_bounds = row_bounds(wire.REFERENCE, config.safety), row_bounds(wire.COMMAND, config.safety)
     ref_names, cmd_names = wire.REFERENCE.field_names, wire.COMMAND.field_names
+    measurement = wire.measurement_layout(config.structure.n_dofs)
     bufs = {ch: bytearray(layout.size) for ch, layout in
-            (("reference", wire.REFERENCE), ("command", wire.COMMAND), ("measurement", wire.MEASUREMENT))}
-    ref, cmd, meas = np.zeros(N_REFERENCE), np.zeros(N_COMMAND), np.zeros(N_MEASUREMENT)
+            (("reference", wire.REFERENCE), ("command", wire.COMMAND), ("measurement", measurement))}
+    ref, cmd, meas = np.zeros(N_REFERENCE), np.zeros(N_COMMAND), np.zeros(len(measurement.fields))
     cost = {part: np.zeros(n, dtype=np.int64) for part in COMPUTE_PARTS}
     clock = time.perf_counter_ns
     blocks.reset()
@@ -375,7 +376,7 @@ def compute_cost(config_json: Path, max_steps: int = MAX_COMPUTE_STEPS) -> dict:
         wire.COMMAND.pack_into(bufs["command"], k, k * step_ns, time.time_ns(), cmd)
         t3 = clock()
         blocks.emulator.step(k, cmd[0], meas)
-        wire.MEASUREMENT.pack_into(bufs["measurement"], k, k * step_ns, time.time_ns(), meas)
+        measurement.pack_into(bufs["measurement"], k, k * step_ns, time.time_ns(), meas)
         t4 = clock()
         cost["soil kernel"][k], cost["soil bookkeeping"][k] = t1 - t, t2 - t1
         cost["compensator"][k], cost["emulator"][k] = t3 - t2, t4 - t3

@@ -27,7 +27,6 @@ from rtdsst.bridge import wire
 from rtdsst.bridge.zenoh_config import load_zenoh_config
 
 FINAL = (wire.NodeState.DONE, wire.NodeState.STOPPED, wire.NodeState.FAILED)
-A_TABLE = wire.MEASUREMENT.field_names.index("a_table")
 
 
 def main(argv=None) -> int:
@@ -44,8 +43,8 @@ def main(argv=None) -> int:
     def on_tap(sample):  # Zenoh's thread: a batch of the table node's sent and received messages
         for message in wire.split_batch(sample.payload.to_bytes()):
             head = wire.unpack_header(message)
-            if head.type_id == wire.MEASUREMENT.type_id:
-                table[head.step] = wire.MEASUREMENT.unpack(message).values[A_TABLE]
+            if head.type_id == wire.MessageType.MEASUREMENT:  # sized by the run's specimen: a_table comes first
+                table[head.step] = wire.unpack(message)[1].values[0]
 
     def on_status(sample):  # rtdsst-up's heartbeat: its state is the test's (after a fault, maybe without a STOP)
         if wire.STATUS.unpack(sample.payload.to_bytes()).values[0] in FINAL:

@@ -93,6 +93,41 @@ def test_measurement_field_order_is_pinned():
     assert names[11:] == ("x_table", "v_table", "base_shear", "command_applied", "command_step")
 
 
+@pytest.mark.parametrize("n", [1, 3, 10])
+def test_a_measurement_carries_its_specimens_dofs_and_says_how_many_in_its_header(n):
+    lay = wire.measurement_layout(n)
+    names = lay.field_names
+    assert names == ("a_table", *(f"a{i}" for i in range(1, n + 1)), *(f"d{i}" for i in range(1, n + 1)),
+                     "x_table", "v_table", "base_shear", "command_applied", "command_step")
+    values = [float(i) for i in range(len(names))]
+    data = lay.pack(42, 0, 0, values)
+    # an outside reader needs nothing but the header: n_fields = 2 n + 6
+    n_fields = struct.unpack_from("<HHH", data)[2]
+    assert n_fields == 2 * n + 6 and wire.measurement_dofs(n_fields) == n
+    layout, msg = wire.unpack(data)
+    assert layout == lay and list(msg.values) == values
+    row = wire.measurement_row(n)
+    assert (row.size, row.x_table, row.command_step) == (2 * n + 6, 2 * n + 1, 2 * n + 5)
+    assert names[row.a] == tuple(f"a{i}" for i in range(1, n + 1))
+    assert names[row.d] == tuple(f"d{i}" for i in range(1, n + 1))
+    run = wire.run_layouts(n)
+    assert run.channels["measurement"].layout is lay and run.channels["ramp"].layout is lay
+    assert run.channels["reference"].layout is wire.REFERENCE  # the other layouts do not depend on the specimen
+    assert run.describe()["measurement"]["size"] == 32 + 8 * (2 * n + 6)
+    # a message of another specimen's size is refused by a layout of this one
+    with pytest.raises(wire.WireError, match="fields"):
+        wire.measurement_layout(n + 1).unpack(data)
+
+
+def test_a_measurement_of_an_impossible_size_is_refused():
+    with pytest.raises(wire.WireError, match="2 n \\+ 6"):
+        wire.measurement_dofs(7)  # odd: no specimen has it
+    with pytest.raises(wire.WireError):
+        wire.measurement_dofs(6)  # no DOF at all
+    with pytest.raises(ValueError, match="1 to"):
+        wire.measurement_layout(0)
+
+
 def test_bad_messages_are_rejected_with_a_reason():
     with pytest.raises(wire.WireError, match="version"):
         wire.unpack(b"\x01\x00" + REFERENCE_VECTOR[2:])  # version 1: the layouts before a_table

@@ -156,6 +156,11 @@ def _group(topic, name: str) -> Group:
     import numpy as np
 
     layout = wire.ALL_LAYOUTS.get(topic.layout)
+    if layout is wire.MEASUREMENT:  # sized by the run's specimen
+        try:
+            layout = wire.measurement_layout(wire.measurement_dofs(len(topic.fields)))
+        except wire.WireError:
+            layout = None
     docs = {f.name: f.doc for f in layout.fields} if layout is not None else {}
     columns = {
         "step": np.asarray(topic.steps),

@@ -92,6 +92,7 @@ Units are SI: m, s, m/s, m/s^2, rad, rad/s^2, N, N m.
 from __future__ import annotations
 
 import enum
+import functools
 import os
 import secrets
 import struct
@@ -113,8 +114,12 @@ SLIP_MODULUS = 1 << 16
 HEADER = struct.Struct("<HHHHQqq")
 HEADER_SIZE = HEADER.size  # 32 bytes
 
-#: Number of ES degrees of freedom carried by a measurement (paper: 4 storeys + equipment).
-N_FLOORS = 5
+#: Degrees of freedom of the paper's specimen (4 storeys + the equipment): the measurement
+#: layout of :data:`MEASUREMENT` and of the tables in this module's docs. A run's measurement
+#: carries its own specimen's DOFs (:func:`measurement_layout`, :func:`run_layouts`).
+PAPER_DOFS = 5
+#: Most DOFs a measurement may carry (its field count is a u16; a bound that names a typo).
+MAX_DOFS = 1000
 
 #: Key expression prefix.
 PREFIX = "rtdsst"
@@ -336,11 +341,6 @@ def unwrap_slip(previous: int, wire_slip: int) -> int:
     return previous + ((wire_slip - previous) & (SLIP_MODULUS - 1))
 
 
-def _floors(prefix: str, unit: str, what: str) -> tuple[Field, ...]:
-    return tuple(Field(f"{prefix}{i}", unit, f"{what}, DOF {i} (1: storey 1 ... 5: equipment)")
-                 for i in range(1, N_FLOORS + 1))
-
-
 REFERENCE = Layout(
     "reference",
     MessageType.REFERENCE,
@@ -370,21 +370,78 @@ COMMAND = Layout(
     "compensator output at step k",
 )
 
-MEASUREMENT = Layout(
-    "measurement",
-    MessageType.MEASUREMENT,
-    (
-        Field("a_table", "m/s^2", "measured table (platen) acceleration"),
-        *_floors("a", "m/s^2", "measured absolute floor acceleration"),
-        *_floors("d", "m", "floor displacement relative to the table"),
-        Field("x_table", "m", "table displacement"),
-        Field("v_table", "m/s", "table velocity"),
-        Field("base_shear", "N", "base shear of the ES, sum m_i * a_i (absolute accelerations)"),
-        Field("command_applied", "m/s^2", "drive command applied over this sample (held if late)"),
-        Field("command_step", "", "step of the command applied (k, or older when held)"),
-    ),
-    "table and specimen response over sample k (the emulator, or the lab's sensors)",
+def _dofs(prefix: str, unit: str, what: str, n_dofs: int) -> tuple[Field, ...]:
+    return tuple(Field(f"{prefix}{i}", unit, f"{what}, DOF {i} of the specimen (its DOF order)")
+                 for i in range(1, n_dofs + 1))
+
+
+#: The measurement's fields that follow the DOFs' a1..aN, d1..dN, in wire order.
+MEASUREMENT_TAIL = (
+    Field("x_table", "m", "table displacement"),
+    Field("v_table", "m/s", "table velocity"),
+    Field("base_shear", "N", "base shear of the ES, sum m_i * a_i (absolute accelerations)"),
+    Field("command_applied", "m/s^2", "drive command applied over this sample (held if late)"),
+    Field("command_step", "", "step of the command applied (k, or older when held)"),
 )
+
+
+@functools.cache
+def measurement_layout(n_dofs: int = PAPER_DOFS) -> Layout:
+    """The measurement of a specimen of ``n_dofs`` DOFs: a_table, a1..aN, d1..dN, then :data:`MEASUREMENT_TAIL`.
+
+    Its ``n_fields`` is ``2 n_dofs + 6``, so a reader knows the DOFs from the header alone
+    (:func:`measurement_dofs`).
+    """
+    n = int(n_dofs)
+    if not 1 <= n <= MAX_DOFS:
+        raise ValueError(f"a measurement carries 1 to {MAX_DOFS} DOFs, got {n_dofs}")
+    return Layout(
+        "measurement",
+        MessageType.MEASUREMENT,
+        (
+            Field("a_table", "m/s^2", "measured table (platen) acceleration"),
+            *_dofs("a", "m/s^2", "measured absolute floor acceleration", n),
+            *_dofs("d", "m", "floor displacement relative to the table", n),
+            *MEASUREMENT_TAIL,
+        ),
+        "table and specimen response over sample k (the emulator, or the lab's sensors)",
+    )
+
+
+def measurement_dofs(n_fields: int) -> int:
+    """The specimen's DOFs of a measurement with ``n_fields`` fields (inverse of :func:`measurement_layout`)."""
+    n, odd = divmod(int(n_fields) - 1 - len(MEASUREMENT_TAIL), 2)
+    if odd or not 1 <= n <= MAX_DOFS:
+        raise WireError(f"a measurement of {n_fields} fields; expected 2 n + {1 + len(MEASUREMENT_TAIL)} "
+                        f"for a specimen of n = 1..{MAX_DOFS} DOFs")
+    return n
+
+
+class MeasurementRow(NamedTuple):
+    """Where each quantity sits in a measurement row of a specimen of ``n_dofs`` DOFs."""
+
+    n_dofs: int
+    size: int
+    a: slice  # a1..aN: absolute floor accelerations
+    d: slice  # d1..dN: floor displacements relative to the table
+    x_table: int
+    v_table: int
+    base_shear: int
+    command_applied: int
+    command_step: int
+
+
+@functools.cache
+def measurement_row(n_dofs: int = PAPER_DOFS) -> MeasurementRow:
+    """The indices of a measurement row (:func:`measurement_layout`) as a named tuple."""
+    layout = measurement_layout(n_dofs)
+    n = int(n_dofs)
+    return MeasurementRow(n, len(layout.fields), slice(1, 1 + n), slice(1 + n, 1 + 2 * n),
+                          *(layout.index(f.name) for f in MEASUREMENT_TAIL))
+
+
+#: The measurement of the paper's specimen (:data:`PAPER_DOFS`).
+MEASUREMENT = measurement_layout(PAPER_DOFS)
 
 STATUS = Layout(
     "status",
@@ -425,14 +482,18 @@ ABORT = Layout(
     "a fault: every node goes to its safe state (the emulator ramps the table down)",
 )
 
-#: The layouts of the loop and its control, by name (the set of LAYOUT_VERSION, pinned by the tests).
+#: The layouts of the loop and its control for the paper's specimen, by name (the set of
+#: LAYOUT_VERSION, pinned by the tests). A run's own: :func:`run_layouts`.
 LAYOUTS: dict[str, Layout] = {lay.name: lay for lay in (REFERENCE, COMMAND, MEASUREMENT, STATUS, CONTROL, PROBE)}
 #: Every layout including the fault messages (``abort``), by name.
 ALL_LAYOUTS: dict[str, Layout] = dict(LAYOUTS, abort=ABORT)
 _BY_TYPE = {int(lay.type_id): lay for lay in ALL_LAYOUTS.values()}
 
 
-def layout_for_type(type_id: int) -> Layout:
+def layout_for_type(type_id: int, n_fields: int | None = None) -> Layout:
+    """The layout of a message type; a measurement's is sized by ``n_fields`` (default: the paper's)."""
+    if int(type_id) == MessageType.MEASUREMENT and n_fields is not None:
+        return measurement_layout(measurement_dofs(n_fields))
     try:
         return _BY_TYPE[int(type_id)]
     except KeyError:
@@ -440,14 +501,15 @@ def layout_for_type(type_id: int) -> Layout:
 
 
 def unpack(data) -> tuple[Layout, Message]:
-    """Decode any message: its layout and contents."""
-    layout = layout_for_type(unpack_header(data).type_id)
+    """Decode any message: its layout (a measurement's from its field count) and contents."""
+    header = unpack_header(data)
+    layout = layout_for_type(header.type_id, header.n_fields)
     return layout, layout.unpack(data)
 
 
-def layouts() -> dict[str, dict]:
-    """Description of every layout (field names, types, units), by name."""
-    return {name: lay.describe() for name, lay in LAYOUTS.items()}
+def layouts(n_dofs: int = PAPER_DOFS) -> dict[str, dict]:
+    """Description of every layout (field names, types, units) of a specimen of ``n_dofs`` DOFs, by name."""
+    return run_layouts(n_dofs).describe()
 
 
 # ---------------------------------------------------------------------------
@@ -475,15 +537,48 @@ class Channel:
         return self.key_template.format(prefix=PREFIX, run=run, name=name)
 
 
-CHANNELS: dict[str, Channel] = {
-    "reference": Channel("reference", "{prefix}/{run}/soil/reference", REFERENCE, "soil"),
-    "command": Channel("command", "{prefix}/{run}/table/command", COMMAND, "compensator"),
-    "measurement": Channel("measurement", "{prefix}/{run}/table/measurement", MEASUREMENT, "emulator"),
-    "status": Channel("status", "{prefix}/{run}/node/{name}/status", STATUS, "each node"),
-    "control": Channel("control", "{prefix}/{run}/control", CONTROL, "rtdsst-up"),
-    "abort": Channel("abort", "{prefix}/{run}/abort", ABORT, "any process"),
-    "ramp": Channel("ramp", "{prefix}/{run}/table/ramp", MEASUREMENT, "emulator"),
-}
+def _channels(measurement: Layout) -> dict[str, Channel]:
+    return {
+        "reference": Channel("reference", "{prefix}/{run}/soil/reference", REFERENCE, "soil"),
+        "command": Channel("command", "{prefix}/{run}/table/command", COMMAND, "compensator"),
+        "measurement": Channel("measurement", "{prefix}/{run}/table/measurement", measurement, "emulator"),
+        "status": Channel("status", "{prefix}/{run}/node/{name}/status", STATUS, "each node"),
+        "control": Channel("control", "{prefix}/{run}/control", CONTROL, "rtdsst-up"),
+        "abort": Channel("abort", "{prefix}/{run}/abort", ABORT, "any process"),
+        "ramp": Channel("ramp", "{prefix}/{run}/table/ramp", measurement, "emulator"),
+    }
+
+
+#: The channels of a run with the paper's specimen. Their keys and publishers are every run's;
+#: a run's measurement and ramp layouts are its specimen's (:func:`run_layouts`).
+CHANNELS: dict[str, Channel] = _channels(MEASUREMENT)
+
+
+@dataclass(frozen=True)
+class RunLayouts:
+    """The layouts and channels of one run: the measurement carries its specimen's DOFs.
+
+    Every process of a run builds it once from its specimen
+    (``run_layouts(config.structure.n_dofs)``); the recording keeps :meth:`describe`.
+    """
+
+    n_dofs: int
+    measurement: Layout
+    row: MeasurementRow
+    layouts: dict
+    channels: dict
+
+    def describe(self) -> dict[str, dict]:
+        """Description of every layout (field names, types, units), by name."""
+        return {name: lay.describe() for name, lay in self.layouts.items()}
+
+
+@functools.cache
+def run_layouts(n_dofs: int = PAPER_DOFS) -> RunLayouts:
+    """The layouts and channels of a run whose specimen has ``n_dofs`` DOFs (one object per size)."""
+    measurement = measurement_layout(n_dofs)
+    layouts = dict(LAYOUTS, measurement=measurement)
+    return RunLayouts(int(n_dofs), measurement, measurement_row(n_dofs), layouts, _channels(measurement))
 
 
 #: Recording tap: a node puts its batch at least this often [ns] ...

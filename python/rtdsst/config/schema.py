@@ -324,6 +324,11 @@ class StructureSpec:
     )
     nonlinear: NonlinearSpec = param(default_factory=NonlinearSpec)
 
+    @property
+    def n_dofs(self) -> int:
+        """The specimen's DOFs: what a measurement of the run carries (a1..aN, d1..dN)."""
+        return len(self.masses)
+
     def check(self) -> list[tuple[str, str]]:
         n = len(self.masses)
         problems = []
@@ -467,10 +472,27 @@ LINK_COMMAND_FIELDS = ("magic", "version", "status", "step", "sample_time", "acc
                        "displacement", "spare")
 #: ... and of the one the controller sends back.
 LINK_SENSOR_FIELDS = ("magic", "version", "status", "step", "command_step", "sample_time", "channel", "spare")
-#: Measurement fields a sensor channel can feed (the rest of the row is rtdsst's: base shear, command).
-LINK_CHANNEL_FEEDS = ("a_table", "a1", "a2", "a3", "a4", "a5", "d1", "d2", "d3", "d4", "d5", "x_table", "v_table")
-#: The channels every sensor layout needs: the compensator's feedback and the soil's interface load.
-LINK_REQUIRED_FEEDS = ("a_table", "a1", "a2", "a3", "a4", "a5")
+#: Measurement fields a sensor channel can feed (the rest of the row is rtdsst's: base shear, command):
+#: these, and a<i> / d<i> of each DOF i = 1..N of the specimen (:func:`link_channel_feeds`).
+LINK_TABLE_FEEDS = ("a_table", "x_table", "v_table")
+
+
+def link_channel_feeds(n_dofs: int) -> tuple[str, ...]:
+    """The measurement fields a sensor channel can feed, for a specimen of ``n_dofs`` DOFs."""
+    n = int(n_dofs)
+    return ("a_table", *(f"a{i}" for i in range(1, n + 1)), *(f"d{i}" for i in range(1, n + 1)),
+            "x_table", "v_table")
+
+
+def link_required_feeds(n_dofs: int) -> tuple[str, ...]:
+    """The channels every sensor layout needs: the compensator's feedback and the soil's interface load."""
+    return ("a_table", *(f"a{i}" for i in range(1, int(n_dofs) + 1)))
+
+
+def _is_feed(name: str) -> bool:
+    """A measurement field's name a channel may feed, whatever the specimen (a_table, a<i>, d<i>, x/v_table)."""
+    return name in LINK_TABLE_FEEDS or (len(name) > 1 and name[0] in "ad" and name[1:].isdigit()
+                                        and name[1] != "0")
 #: Magic words of the default layouts: the ASCII bytes "RTDC" (command) and "RTDS" (sensors), little-endian.
 LINK_COMMAND_MAGIC = 0x43445452
 LINK_SENSOR_MAGIC = 0x53445452
@@ -491,7 +513,8 @@ class LinkField:
     type: str = param("f64", choices=LINK_TYPES)
     order: str = param("little", choices=("little", "big"), doc="byte order")
     value: int = param(0, ge=0, doc="magic, version: the constant word the datagram carries")
-    feeds: str = param("", doc="channel: the measurement field it feeds (a_table, a1..a5, d1..d5, x_table, v_table)")
+    feeds: str = param("", doc="channel: the measurement field it feeds (a_table, a1..aN, d1..dN of the "
+                       "specimen's N DOFs, x_table, v_table)")
     gain: float = param(1.0, doc="physical = gain * raw + offset (SI units); not zero")
     offset: float = param(0.0, doc="physical value of a raw zero (SI units)")
     full_scale: float = param(0.0, ge=0.0, doc="channel: |physical| at which the sensor saturates; 0: the integer "
@@ -511,9 +534,9 @@ class LinkField:
                 problems.append(("value", f"a {self.name} word that fits in {self.type} (<= {top})"))
         if self.gain == 0.0:
             problems.append(("gain", "a non-zero number (physical = gain * raw + offset)"))
-        if self.name == "channel" and self.feeds not in LINK_CHANNEL_FEEDS:
-            problems.append(("feeds", "the measurement field this channel feeds: one of "
-                             + ", ".join(repr(f) for f in LINK_CHANNEL_FEEDS)))
+        if self.name == "channel" and not _is_feed(self.feeds):
+            problems.append(("feeds", "the measurement field this channel feeds: 'a_table', 'a<i>' or 'd<i>' "
+                             "of a DOF i = 1..N of the specimen, 'x_table' or 'v_table'"))
         if self.name != "channel" and self.feeds:
             problems.append(("feeds", "'' (only a channel feeds a measurement field)"))
         return problems
@@ -619,6 +642,29 @@ class LinkSpec:
                 return layout[int(index[:-1])]
         raise AttributeError(key)
 
+    def check_feeds(self, n_dofs: int) -> list[tuple[str, str]]:
+        """The sensor channels against a specimen of ``n_dofs`` DOFs (keys from the test's root).
+
+        With ``kind = "udp"`` only: the emulator and an outside table do not read the layout.
+        """
+        if self.kind != "udp":
+            return []
+        problems = []
+        allowed = link_channel_feeds(n_dofs)
+        for i, f in enumerate(self.sensors):
+            if f.name == "channel" and f.feeds not in allowed:
+                problems.append((f"table.link.sensors[{i}].feeds", f"a field of the measurement of this "
+                                 f"{n_dofs}-DOF specimen ([structure]): a_table, a1..a{n_dofs}, d1..d{n_dofs}, "
+                                 "x_table or v_table"))
+        feeds = {f.feeds for f in self.sensors if f.name == "channel"}
+        required = link_required_feeds(n_dofs)
+        missing = [f for f in required if f not in feeds]
+        if missing:
+            problems.append(("table.link.sensors[*].feeds", "a layout with a channel for each of "
+                             + ", ".join(required) + f" (the loop needs them for this {n_dofs}-DOF specimen; "
+                             f"missing: {', '.join(missing)})"))
+        return problems
+
     def check(self) -> list[tuple[str, str]]:
         problems = []
         for direction, allowed in (("command", LINK_COMMAND_FIELDS), ("sensors", LINK_SENSOR_FIELDS)):
@@ -641,10 +687,9 @@ class LinkSpec:
         if not names & {"acceleration", "displacement"}:
             problems.append(("command[*].name", "a layout with an acceleration or a displacement field (the command)"))
         feeds = {f.feeds for f in self.sensors if f.name == "channel"}
-        missing = [f for f in LINK_REQUIRED_FEEDS if f not in feeds]
-        if missing:
-            problems.append(("sensors[*].feeds", "a layout with a channel for each of " + ", ".join(LINK_REQUIRED_FEEDS)
-                             + f" (the loop needs them; missing: {', '.join(missing)})"))
+        if "a_table" not in feeds:
+            problems.append(("sensors[*].feeds", "a layout with a channel for a_table (the compensator's "
+                             "feedback)"))
         if self.kind == "udp" and self.bind_port and self.bind_port == self.port and \
                 self.bind_address == self.address:
             problems.append(("bind_port", f"a local port other than the controller's own ({self.port}) "
@@ -897,6 +942,7 @@ class TestConfig:
             if len(getattr(eql, name)) not in (1, len(self.soil.layers)):
                 problems.append((f"site.equivalent_linear.{name}",
                                  f"one value, or one per soil layer ({len(self.soil.layers)})"))
+        problems += self.table.link.check_feeds(self.structure.n_dofs)
         if not self.safety.max_acceleration > self.limits.acceleration:
             problems.append(("safety.max_acceleration", f"a divergence bound above limits.acceleration "
                              f"({self.limits.acceleration:g} m/s^2): the table's own motion is no divergence"))

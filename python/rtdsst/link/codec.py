@@ -247,11 +247,6 @@ class Check(enum.IntEnum):
     SATURATED = 6  # a channel at its full scale (an integer type's limit, or full_scale)
 
 
-#: Measurement fields (index in the wire row) the channels feed.
-_ROW_INDEX = {name: i for i, name in enumerate(wire.MEASUREMENT.field_names)}
-I_BASE_SHEAR = _ROW_INDEX["base_shear"]
-I_COMMAND_APPLIED = _ROW_INDEX["command_applied"]
-I_COMMAND_STEP = _ROW_INDEX["command_step"]
 _LARGEST = 1.7976931348623157e308
 
 
@@ -265,6 +260,8 @@ class SensorDecoder:
     bounds : dict, optional
         Largest |physical value| per measurement field (default: none but finiteness);
         see :func:`channel_bounds`.
+    n_dofs : int, optional
+        The specimen's DOFs: the measurement row the channels feed (default the paper's 5).
 
     Attributes (after :meth:`decode`, for a datagram of the right length)
     ----------
@@ -276,8 +273,11 @@ class SensorDecoder:
         Index in :attr:`channels` of the first channel that failed its check (-1: none).
     """
 
-    def __init__(self, fields, bounds: dict | None = None) -> None:
+    def __init__(self, fields, bounds: dict | None = None, n_dofs: int = wire.PAPER_DOFS) -> None:
         self.layout = DatagramLayout(fields)
+        #: where each quantity sits in the measurement row (:func:`rtdsst.bridge.wire.measurement_row`)
+        self.row = wire.measurement_row(n_dofs)
+        row_fields = wire.measurement_layout(n_dofs).field_names
         self.size = self.layout.size
         self.buffer = bytearray(max(self.size, 1) + 1)  # one byte more: a longer datagram is seen as such
         self.channels: tuple[CompiledField, ...] = tuple(cf for cf in self.layout.fields if cf.name == "channel")
@@ -291,8 +291,12 @@ class SensorDecoder:
                             self._saturation[j] is not None or cf.spec.full_scale > 0.0)
                            for j, (i, cf) in enumerate(zip(
                                (i for i, f in enumerate(self.layout.fields) if f.name == "channel"), self.channels)))
-        self._row_index = tuple(_ROW_INDEX[f] for f in self.feeds)
-        floors = [f"a{i}" for i in range(1, wire.N_FLOORS + 1)]
+        unknown = [f for f in self.feeds if f not in row_fields]
+        if unknown:
+            raise ValueError(f"link channels feed {', '.join(unknown)}: not fields of the measurement of a "
+                             f"{n_dofs}-DOF specimen ({', '.join(row_fields)})")
+        self._row_index = tuple(row_fields.index(f) for f in self.feeds)
+        floors = [f"a{i}" for i in range(1, int(n_dofs) + 1)]
         self._floor_channels = tuple(self.feeds.index(f) for f in floors) if set(floors) <= set(self.feeds) else None
         self._words = {name: self.layout.index(name) for name in ("magic", "version", "step", "command_step", "status")}
         self._magic = self.layout.fields[self._words["magic"]].spec.value if self._words["magic"] >= 0 else None
@@ -361,7 +365,7 @@ class SensorDecoder:
 
     def write_row(self, row, masses=None) -> None:
         """Write the decoded channels into a measurement row (the fields the channels feed; the base
-        shear sum m_i a_i when ``masses`` are given and the layout has a1..a5)."""
+        shear sum m_i a_i when ``masses`` are given and the layout has a1..aN)."""
         phys = self.physical
         for i, x in zip(self._row_index, phys):
             row[i] = x
@@ -369,17 +373,18 @@ class SensorDecoder:
             shear = 0.0
             for m, j in zip(masses, self._floor_channels):
                 shear += m * phys[j]
-            row[I_BASE_SHEAR] = shear
+            row[self.row.base_shear] = shear
 
 
-def channel_bounds(safety) -> dict:
+def channel_bounds(safety, n_dofs: int = wire.PAPER_DOFS) -> dict:
     """Divergence bound of every measurement field from its unit (``safety.max_acceleration`` and
     ``max_displacement``, as :func:`rtdsst.safety.divergence.row_bounds`)."""
     from rtdsst.safety.divergence import row_bounds
 
-    return dict(zip(wire.MEASUREMENT.field_names, row_bounds(wire.MEASUREMENT, safety)))
+    layout = wire.measurement_layout(n_dofs)
+    return dict(zip(layout.field_names, row_bounds(layout, safety)))
 
 
-def empty_row() -> np.ndarray:
-    """A measurement row (wire layout) of zeros."""
-    return np.zeros(len(wire.MEASUREMENT.fields))
+def empty_row(n_dofs: int = wire.PAPER_DOFS) -> np.ndarray:
+    """A measurement row (wire layout of a specimen of ``n_dofs`` DOFs) of zeros."""
+    return np.zeros(wire.measurement_row(n_dofs).size)

@@ -64,7 +64,12 @@ class LinkRecord:
 
     def column(self, name: str) -> np.ndarray:
         """One measurement field over the steps (NaN where held)."""
-        return self.measurement[:, wire.MEASUREMENT.index(name)]
+        return self.measurement[:, self.layout.index(name)]
+
+    @property
+    def layout(self) -> wire.Layout:
+        """The measurement layout of the rows (sized by the specimen's DOFs)."""
+        return wire.measurement_layout(wire.measurement_dofs(self.measurement.shape[1]))
 
     def save(self, run_dir: str | Path) -> Path:
         """Write ``link.npz`` and ``link.json`` into ``run_dir`` (created); return the directory."""
@@ -74,7 +79,7 @@ class LinkRecord:
             np.savez(run_dir / RECORD_ARRAYS, dt=self.dt, drive=self.drive, command=self.command,
                      measurement=self.measurement)
             info = dict(self.info, dt=self.dt, steps=self.steps, counters=self.counters, fault=self.fault,
-                        measurement_fields=list(wire.MEASUREMENT.field_names))
+                        measurement_fields=list(self.layout.field_names))
             (run_dir / RECORD_INFO).write_text(json.dumps(info, indent=2, default=str) + "\n", encoding="utf-8")
         except OSError as exc:
             raise OutputError(f"{run_dir}: cannot write the link recording ({exc})") from None
@@ -130,7 +135,7 @@ def drive_link(link, drives, *, on_step=None, pace: bool = True, timeout: float 
 
     drives = np.asarray(drives, dtype=float)
     n = drives.size
-    rows = np.full((n, len(wire.MEASUREMENT.fields)), math.nan)
+    rows = np.full((n, link.row.size), math.nan)
     command = np.zeros(n)
     period = link.period_ns
     paced = pace and not link.controller_clock

@@ -55,8 +55,6 @@ from rtdsst.link.codec import (
     CMD_ARMED,
     CMD_FINAL,
     CMD_RAMP,
-    I_COMMAND_APPLIED,
-    I_COMMAND_STEP,
     SENSOR_HELD,
     SENSOR_LIMITED,
     SENSOR_RAMPING,
@@ -151,7 +149,8 @@ class UdpLink:
     safety : SafetySpec, optional
         Divergence bounds of the channels (default: the schema's).
     masses : sequence of float, optional
-        ES masses [kg]: the row's base shear is sum m_i a_i when no channel feeds it.
+        ES masses [kg], one per DOF of the specimen: the row's base shear is sum m_i a_i when
+        no channel feeds it. The row has the specimen's DOFs (the paper's 5 without ``masses``).
     armed : bool, optional
         Overrides ``spec.armed`` (``--dry-run``).
 
@@ -180,11 +179,13 @@ class UdpLink:
         self.armed = spec.armed if armed is None else bool(armed)
         self.controller_clock = spec.clock == "controller"
         self.encoder = CommandEncoder(spec.command, self.dt)
-        self.decoder = SensorDecoder(spec.sensors, channel_bounds(safety or SafetySpec()))
+        n_dofs = wire.PAPER_DOFS if masses is None else len(masses)
+        self.decoder = SensorDecoder(spec.sensors, channel_bounds(safety or SafetySpec(), n_dofs), n_dofs)
+        self._i_step, self._i_applied = self.decoder.row.command_step, self.decoder.row.command_applied
         self.shaper = CommandShaper(limits, self.dt, self.armed, spec.drift_corner_hz)
         self.masses = None if masses is None or "base_shear" in self.decoder.feeds else tuple(float(m) for m in masses)
         self.counters = LinkCounters()
-        self.row = empty_row()
+        self.row = empty_row(n_dofs)
         self.channels_step = -1
         self.last_arrival: Arrival | None = None  # the class of the last datagram received
         self.held_run = 0
@@ -199,7 +200,7 @@ class UdpLink:
         self._silence_ns = spec.silence_periods * self.period_ns
         self._spin = spec.wait == "spin"
         self._pending_step = -1  # controller clock: a sample that came before its step (its own later steps lost)
-        self._pending_row = empty_row()
+        self._pending_row = empty_row(n_dofs)
         self.sock: socket.socket | None = None
         self.last_heard_ns = 0
         self.asked_ns = 0  # the send of the first command since the controller was last heard (0: none)
@@ -285,7 +286,7 @@ class UdpLink:
         self.counters = LinkCounters()
         self.shaper.reset()
         self.decoder.step = self.decoder.command_step = self.decoder.status = -1
-        self.row[:] = empty_row()
+        self.row[:] = 0.0
         self.channels_step = -1
         self.last_arrival = None
         self.held_run = 0
@@ -441,8 +442,8 @@ class UdpLink:
 
     def _fill_command(self, row, step: int) -> None:
         cs = self.decoder.unwrap_step(self.decoder.command_step, step) if self.decoder.command_step >= 0 else step
-        row[I_COMMAND_STEP] = float(cs)
-        row[I_COMMAND_APPLIED] = self._sent[cs % COMMAND_RING] if 0 <= step - cs < COMMAND_RING else math.nan
+        row[self._i_step] = float(cs)
+        row[self._i_applied] = self._sent[cs % COMMAND_RING] if 0 <= step - cs < COMMAND_RING else math.nan
 
     def _accept(self, k: int, fill: bool = True) -> np.ndarray:
         c = self.counters
@@ -456,7 +457,8 @@ class UdpLink:
             c.controller_held += 1
         if status & SENSOR_LIMITED:
             c.controller_limited += 1
-        lag = k - int(self.row[I_COMMAND_STEP]) if self.row[I_COMMAND_STEP] == self.row[I_COMMAND_STEP] else 0
+        held_step = self.row[self._i_step]
+        lag = k - int(held_step) if held_step == held_step else 0
         if lag > c.command_lag_max and not self.ramping:  # the test's, not its ramp-down's
             c.command_lag_max = lag
         if lag > self.spec.hold_limit and self.enforce_hold and not self.ramping:

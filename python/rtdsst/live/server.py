@@ -132,7 +132,7 @@ def serve(config, *, run_id: str, connect=None, listen=None, profile: str = "wat
     try:
         # the channels exist before the server: a viewer that connects at once is advertised them
         # together; one advertised while it connects can answer its subscription with "unknown channel"
-        view = LiveView(context, run_id, config.loop.period_ns)
+        view = LiveView(context, run_id, config.loop.period_ns, config.structure.n_dofs)
         server = foxglove.start_server(name=f"rtdsst run {run_id}", host=host, port=port, context=context,
                                        message_backlog_size=VIEWER_BACKLOG)
         report = LiveReport(port=server.port)

@@ -42,6 +42,8 @@ class LiveView:
     step_ns : int, optional
         The loop's dt [ns] for the log times of heartbeats and events (else learnt
         from the data, :class:`~rtdsst.recording.clock.SampleClock`).
+    n_dofs : int, optional
+        The specimen's DOFs: the size of the run's measurement (default the paper's 5).
 
     Attributes
     ----------
@@ -54,7 +56,7 @@ class LiveView:
         state (after a fault it may stop every process without a STOP).
     """
 
-    def __init__(self, context, run_id: str, step_ns: int | None = None):
+    def __init__(self, context, run_id: str, step_ns: int | None = None, n_dofs: int = wire.PAPER_DOFS):
         import foxglove
 
         self._foxglove = foxglove
@@ -75,7 +77,7 @@ class LiveView:
         self._events = events_channel(context)
         # Every topic a run has is advertised at once, before its first message: a viewer that
         # connects early is subscribed when the data starts, and its layout finds every topic.
-        for key, layout in run_wire_keys(self.keys):
+        for key, layout in run_wire_keys(self.keys, wire.run_layouts(n_dofs)):
             self._route(key, layout)
 
     def handle(self, key: str, data: bytes, receive_ns: int) -> None:
@@ -144,9 +146,13 @@ class LiveView:
         self.counts[EVENTS_TOPIC] = self.counts.get(EVENTS_TOPIC, 0) + 1
 
 
-def run_wire_keys(keys: wire.Keys) -> list[tuple[str, object]]:
-    """(key, layout) of every wire topic a run has: the data channels and each process's heartbeat."""
-    out = [(ch.key(keys.run), ch.layout) for name, ch in wire.CHANNELS.items() if name != "status"]
+def run_wire_keys(keys: wire.Keys, layouts: wire.RunLayouts | None = None) -> list[tuple[str, object]]:
+    """(key, layout) of every wire topic a run has: the data channels and each process's heartbeat.
+
+    ``layouts``: the run's (its measurement sized by its specimen); default the paper's.
+    """
+    channels = (layouts or wire.run_layouts()).channels
+    out = [(ch.key(keys.run), ch.layout) for name, ch in channels.items() if name != "status"]
     return out + [(keys.status(node), wire.STATUS) for node in wire.NODES + (UP_NAME,)]
 
 

@@ -36,13 +36,8 @@ from rtdsst.errors import ConfigError, ModelError
 
 N_REFERENCE = len(wire.REFERENCE.fields)
 N_COMMAND = len(wire.COMMAND.fields)
-N_MEASUREMENT = len(wire.MEASUREMENT.fields)
-N_FLOORS = wire.N_FLOORS
 #: In a reference row: the measured table acceleration of measurement k-1 (the soil forwards it).
 I_REF_A_TABLE = wire.REFERENCE.field_names.index("a_table")
-_A = slice(1, 1 + N_FLOORS)  # a1..a5 in a measurement row
-_D = slice(1 + N_FLOORS, 1 + 2 * N_FLOORS)  # d1..d5
-I_X_TABLE, I_V_TABLE, I_BASE_SHEAR, I_CMD_APPLIED, I_CMD_STEP = range(1 + 2 * N_FLOORS, N_MEASUREMENT)
 
 
 class LimitExceeded(RuntimeError):
@@ -52,11 +47,8 @@ class LimitExceeded(RuntimeError):
 def _check_floors(masses, heights) -> tuple[np.ndarray, np.ndarray]:
     m = np.asarray(masses, dtype=np.float64)
     h = np.asarray(heights, dtype=np.float64)
-    if m.shape != (N_FLOORS,) or h.shape != (N_FLOORS,):
-        raise ConfigError(
-            f"structure: the loop's wire layout carries {N_FLOORS} DOFs (4 storeys + equipment); "
-            f"got {m.size} masses and {h.size} heights"
-        )
+    if m.ndim != 1 or m.size < 1 or h.shape != m.shape:
+        raise ConfigError(f"structure: one mass and one height per DOF, got {m.size} masses and {h.size} heights")
     return m, h
 
 
@@ -82,6 +74,7 @@ class SoilBlock:
         ug.setflags(write=False)
         self.ground_acceleration = ug
         self.masses, self.heights = _check_floors(masses, heights)
+        self.row = wire.measurement_row(self.masses.size)  # the measurement's layout: a1..aN at row.a
         self._mh = self.masses * self.heights
         self.hbar = float(self._mh.sum() / self.masses.sum()) if hbar is None else float(hbar)
         self._u = np.zeros(3)
@@ -96,7 +89,7 @@ class SoilBlock:
 
     def interface_load(self, measurement) -> tuple[float, float]:
         """(V [N], M [N m]) from a measurement row: relative accelerations a_i - a_table (docs/model.md §2)."""
-        rel = np.asarray(measurement[_A]) - measurement[0]
+        rel = np.asarray(measurement[self.row.a]) - measurement[0]
         return float(self.masses @ rel), float(self._mh @ rel)
 
     def step_measured(self, k: int, measurement, out) -> None:
@@ -152,7 +145,7 @@ class PredictiveSoilBlock(SoilBlock):
         (A, B, C, D) of a discrete SISO filter applied to V and to M before the soil
         (:func:`rtdsst.loop.load_filter.load_filter`); None: the load as measured.
     load_estimator : rtdsst.loop.stability.DiscreteSystem, optional
-        The load the soil uses, as a discrete system from (a_table, a_1..a_5) of a
+        The load the soil uses, as a discrete system from (a_table, a_1..a_N) of a
         measurement to (V, M) (:mod:`rtdsst.loop.load_estimate`, e.g. the complementary
         pair with the specimen's model); replaces ``load_filter``. The reference row's V
         and M are the load as the soil used it.
@@ -176,7 +169,7 @@ class PredictiveSoilBlock(SoilBlock):
         [ug(k..k+L'), V, M]) is linear, and so are the interface load (V, M) = L a of the
         measured floor accelerations and every field of the reference row. Composed
         once here, the loop's step is one matrix-vector product with inputs
-        v = [ug(k..k+L'), a_table, a_1..a_5] (the first six fields of a measurement,
+        v = [ug(k..k+L'), a_table, a_1..a_N] (the first N + 1 fields of a measurement,
         taken as they arrive) and outputs the REFERENCE row in wire order. In the loop
         this replaced about ten numpy and Python calls (interface load, stepper, row):
         the soil process's compute p50 went from 35.5 to 27.7 us at 2 kHz.
@@ -185,22 +178,24 @@ class PredictiveSoilBlock(SoilBlock):
         S_x x_f + S_v v, and the filter's x_f' = A_f x_f + B_f (V, M).
         """
         from rtdsst.kernel import StateSpaceKernel
-        from rtdsst.loop.load_estimate import I_EXPECTED, N_INPUTS, uses_expected
+        from rtdsst.loop.load_estimate import i_expected_input, n_inputs, uses_expected
 
         Ad, Bd, Cd, Dd = stepper.discrete_matrices()
         n1 = stepper.n_ahead + 1  # ug(k..k+L')
-        n_in = n1 + 1 + N_FLOORS  # + a_table, a_1..a_5
-        est = self._estimator()  # (V, M) from (a_table, a_1..a_5, the reference of lead samples before)
+        n_acc = 1 + self.masses.size  # a_table, a_1..a_N: a measurement's first fields
+        n_in = n1 + n_acc
+        est = self._estimator()  # (V, M) from (a_table, a_1..a_N, the reference of lead samples before)
         # the references of the last ``lead`` steps, when the estimator reads the one for t_k (row k - lead)
         nd = self.lead if uses_expected(est) else 0
         if uses_expected(est) and nd == 0:
             raise ConfigError("soil block: the load estimator needs the table acceleration the soil asked for "
                               "at t_k, and a lead of 0 has none")
-        E_v = np.zeros((N_INPUTS, n_in))  # estimator input = E_v v + E_d d
-        E_v[:I_EXPECTED, n1:] = np.eye(1 + N_FLOORS)
-        E_d = np.zeros((N_INPUTS, nd))
+        n_est, i_expected = n_inputs(self.masses.size), i_expected_input(self.masses.size)
+        E_v = np.zeros((n_est, n_in))  # estimator input = E_v v + E_d d
+        E_v[:i_expected, n1:] = np.eye(n_acc)
+        E_d = np.zeros((n_est, nd))
         if nd:
-            E_d[I_EXPECTED, nd - 1] = 1.0
+            E_d[i_expected, nd - 1] = 1.0
         into = np.zeros((n1 + 2, 2))  # where the estimated load enters the stepper's input
         into[n1:] = np.eye(2)
         S_v = into @ est.D @ E_v  # stepper input = S_x x_e + S_d d + S_v v
@@ -248,11 +243,12 @@ class PredictiveSoilBlock(SoilBlock):
                              f"unstable ({error}); lower loop.load_filter_hz or use "
                              f'loop.load_complement = "prediction"') from None
         self._n_ug = n1
+        self._n_acc = n_acc
         self._ug_window = stepper.ground_padded
         self._v = np.zeros(n_in)
 
     def _estimator(self):
-        """The load estimator as a discrete system (a_table, a_1..a_5) -> (V, M)."""
+        """The load estimator as a discrete system (a_table, a_1..a_N) -> (V, M)."""
         from rtdsst.loop import load_estimate
         from rtdsst.loop.stability import DiscreteSystem
 
@@ -280,12 +276,12 @@ class PredictiveSoilBlock(SoilBlock):
         if measurement is None:
             v[n1:] = 0.0
         else:
-            v[n1:] = measurement[: 1 + N_FLOORS]
+            v[n1:] = measurement[: self._n_acc]
         self._row_kernel.step_into(v, out)
 
     def interface_load(self, measurement) -> tuple[float, float]:
         """(V [N], M [N m]) = absolute inertia forces sum m_i a_i, sum m_i h_i a_i of a measurement row."""
-        acc = np.asarray(measurement[_A])
+        acc = np.asarray(measurement[self.row.a])
         return float(self.masses @ acc), float(self._mh @ acc)
 
     def step(self, k: int, V: float, M: float, out) -> None:
@@ -387,7 +383,7 @@ class EmulatorBlock:
         ``applied_command`` (if it has one: the command after its own limiter) is what
         the measurement row's ``command_applied`` records.
     specimen : object
-        ``step(table_acc) -> (absolute_acc[5], relative_disp[5])`` of the ES driven by
+        ``step(table_acc) -> (absolute_acc[N], relative_disp[N])`` of the ES driven by
         the true platen acceleration over the sample, and ``reset()``.
     masses : array_like
         ES masses [kg] (for the base shear).
@@ -408,8 +404,10 @@ class EmulatorBlock:
         self.specimen = specimen
         self.plant = plant
         self.masses = np.asarray(masses, dtype=np.float64)
-        if self.masses.shape != (N_FLOORS,):
-            raise ConfigError(f"structure: {N_FLOORS} masses expected by the wire layout, got {self.masses.size}")
+        if self.masses.ndim != 1 or self.masses.size < 1:
+            raise ConfigError(f"structure: one mass per DOF expected, got an array of shape {self.masses.shape}")
+        #: the measurement row of this specimen (:func:`rtdsst.bridge.wire.measurement_row`)
+        self.row = wire.measurement_row(self.masses.size)
         self.limits = limits if limits is not None else LimitsSpec()
         self.sensor = sensor
         self.breaches = 0
@@ -423,14 +421,14 @@ class EmulatorBlock:
 
     def step(self, k: int, command: float, out, command_step: int | None = None) -> None:
         """Apply ``command`` over sample k; write the measurement row."""
-        plant = self.plant
+        plant, row = self.plant, self.row
         if plant is not None:
             plant.step(command, out)
             if self.sensor is not None:  # the floors' sensors read the true accelerations (base shear: true)
-                out[_A] = self.sensor(out[_A])
-            out[I_CMD_APPLIED] = plant.applied_command  # after the table's governor
-            out[I_CMD_STEP] = float(k if command_step is None else command_step)
-            disp, vel = out.item(I_X_TABLE), out.item(I_V_TABLE)
+                out[row.a] = self.sensor(out[row.a])
+            out[row.command_applied] = plant.applied_command  # after the table's governor
+            out[row.command_step] = float(k if command_step is None else command_step)
+            disp, vel = out.item(row.x_table), out.item(row.v_table)
             if abs(disp) > self.limits.stroke or abs(vel) > self.limits.velocity:
                 self._breach(k, disp, vel)
             return
@@ -440,13 +438,13 @@ class EmulatorBlock:
             self._breach(k, disp, vel)
         acc = np.asarray(acc, dtype=np.float64)
         out[0] = measured
-        out[_A] = acc if self.sensor is None else self.sensor(acc)
-        out[_D] = rel
-        out[I_X_TABLE] = disp
-        out[I_V_TABLE] = vel
-        out[I_BASE_SHEAR] = float(self.masses @ acc)
-        out[I_CMD_APPLIED] = getattr(self.table, "applied_command", command)  # after the table's governor, if any
-        out[I_CMD_STEP] = float(k if command_step is None else command_step)
+        out[row.a] = acc if self.sensor is None else self.sensor(acc)
+        out[row.d] = rel
+        out[row.x_table] = disp
+        out[row.v_table] = vel
+        out[row.base_shear] = float(self.masses @ acc)
+        out[row.command_applied] = getattr(self.table, "applied_command", command)  # after the table's governor
+        out[row.command_step] = float(k if command_step is None else command_step)
 
     def _breach(self, k: int, disp: float, vel: float) -> None:
         self.breaches += 1

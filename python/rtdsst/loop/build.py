@@ -116,7 +116,7 @@ def build_soil_block(config, state_space=None, ground=None) -> SoilBlock:
 def interface_load_estimator(config, masses, heights):
     """The load the soil uses (``loop.load_filter_hz``, ``loop.load_filter_order``, ``loop.load_complement``).
 
-    A :class:`rtdsst.loop.stability.DiscreteSystem` from (a_table, a_1..a_5) to (V, M):
+    A :class:`rtdsst.loop.stability.DiscreteSystem` from (a_table, a_1..a_N, the expected a_table) to (V, M):
     the measured load (filter off), the complementary pair with the specimen's model
     (:func:`rtdsst.loop.load_estimate.complementary`) or the low-pass with its delay
     predicted (:mod:`rtdsst.loop.load_filter`).
@@ -137,7 +137,7 @@ def interface_load_estimator(config, masses, heights):
     es = ESModel.from_spec(config.structure)
     model = ESStepper(es, dt, config.emulator.substeps, nonlinear=False)
     low_pass = load_estimate.low_pass(loop.load_filter_hz, loop.load_filter_order, dt)
-    table = load_estimate.table_acceleration(low_pass)
+    table = load_estimate.table_acceleration(low_pass, len(masses))
     if loop.load_correction > 0.0:
         specimen = load_estimate.corrected_specimen_load(model, masses, heights, table, loop.load_correction,
                                                          float(es.frequencies_hz[0]))
@@ -213,7 +213,7 @@ class SpecimenAdapter:
 
 
 class FloorSensors:
-    """Noise (``emulator.noise_rms``) and quantisation (``emulator.quantization``) on a1..a5.
+    """Noise (``emulator.noise_rms``) and quantisation (``emulator.quantization``) on a1..aN.
 
     ``sensors(acc)`` returns the readings in a buffer of its own (overwritten by the next
     call): the loop's step allocates nothing, the noise is drawn in blocks.
@@ -222,7 +222,7 @@ class FloorSensors:
     #: Samples of noise drawn at once.
     BLOCK = 4096
 
-    def __init__(self, noise_rms: float, quantization: float, seed: int, n_floors: int = 5):
+    def __init__(self, noise_rms: float, quantization: float, seed: int, n_floors: int):
         self.noise_rms = float(noise_rms)
         self.quantization = float(quantization)
         self._rng = np.random.default_rng(seed + 1)  # not the table's stream
@@ -258,7 +258,8 @@ def build_emulator_block(config) -> EmulatorBlock:
     table = EmulatedTable(config.table, emu, config.limits, dt)
     es = ESModel.from_spec(config.structure)
     stepper = ESStepper(es, dt, emu.substeps, nonlinear=emu.specimen == "nonlinear")
-    sensor = FloorSensors(emu.noise_rms, emu.quantization, emu.seed) if (emu.noise_rms or emu.quantization) else None
+    noisy = emu.noise_rms or emu.quantization
+    sensor = FloorSensors(emu.noise_rms, emu.quantization, emu.seed, es.n_dofs) if noisy else None
     from rtdsst.loop.plant import linear_plant
 
     return EmulatorBlock(TableAdapter(table), SpecimenAdapter(stepper), es.masses, config.limits, sensor,

@@ -33,7 +33,8 @@ base-velocity input from its low-passed V residual, which makes it follow the me
 specimen at its modes while the noise stays out (docs/fidelity.md §4).
 
 All pieces are linear and time-invariant, so the estimator is one discrete state space
-with inputs [a_table, a_1..a_5] (the first six fields of a measurement) and outputs
+with inputs [a_table, a_1..a_N] (the first N + 1 fields of a measurement), the expected table
+acceleration, and outputs
 (V, M); :class:`rtdsst.loop.blocks.PredictiveSoilBlock` composes it into its one kernel
 call.
 """
@@ -45,11 +46,18 @@ import numpy as np
 from rtdsst.loop.stability import DiscreteSystem
 from rtdsst.lti import butterworth_lowpass, tf2ss
 
-#: Inputs of an estimator: a_table, a_1..a_5 (a measurement's first six fields), then the
-#: table acceleration the soil asked for at that time (its reference of ``lead`` samples before).
-N_INPUTS = 7
-#: Index of that expected table acceleration among the inputs.
-I_EXPECTED = 6
+
+def n_inputs(n_dofs: int) -> int:
+    """Inputs of an estimator for ``n_dofs`` DOFs: a_table, a_1..a_N (a measurement's first N + 1
+    fields), then the table acceleration the soil asked for at that time (its reference of
+    ``lead`` samples before)."""
+    return int(n_dofs) + 2
+
+
+def i_expected_input(n_dofs: int) -> int:
+    """Index of that expected table acceleration among the inputs (the last)."""
+    return int(n_dofs) + 1
+
 #: Low-pass of the model's correction (:func:`corrected_specimen_load`): Butterworth, cut-off [Hz] and order.
 #: Above the structure's and the equipment's modes (2.35, 5.12 Hz for the paper's), so the
 #: correction follows them; 4th order, so the sensors' noise it lets into the model falls
@@ -66,30 +74,34 @@ def load_weights(masses, heights) -> np.ndarray:
 
 
 def uses_expected(system: DiscreteSystem) -> bool:
-    """Whether ``system`` reads the expected table acceleration (input :data:`I_EXPECTED`)."""
-    return bool(np.any(system.B[:, I_EXPECTED]) or np.any(system.D[:, I_EXPECTED]))
+    """Whether ``system`` reads the expected table acceleration (its last input, :func:`i_expected_input`)."""
+    return bool(np.any(system.B[:, -1]) or np.any(system.D[:, -1]))
 
 
 def measured_load(masses, heights) -> DiscreteSystem:
     """The load as measured: (V, M) = W a, no state."""
-    D = np.zeros((2, N_INPUTS))
-    D[:, 1:6] = load_weights(masses, heights)
-    return DiscreteSystem(np.zeros((0, 0)), np.zeros((0, N_INPUTS)), np.zeros((2, 0)), D)
+    W = load_weights(masses, heights)
+    n_in = n_inputs(W.shape[1])
+    D = np.zeros((2, n_in))
+    D[:, 1:1 + W.shape[1]] = W
+    return DiscreteSystem(np.zeros((0, 0)), np.zeros((0, n_in)), np.zeros((2, 0)), D)
 
 
-def table_acceleration(filt: DiscreteSystem) -> DiscreteSystem:
+def table_acceleration(filt: DiscreteSystem, n_dofs: int) -> DiscreteSystem:
     """a_hat = a_expected + L (a_measured - a_expected): the table acceleration without its sensor's noise.
 
     Below the cut-off of ``filt`` (L) the measured table acceleration, above it the one
     the soil asked for (the table realises it on time: the soil's lead is the delay the
     compensator leaves), so that what the table does differently in the band (its
-    model error) is kept and the sensor's noise above it is not.
+    model error) is kept and the sensor's noise above it is not. ``n_dofs``: the
+    specimen's (the estimator's inputs, :func:`n_inputs`).
     """
     Af, Bf, Cf, Df = (np.atleast_2d(m) for m in (filt.A, filt.B, filt.C, filt.D))
-    diff = np.zeros((1, N_INPUTS))
-    diff[0, 0], diff[0, I_EXPECTED] = 1.0, -1.0
-    expected = np.zeros((1, N_INPUTS))
-    expected[0, I_EXPECTED] = 1.0
+    n_in, i_exp = n_inputs(n_dofs), i_expected_input(n_dofs)
+    diff = np.zeros((1, n_in))
+    diff[0, 0], diff[0, i_exp] = 1.0, -1.0
+    expected = np.zeros((1, n_in))
+    expected[0, i_exp] = 1.0
     return DiscreteSystem(Af, Bf @ diff, Cf, expected + Df @ diff)
 
 
@@ -107,12 +119,13 @@ def specimen_load(stepper, masses, heights, table: DiscreteSystem, disturbed: bo
     n = stepper.model.n_dofs
     W = load_weights(masses, heights)
     c_abs, d_abs = Cd[2 * n : 3 * n], Dd[2 * n : 3 * n]  # absolute accelerations at the end of the sample
-    n_in = N_INPUTS + int(disturbed)
+    n_est = n_inputs(n)
+    n_in = n_est + int(disturbed)
     At, Ct = table.A, table.C
     Bt, Dt = np.zeros((At.shape[0], n_in)), np.zeros((1, n_in))
-    Bt[:, :N_INPUTS], Dt[:, :N_INPUTS] = table.B, table.D
+    Bt[:, :n_est], Dt[:, :n_est] = table.B, table.D
     if disturbed:
-        Dt[0, N_INPUTS] = 1.0
+        Dt[0, n_est] = 1.0
     nt, ns = At.shape[0], Ad.shape[0]
     # a(t_k) = Ct x_t + Dt v; state [x_t; x_es; a_prev]
     A = np.zeros((nt + ns + 1, nt + ns + 1))
@@ -158,10 +171,11 @@ def corrected_specimen_load(stepper, masses, heights, table: DiscreteSystem, gai
     Bc = np.zeros((nf + 1, 1))
     Bc[-1, 0] = 1.0
     Cc = g * np.hstack([Cf, Df])
-    Bm, Bd_ = model.B[:, :N_INPUTS], model.B[:, N_INPUTS:]
-    Dm, Dd_ = model.D[:, :N_INPUTS], model.D[:, N_INPUTS:]
-    measured_v = np.zeros((1, N_INPUTS))
-    measured_v[0, 1:6] = W[0]
+    n_est = n_inputs(W.shape[1])
+    Bm, Bd_ = model.B[:, :n_est], model.B[:, n_est:]
+    Dm, Dd_ = model.D[:, :n_est], model.D[:, n_est:]
+    measured_v = np.zeros((1, n_est))
+    measured_v[0, 1:1 + W.shape[1]] = W[0]
     # e = V_measured - V_model = measured_v v - (C_m x_m + Dm v + Dd d), d = Cc x_c
     A = np.block([[model.A, Bd_ @ Cc], [-Bc @ model.C[:1], Ac - Bc @ (Dd_[:1] @ Cc)]])
     B = np.vstack([Bm, Bc @ (measured_v - Dm[:1])])

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rtdsst.loop.blocks import N_FLOORS, N_MEASUREMENT, N_REFERENCE
+from rtdsst.loop.blocks import N_REFERENCE
 
 #: Samples of the impulse responses (8.2 s at 1 kHz: the soil's and the ES's modes decay).
 N_SAMPLES = 8192
@@ -38,7 +38,7 @@ class NoiseGains:
     dt
         Sample time [s].
     to_reference
-        (6, n_bins) complex: reference u_eq per unit of a_table, a_1..a_5 (in that order).
+        (N + 1, n_bins) complex: reference u_eq per unit of a_table, a_1..a_N (in that order).
     compensator
         (n_bins,) complex: drive per unit reference (feedforward and its model).
     feedback
@@ -83,7 +83,7 @@ def _impulse_to_reference(soil, channel: int, n: int) -> np.ndarray:
     """u_eq of the soil block after a unit measurement of ``channel`` at step 0 (read at step 1)."""
     out = np.zeros(n)
     row = np.zeros(N_REFERENCE)
-    meas = np.zeros(N_MEASUREMENT)
+    meas = np.zeros(soil.row.size)
     soil.reset()
     for k in range(n):
         measurement = None
@@ -122,7 +122,7 @@ def sensor_noise_gains(config, state_space=None, n: int = N_SAMPLES) -> NoiseGai
 
     dt = loop_dt(config)
     soil = build_soil_block(config, state_space=state_space, ground=np.zeros(n + 1))
-    to_reference = np.array([np.fft.rfft(_impulse_to_reference(soil, ch, n)) for ch in range(1 + N_FLOORS)])
+    to_reference = np.array([np.fft.rfft(_impulse_to_reference(soil, ch, n)) for ch in range(1 + soil.row.n_dofs)])
     comp = make_compensator(config.compensator, config.table, dt)
     return NoiseGains(
         frequency_hz=np.fft.rfftfreq(n, dt), dt=dt, to_reference=to_reference,

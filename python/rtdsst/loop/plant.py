@@ -7,7 +7,7 @@ order hold): the start value is the previous end value, the end value a
 feedthrough of the table. So the pair is one linear system with the state
 [table; ES; previous end acceleration] and the two held commands (the delayed
 drive before and after its fractional delay) as inputs. Its outputs are laid out as
-the measurement row, so one kernel call writes a1..a5, d1..d5, x, v and the base
+the measurement row, so one kernel call writes a1..aN, d1..dN, x, v and the base
 shear where the node packs them. The command governor (clipping), the delay line
 and the table sensor's noise and quantisation, which are not linear, run in the same
 C++ call (:class:`rtdsst._soil_kernel.PlantStep`).
@@ -130,7 +130,7 @@ def _compose(table, stepper):
     for i in range(n):
         rows[f"a{i + 1}"] = es_output(2 * n + i)
         rows[f"d{i + 1}"] = es_output(i)
-    names = wire.MEASUREMENT.field_names
+    names = wire.measurement_layout(n).field_names
     zero = (np.zeros(nz), np.zeros(2))  # command_applied, command_step: written by the block
     C = np.vstack([rows.get(name, zero)[0] for name in names])
     D = np.vstack([rows.get(name, zero)[1] for name in names])

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from rtdsst.errors import ConfigError
-from rtdsst.loop.blocks import I_REF_A_TABLE, N_COMMAND, N_MEASUREMENT, N_REFERENCE, LoopBlocks
+from rtdsst.loop.blocks import I_REF_A_TABLE, N_COMMAND, N_REFERENCE, LoopBlocks
 from rtdsst.loop.schedule import hop_delays
 from rtdsst.loop.trace import LoopTrace
 
@@ -39,7 +39,7 @@ def run_blocks(blocks: LoopBlocks, n_steps: int | None = None, limiter=None) -> 
     n = blocks.n_steps if n_steps is None else min(int(n_steps), blocks.n_steps)
     ref = np.zeros((n, N_REFERENCE))
     cmd = np.zeros((n, N_COMMAND))
-    meas = np.zeros((n, N_MEASUREMENT))
+    meas = np.zeros((n, blocks.emulator.row.size))
     blocks.reset()
     if limiter is not None:
         limiter.reset()

@@ -14,11 +14,20 @@ from pathlib import Path
 
 import numpy as np
 
-from rtdsst.bridge import wire
 from rtdsst.loop.trace import LoopTrace
 
-#: Response columns compared with the integrated solution: (label, measurement field, ES DOF index).
-COMPARED = (("equipment_top", "a5", 4), ("structure_top", "a4", 3))
+
+def compared(n_dofs: int) -> tuple[tuple[str, str, int], ...]:
+    """Response columns compared with the integrated solution: (label, measurement field, ES DOF index).
+
+    The equipment top is the specimen's last DOF and the structure top the one below it
+    (the paper's: a5 and a4); a specimen of one DOF has only the first.
+    """
+    n = int(n_dofs)
+    columns = [("equipment_top", f"a{n}", n - 1)]
+    if n >= 2:
+        columns.append(("structure_top", f"a{n - 1}", n - 2))
+    return tuple(columns)
 
 
 def _read_json(path: Path) -> dict:
@@ -62,7 +71,7 @@ def peaks(trace: LoopTrace) -> dict:
     """Peak |value| of every reference and measurement field (SI units)."""
     out = {}
     for channel in ("reference", "measurement"):
-        layout = wire.CHANNELS[channel].layout
+        layout = trace.layout(channel)
         rows = getattr(trace, channel)
         for i, f in enumerate(layout.fields):
             if f.name in ("command_step",):
@@ -83,7 +92,7 @@ def compare(trace: LoopTrace, solutions: dict) -> dict:
     out = {}
     for system, sim in solutions.items():
         errs = {"integrated": system}
-        for label, field, dof in COMPARED:
+        for label, field, dof in compared(trace.n_dofs):
             loop, ref = align_with_integrated(trace.column("measurement", field), sim.absolute_acceleration[:, dof])
             errs["samples"] = int(loop.size)
             errs[label] = dict(response_errors(loop, ref), unit="m/s^2")

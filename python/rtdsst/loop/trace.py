@@ -25,7 +25,8 @@ class LoopTrace:
     dt : float
         Sample time [s].
     reference, command, measurement : ndarray
-        Shapes (n, 6), (n, 4), (n, 16): see :mod:`rtdsst.bridge.wire` for fields and units.
+        Shapes (n, 7), (n, 4), (n, 2 N + 6) for a specimen of N DOFs: see
+        :mod:`rtdsst.bridge.wire` for fields and units.
     """
 
     dt: float
@@ -42,15 +43,24 @@ class LoopTrace:
         """Sample times k dt [s]."""
         return np.arange(self.n_steps) * self.dt
 
+    @property
+    def n_dofs(self) -> int:
+        """The specimen's DOFs (from the measurement's width)."""
+        return wire.measurement_dofs(self.measurement.shape[1])
+
+    def layout(self, channel: str) -> wire.Layout:
+        """The wire layout of a channel's rows (the measurement's sized by its specimen)."""
+        return wire.run_layouts(self.n_dofs).channels[channel].layout
+
     def column(self, channel: str, field: str) -> np.ndarray:
         """One field over time, e.g. ``column("measurement", "a5")``."""
-        return getattr(self, channel)[:, wire.CHANNELS[channel].layout.index(field)]
+        return getattr(self, channel)[:, self.layout(channel).index(field)]
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
         names = {}
         for channel in ("reference", "command", "measurement"):
-            fields = wire.CHANNELS[channel].layout.fields
+            fields = self.layout(channel).fields
             names[f"{channel}_fields"] = np.array([f.name for f in fields])
             names[f"{channel}_units"] = np.array([f.unit for f in fields])
         try:

@@ -43,7 +43,6 @@ import time
 import numpy as np
 
 from rtdsst.bridge import wire
-from rtdsst.loop.blocks import I_V_TABLE, I_X_TABLE, N_MEASUREMENT
 from rtdsst.loop.schedule import hop_delays
 from rtdsst.nodes.runner import LoopNode
 from rtdsst.nodes.runtime import NodeFailure
@@ -73,12 +72,12 @@ def emulator_guard(block, config, dt: float) -> TableGuard:
 class EmulatorNode(LoopNode):
     name = "emulator"
     extra_outputs = ("ramp",)
-    traces = {"measurement": N_MEASUREMENT}
 
     def build(self, config) -> None:
         self.config = config
         self.block = self.factory.build_emulator_block(config)
         self.block.reset()
+        self.traces = {"measurement": self.block.row.size}  # the run's measurement: its specimen's DOFs
         self.guard = emulator_guard(self.block, config, self.step_ns * 1e-9)
         self.governor, self.table = table_governor(self.block)
         self.wall = config.emulator.clock == "wall"
@@ -87,7 +86,7 @@ class EmulatorNode(LoopNode):
         self.wall_wait = "spin" if config.realtime.wait == "spin" else "sleep"
         self.lag = hop_delays(config.loop.schedule).command  # sample k applies command k - lag
         self.hold = HoldRule(HOLD_LIMIT)
-        self.ramp_rows = np.zeros((0, N_MEASUREMENT))
+        self.ramp_rows = np.zeros((0, self.block.row.size))
         self.ramp_info = {}
 
     def _step_sample(self, k: int) -> None:
@@ -179,7 +178,8 @@ def ramp_down(runtime, block, guard: TableGuard, config, fault: Fault, step_ns: 
     if hasattr(block, "limits"):  # during the ramp a limit is saturated, never a reason to stop
         block.limits = dataclasses.replace(block.limits, on_limit="saturate")
     k0 = runtime.counts["steps"]
-    rows = np.zeros((len(plan), N_MEASUREMENT))
+    row = block.row  # the run's measurement row
+    rows = np.zeros((len(plan), row.size))
     start_ns = time.time_ns()
     _safe_event(runtime, f"emulator: ramp-down over {plan.duration:g} s from x = {x0:.4g} m, v = {v0:.4g} m/s, "
                 f"a = {a0:.4g} m/s^2 ({fault.describe()}): {plan.reason}", "warning", k0)
@@ -198,12 +198,12 @@ def ramp_down(runtime, block, guard: TableGuard, config, fault: Fault, step_ns: 
     except Exception as exc:  # a ramp that cannot be computed (diverged model): say so, stop driving
         _safe_event(runtime, f"emulator: ramp-down interrupted at sample {done}: {exc}", "error", k0 + done)
     end_ns = time.time_ns()
-    last = rows[done - 1] if done else np.zeros(N_MEASUREMENT)
+    last = rows[done - 1] if done else np.zeros(row.size)
     at_rest, text = guard.rest_report(last, done * dt)
     info = dict(cause=fault.cause.name.lower(), reason=fault.describe(), node=fault.node or "emulator",
                 start_step=k0, samples=done, duration_s=done * dt, start_ns=start_ns, end_ns=end_ns,
                 start_state=[x0, v0, a0], within_limits=plan.within_limits, plan=plan.reason, at_rest=at_rest,
-                end_displacement=float(last[I_X_TABLE]), end_velocity=float(last[I_V_TABLE]),
+                end_displacement=float(last[row.x_table]), end_velocity=float(last[row.v_table]),
                 end_acceleration=float(last[0]))
     _safe_event(runtime, text, "warning" if at_rest else "error", k0 + done)
     return rows[:done], info

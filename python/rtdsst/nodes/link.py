@@ -37,7 +37,7 @@ import time
 
 import numpy as np
 
-from rtdsst.loop.blocks import N_MEASUREMENT
+from rtdsst.bridge import wire
 from rtdsst.nodes.runner import LoopNode
 from rtdsst.rt.clock import epoch_to_monotonic_ns
 from rtdsst.safety.faults import Fault
@@ -52,7 +52,6 @@ SENSOR_CHECK_ATTEMPTS = 3
 class LinkNode(LoopNode):
     name = "link"
     extra_outputs = ("ramp",)
-    traces = {"measurement": N_MEASUREMENT}
 
     def build(self, config) -> None:
         from rtdsst.link import UdpLink
@@ -66,7 +65,9 @@ class LinkNode(LoopNode):
         self.guard = TableGuard.for_lab_table(config, self.step_ns * 1e-9, self.link.shaper.governor)
         # lockstep: a sample is waited for up to half the silence limit, then held (a lost datagram never comes)
         self.lockstep_wait_ns = spec.silence_periods * self.step_ns // 2
-        self.ramp_rows = np.zeros((0, N_MEASUREMENT))
+        width = wire.run_layouts(config.structure.n_dofs).row.size  # the run's measurement
+        self.traces = {"measurement": width}
+        self.ramp_rows = np.zeros((0, width))
         self.ramp_info = {}
         self.sensor_check = None
         self.sensor_check_restarts = 0

@@ -257,6 +257,9 @@ class NodeRuntime:
         self.name = options.name
         self.config = options.config
         self.keys = wire.Keys(self.config.zenoh.run_id)
+        #: the run's layouts: its measurement carries the specimen's DOFs
+        self.layouts = wire.run_layouts(self.config.structure.n_dofs)
+        channels = self.layouts.channels
         self.inputs = tuple(wire.NODE_INPUTS[self.name] if inputs is None else inputs)
         self.outputs = tuple(wire.NODE_OUTPUTS[self.name] if outputs is None else outputs)
         self.state = wire.NodeState.STARTING
@@ -282,7 +285,7 @@ class NodeRuntime:
         watched = [n for n in wire.NODES + (LAUNCHER_NAME,) if n not in (self.name, "recorder")]
         self.watchdog = PeerWatchdog(watched, limit)
         self._t_send = self._t_done = None
-        self._buffers = {ch: bytearray(wire.CHANNELS[ch].layout.size) for ch in self.outputs}
+        self._buffers = {ch: bytearray(channels[ch].layout.size) for ch in self.outputs}
         self.signals = StopSignals(self.request_stop)
 
         # Real-time settings now: the model is built (mlockall and FIFO would slow the
@@ -322,8 +325,8 @@ class NodeRuntime:
         self.publishers = {ch: (self.session.declare_publisher(self.keys.data(ch), **loop) if ch in LOOP_PATH
                                 else self.side.declare_publisher(self.keys.data(ch), **side))
                            for ch in self.outputs + tuple(extra_outputs)}
-        self._buffers.update({ch: bytearray(wire.CHANNELS[ch].layout.size) for ch in extra_outputs})
-        self._layouts = {ch: wire.CHANNELS[ch].layout for ch in self._buffers}
+        self._buffers.update({ch: bytearray(channels[ch].layout.size) for ch in extra_outputs})
+        self._layouts = {ch: channels[ch].layout for ch in self._buffers}
         self.heartbeat = Heartbeat(self.side.declare_publisher(self.keys.status(self.name), **side), period)
         self._init_tap(side)
         self.abort_publisher = self.side.declare_publisher(self.keys.abort, **side)
@@ -344,7 +347,7 @@ class NodeRuntime:
         if recorder is None or not recorder.tap or not self.outputs:
             return
         self._tap_due_ns = 0
-        largest = max(wire.CHANNELS[ch].layout.size for ch in self.outputs + self.inputs)
+        largest = max(self.layouts.channels[ch].layout.size for ch in self.outputs + self.inputs)
         self._tap = bytearray(wire.TAP_CAPACITY * largest)
         self._tap_room = len(self._tap) - largest  # flush before a message could not fit
         self.tap_publisher = self.side.declare_publisher(self.keys.tap(self.name), **pub)
@@ -638,7 +641,7 @@ class NodeRuntime:
         (:class:`~rtdsst.safety.sequence.SequenceCounter`): a SEQUENCE fault naming the
         key. While it waits it keeps its heartbeat and watches its peers'.
         """
-        layout = wire.CHANNELS[channel].layout
+        layout = self.layouts.channels[channel].layout
         inbox = self.inboxes[channel]
         seq = self.sequence[channel]
         limit = self.options.timeout if timeout is None else timeout
@@ -688,7 +691,7 @@ class NodeRuntime:
         second writer) when a later call takes them.
         """
         inbox = self.inboxes[channel]
-        layout = wire.CHANNELS[channel].layout
+        layout = self.layouts.channels[channel].layout
         best = None
         keep = []
         seq = self.sequence[channel]

@@ -38,6 +38,7 @@ import numpy as np
 from rtdsst.bridge import wire
 from rtdsst.recording import schemas
 from rtdsst.recording.clock import SampleClock
+from rtdsst.recording.metadata import recorded_layouts
 from rtdsst.recording.reader import Recording, RecordingError, read_run
 from rtdsst.recording.repair import RepairReport, RunRewrite, is_complete, remove_stale_rewrites
 from rtdsst.recording.topics import CHANNEL_TOPICS, EVENTS_TOPIC
@@ -138,7 +139,8 @@ def complete_run(run_dir: str | Path, fault: Mapping | None = None, *, path: str
     remove_stale_rewrites(path)
     step_ns = _step_ns(recording, run_dir)
     run_id = recording.metadata.get("rtdsst.run", {}).get("run_id")
-    pending, sources, missing, notes = _missing_messages(recording, run_dir, step_ns)
+    layouts = recorded_layouts(recording.metadata)
+    pending, sources, missing, notes = _missing_messages(recording, run_dir, step_ns, layouts)
     abort = _fault_abort(fault, path) if fault is not None and not _has_abort(recording) else None
     event = _fault_event(fault) if fault is not None and not _has_event(recording, fault) else None
     node_events = _missing_node_events(recording, run_dir)
@@ -149,7 +151,7 @@ def complete_run(run_dir: str | Path, fault: Mapping | None = None, *, path: str
     with RunRewrite(path) as rewrite:
         rewrite.copy()
         for channel, messages in pending.items():
-            layout = wire.CHANNELS[channel].layout
+            layout = layouts.channels[channel].layout
             topic = CHANNEL_TOPICS[channel]
             cid = rewrite.channel(topic, layout, wire.Keys(run_id).data(channel) if run_id else topic)
             for raw, send_ns in messages:
@@ -232,7 +234,7 @@ def _ramp_start(run_dir: Path, arrays: dict) -> int:
         return int(len(arrays.get("measurement", ())))
 
 
-def _missing_messages(recording: Recording, run_dir: Path, step_ns: int):
+def _missing_messages(recording: Recording, run_dir: Path, step_ns: int, layouts: wire.RunLayouts):
     """Channel -> [(wire bytes, send time)] of the steps the file lacks; files read, not found; notes."""
     cache: dict = {}
     sources: list[str] = []
@@ -244,7 +246,7 @@ def _missing_messages(recording: Recording, run_dir: Path, step_ns: int):
         if arrays is None or name not in arrays:
             continue
         rows = np.asarray(arrays[name], dtype=np.float64)
-        layout = wire.CHANNELS[channel].layout
+        layout = layouts.channels[channel].layout
         if rows.ndim != 2 or rows.shape[1] != len(layout.fields):
             missing.append(f"{node}.npz {name} (shape {rows.shape}, expected (n, {len(layout.fields)}))")
             continue

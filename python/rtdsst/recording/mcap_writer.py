@@ -157,7 +157,7 @@ class RunWriter:
         self.add_metadata(meta.RUN_RECORD, info)
         self.add_metadata(meta.CONFIG_RECORD, meta.config_record(config))
         self.add_metadata(meta.VERSIONS_RECORD, meta.package_versions())
-        self.add_metadata(meta.LAYOUTS_RECORD, meta.layouts_record())
+        self.add_metadata(meta.LAYOUTS_RECORD, meta.layouts_record(config.structure.n_dofs))
 
     # -- messages -------------------------------------------------------------
 

@@ -12,6 +12,7 @@ import os
 import platform
 import socket
 import sys
+from collections.abc import Mapping
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
@@ -61,8 +62,21 @@ def config_record(config: Any) -> dict[str, str]:
     }
 
 
-def layouts_record() -> dict[str, str]:
-    """The wire layouts (``wire.layouts()``) as JSON, with the layout version."""
+def layouts_record(n_dofs: int) -> dict[str, str]:
+    """The run's wire layouts (``wire.layouts(n_dofs)``: its specimen's DOFs) as JSON, with the layout version."""
     from rtdsst.bridge import wire
 
-    return {"json": json.dumps(wire.layouts(), sort_keys=True), "layout_version": str(wire.LAYOUT_VERSION)}
+    return {"json": json.dumps(wire.layouts(n_dofs), sort_keys=True), "layout_version": str(wire.LAYOUT_VERSION),
+            "n_dofs": str(int(n_dofs))}
+
+
+def recorded_layouts(metadata: Mapping[str, Mapping[str, str]]):
+    """The run's :class:`~rtdsst.bridge.wire.RunLayouts` from a recording's metadata (the paper's if it has none)."""
+    from rtdsst.bridge import wire
+
+    record = metadata.get(LAYOUTS_RECORD, {})
+    try:
+        fields = json.loads(record["json"])["measurement"]["fields"]
+        return wire.run_layouts(wire.measurement_dofs(len(fields)))
+    except (KeyError, TypeError, ValueError):  # a file without the record, or of an older writer
+        return wire.run_layouts(wire.PAPER_DOFS)

@@ -186,7 +186,8 @@ def load_run(run_dir: str | Path) -> RunData:
         topics[channel] = channel_topic(recording, channel)
         if topics[channel] is None:
             notes.append(f"no {channel} messages were recorded ({wire.CHANNELS[channel].key('<run>')})")
-    trace, latency, n_gap = _trace_from_topics(topics, 1.0 / config.loop.rate)
+    trace, latency, n_gap = _trace_from_topics(topics, 1.0 / config.loop.rate,
+                                               wire.run_layouts(config.structure.n_dofs))
     if n_gap:
         notes.append(f"the record stops at step {trace.n_steps}: a channel misses that step "
                      f"({n_gap} later rows ignored)")
@@ -243,14 +244,14 @@ def _contiguous(index: dict[int, int]) -> int:
     return int(gaps[0]) if gaps.size else int(keys.size)
 
 
-def _trace_from_topics(topics: dict, dt: float) -> tuple[LoopTrace, np.ndarray, int]:
+def _trace_from_topics(topics: dict, dt: float, layouts: wire.RunLayouts) -> tuple[LoopTrace, np.ndarray, int]:
     indices = {c: (_rows_by_step(t) if t is not None else {}) for c, t in topics.items()}
     n = min(_contiguous(ix) for ix in indices.values())
     n_extra = max(len(ix) for ix in indices.values()) - n
     arrays = {}
     rows = {}
     for channel, topic in topics.items():
-        layout = wire.CHANNELS[channel].layout
+        layout = layouts.channels[channel].layout
         rows[channel] = np.array([indices[channel][k] for k in range(n)], dtype=np.int64)
         cols = []
         for f in layout.fields:

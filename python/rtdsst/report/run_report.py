@@ -232,7 +232,7 @@ class _Report:
 
     def rt_vs_integrated(self) -> None:
         from rtdsst.analysis.metrics import MetricError, align_with_integrated
-        from rtdsst.loop.summary import COMPARED, compare
+        from rtdsst.loop.summary import compare, compared
 
         self.doc.heading("1. RT test against the integrated numerical solution (paper Fig. 10)")
         systems = {k: v for k, v in self.sims.items() if k != "es"}
@@ -243,7 +243,8 @@ class _Report:
             self.doc.paragraph(f"Errors not available: {exc}")
         self.merit["comparison"] = comparison
         rows = []
-        for label, _field, _dof in COMPARED:
+        columns = compared(self.run.trace.n_dofs)
+        for label, _field, _dof in columns:
             for system in systems:
                 e = comparison.get(system, {}).get(label, {})
                 rows.append([label.replace("_", " "), system, fmt(e.get("peak_loop")), fmt(e.get("peak_integrated")),
@@ -256,7 +257,7 @@ class _Report:
             "signed difference of the peaks in % of the integrated peak; NRMS = 100 sqrt(sum e^2 / sum ref^2). The "
             "paper's test peak was 6.0 % (El Centro), 4.5 % (TianJin) and 3.8 % (PerSon) lower than its numerical "
             "value (minor stage).")
-        for label, field_name, dof in COMPARED:
+        for label, field_name, dof in columns:
             measured = self._meas(field_name)
             meas, ess = align_with_integrated(measured, self.sims["ess"].absolute_acceleration[:, dof])
             _m, ess_eq = align_with_integrated(measured, self.sims["ess-eq"].absolute_acceleration[:, dof])

@@ -3,7 +3,7 @@
 It is the last line of defence of the process that drives the table (the emulator,
 or a node that drives a lab's table through its controller) and sees only what such
 a process sees: each sample's command, the command its governor applied, and the
-measured row (layout :data:`rtdsst.bridge.wire.MEASUREMENT`).
+measured row (the run's measurement layout, :func:`rtdsst.bridge.wire.measurement_layout`).
 
 Per sample (:meth:`TableGuard.check`):
 
@@ -34,10 +34,6 @@ from rtdsst.safety.kinematics import CommandedState
 from rtdsst.safety.ramp import MotionLimits, RampDown, RestTolerance, plan_ramp, rest_report, settle_time
 from rtdsst.table.limits import LIMIT_KINDS, limit_kind
 
-_FIELDS = wire.MEASUREMENT.field_names
-I_A_TABLE, I_X_TABLE, I_V_TABLE, I_BASE_SHEAR = (_FIELDS.index(name) for name in
-                                                 ("a_table", "x_table", "v_table", "base_shear"))
-
 
 class TableGuard:
     """Per-sample checks of the table's command and response, with counts by kind.
@@ -62,6 +58,8 @@ class TableGuard:
         not known (:func:`rtdsst.safety.ramp.plan_ramp` keeps a share of the ramp for it).
     tolerance : RestTolerance
         What "at rest" means at the end of a ramp-down.
+    n_dofs : int
+        The specimen's DOFs: the measured row's layout (:func:`rtdsst.bridge.wire.measurement_row`).
 
     Attributes
     ----------
@@ -73,14 +71,17 @@ class TableGuard:
     """
 
     def __init__(self, limits, safety, dt: float, command_limits: MotionLimits | None = None, who: str = "emulator",
-                 settle: float | None = None, tolerance: RestTolerance = RestTolerance()):
+                 settle: float | None = None, tolerance: RestTolerance = RestTolerance(),
+                 n_dofs: int = wire.PAPER_DOFS):
         self.limits = limits
         self.command_limits = command_limits or MotionLimits(limits.stroke, limits.velocity, limits.acceleration)
         self.dt = float(dt)
         self.who = who
         self.state = CommandedState(dt)
-        self.bounds = row_bounds(wire.MEASUREMENT, safety)
-        self.names = wire.MEASUREMENT.field_names
+        layout = wire.measurement_layout(n_dofs)
+        self.row = wire.measurement_row(n_dofs)
+        self.bounds = row_bounds(layout, safety)
+        self.names = layout.field_names
         self.limited = dict.fromkeys(LIMIT_KINDS, 0)
         self.force_exceeded = 0
         self.settle = None if settle is None else float(settle)
@@ -113,7 +114,7 @@ class TableGuard:
             MotionLimits(limits.stroke, limits.velocity, limits.acceleration)
         tolerance = RestTolerance.for_sensor(config.emulator.noise_rms, config.emulator.quantization)
         settle = settle_time(model, command_limits, delay, tolerance) if model is not None else None
-        return cls(limits, config.safety, dt, command_limits, who, settle, tolerance)
+        return cls(limits, config.safety, dt, command_limits, who, settle, tolerance, config.structure.n_dofs)
 
     @classmethod
     def for_lab_table(cls, config, dt: float, governor) -> TableGuard:
@@ -157,7 +158,7 @@ class TableGuard:
             raise Fault(AbortCause.LIMIT, f"{self.who}: command {command:.4g} m/s^2 at step {k} saturated at the "
                         f"table's {kind} limit (stroke {lim.stroke:.4g} m, velocity {lim.velocity:.4g} m/s, "
                         f"acceleration {lim.acceleration:.4g} m/s^2 for the commanded motion)", k)
-        force = row[I_BASE_SHEAR]
+        force = row[self.row.base_shear]
         if abs(force) > self.limits.force:
             self.force_exceeded += 1
             raise Fault(AbortCause.LIMIT, f"{self.who}: force interlock: payload force {force:.4g} N at step {k} "
@@ -167,7 +168,7 @@ class TableGuard:
     def follow(self, command: float, applied: float, row) -> None:
         """Count a ramp-down sample like :meth:`check` and advance the state; never raises."""
         self._advance(command, applied)
-        force = row[I_BASE_SHEAR]
+        force = row[self.row.base_shear]
         if abs(force) > self.limits.force:
             self.force_exceeded += 1
 
@@ -201,7 +202,7 @@ class TableGuard:
 
     def rest_report(self, row, elapsed: float) -> tuple[bool, str]:
         """(at rest, event text) of the measured end ``row`` of a ramp-down lasting ``elapsed`` [s]."""
-        return rest_report(row[I_X_TABLE], row[I_V_TABLE], row[I_A_TABLE], elapsed, self.limits.stroke,
+        return rest_report(row[self.row.x_table], row[self.row.v_table], row[0], elapsed, self.limits.stroke,
                            self.tolerance, who=f"{self.who}: table")
 
     def counts(self) -> dict:
