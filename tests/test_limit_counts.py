@@ -8,10 +8,14 @@ import json
 import numpy as np
 import pytest
 
+from rtdsst.bridge.wire import measurement_row
 from rtdsst.config import load_config, replace_in
 from rtdsst.config.schema import LimitsSpec
 from rtdsst.safety.kinematics import CommandLimiter
 from rtdsst.table.limits import LIMIT_KINDS
+
+#: Where each quantity sits in a measurement row of the paper's specimen.
+ROW = measurement_row()
 
 DT = 1e-3
 
@@ -87,18 +91,17 @@ def test_the_kinds_add_up_on_a_mixed_run_and_reset_clears_them():
 
 
 def test_the_trace_records_the_command_after_the_tables_governor():
-    from rtdsst.loop.blocks import I_CMD_APPLIED, N_MEASUREMENT
     from rtdsst.loop.build import build_emulator_block
 
     config = replace_in(load_config(None), "limits.acceleration", 10.0)
     block = build_emulator_block(config)
     block.reset()
-    out = np.zeros(N_MEASUREMENT)
+    out = np.zeros(ROW.size)
     block.step(0, 25.0, out)  # beyond the 10 m/s^2 limit: the table's governor clips it
-    assert out[I_CMD_APPLIED] < 10.0
-    assert out[I_CMD_APPLIED] == pytest.approx(10.0 * 0.999 / block.plant._table.impulse_l1_norm)
+    assert out[ROW.command_applied] < 10.0
+    assert out[ROW.command_applied] == pytest.approx(10.0 * 0.999 / block.plant._table.impulse_l1_norm)
     block.step(1, 1.0, out)
-    assert out[I_CMD_APPLIED] == 1.0
+    assert out[ROW.command_applied] == 1.0
 
 
 def test_rtdsst_up_names_the_limits_that_acted_by_kind_after_a_fault_too(capsys, tmp_path):

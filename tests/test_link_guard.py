@@ -17,14 +17,17 @@ import numpy as np
 import pytest
 
 from rtdsst.bridge import wire
+from rtdsst.bridge.wire import measurement_row
 from rtdsst.config import parse_config
 from rtdsst.link.controller import ReferenceController, controller_arguments
 from rtdsst.nodes.link import LinkNode
 from rtdsst.safety.faults import Fault
 from rtdsst.table.limits import LIMIT_KINDS
 
+#: Where each quantity sits in a measurement row of the paper's specimen.
+ROW = measurement_row()
+
 RATE = 1000.0
-I_BASE_SHEAR = wire.MEASUREMENT.field_names.index("base_shear")
 #: A live sensor never reads a constant (the armed node's sensor check refuses a dead channel).
 NOISE = ["--noise", "1e-4", "--channel-noise", "x_table:1e-7", "--channel-noise", "v_table:1e-6"]
 PATIENT = ["--watchdog", "5000"]
@@ -95,7 +98,7 @@ def test_a_payload_force_beyond_the_limit_stops_the_test_and_ramps_the_table_dow
     node, io, fault, summary = _run_node(binary, drives, force=2000.0, on_limit=on_limit)
     assert fault is not None and fault.cause == wire.AbortCause.LIMIT and "force interlock" in str(fault)
     # independent of the guard: the first published-or-faulted sample whose |base shear| passed 2 kN
-    shear = np.abs(node.trace["measurement"][:, I_BASE_SHEAR])
+    shear = np.abs(node.trace["measurement"][:, ROW.base_shear])
     first = int(np.argmax(shear > 2000.0))
     assert shear[first] > 2000.0 and fault.step == first and io.counts["steps"] == first
     assert [k for k, _ in io.published["measurement"]] == list(range(first))  # the faulted sample never went out

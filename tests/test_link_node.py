@@ -15,8 +15,12 @@ import numpy as np
 import pytest
 
 import test_loop_standin as standin
+from rtdsst.bridge.wire import measurement_row
 from rtdsst.config import load_config
 from rtdsst.link.controller import ReferenceController, controller_arguments
+
+#: Where each quantity sits in a measurement row of the paper's specimen.
+ROW = measurement_row()
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]  # rtdsst-up runs against a controller that keeps the clock
 
@@ -131,9 +135,8 @@ def test_the_dry_run_reads_every_channel_and_moves_nothing(binary, tmp_path):
     proc, out, _ = _run_with_controller(binary, tmp_path, "dry", armed=False)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = np.load(out / "link.npz")["measurement"]
-    from rtdsst.loop.blocks import I_CMD_APPLIED
 
-    assert np.all(rows[:, I_CMD_APPLIED] == 0.0)  # what left the PC: zero
+    assert np.all(rows[:, ROW.command_applied] == 0.0)  # what left the PC: zero
     assert np.max(np.abs(rows[:, 0])) < 1e-2  # the table at rest: only its sensor noise
     check = json.loads((out / "link.json").read_text())["dry_run"]
     assert check["ok"] and {c["feeds"] for c in check["channels"]} >= {"a_table", "a1", "a5", "x_table"}

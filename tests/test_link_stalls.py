@@ -13,13 +13,16 @@ import time
 import numpy as np
 import pytest
 
+from rtdsst.bridge.wire import measurement_row
 from rtdsst.config import parse_config
 from rtdsst.link import SensorCheckError
-from rtdsst.link.codec import I_COMMAND_STEP
 from rtdsst.link.controller import ReferenceController, controller_arguments
 from rtdsst.link.driver import drive_link
 from rtdsst.link.udp import UdpLink
 from rtdsst.nodes.link import SENSOR_CHECK_ATTEMPTS, LinkNode
+
+#: Where each quantity sits in a measurement row of the paper's specimen.
+ROW = measurement_row()
 
 #: A live sensor never reads a constant (the armed node's sensor check refuses a dead channel).
 NOISE = ["--noise", "1e-4", "--channel-noise", "x_table:1e-7", "--channel-noise", "v_table:1e-6"]
@@ -47,7 +50,7 @@ def test_a_hold_holds_the_newest_sample_even_one_that_came_too_late_for_its_step
     with ReferenceController(controller_arguments(config) + NOISE + PATIENT + flags, binary=binary) as ctl:
         with _opened(config, ctl.port) as link:
             record = drive_link(link, np.zeros(k_late + dropped + 50), pace=False, timeout=3e-4,
-                                on_step=lambda k, row: held_row_step.__setitem__(k, link.row[I_COMMAND_STEP]))
+                                on_step=lambda k, row: held_row_step.__setitem__(k, link.row[ROW.command_step]))
     assert record.fault == ""
     assert not record.received[k_late:k_late + dropped + 1].any()  # sample K was never used for its step
     assert record.counters["late"] >= 1

@@ -11,9 +11,13 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from rtdsst.bridge.wire import measurement_row
 from rtdsst.config import TestConfig
 from rtdsst.loop import load_estimate as le
 from rtdsst.models.es import ESModel, ESStepper
+
+#: Where each quantity sits in a measurement row of the paper's specimen.
+ROW = measurement_row()
 
 DT = 1e-3
 STRUCTURE = TestConfig().structure
@@ -45,7 +49,7 @@ def _estimator(cutoff=15.0, order=4, correction=0.0):
     stepper = ESStepper(es, DT, 10, nonlinear=False)
     low = le.low_pass(cutoff, order, DT)
     measured = le.measured_load(STRUCTURE.masses, STRUCTURE.heights)
-    table = le.table_acceleration(low)
+    table = le.table_acceleration(low, 5)
     if correction:
         specimen = le.corrected_specimen_load(stepper, STRUCTURE.masses, STRUCTURE.heights, table, correction,
                                               float(es.frequencies_hz[0]))
@@ -106,9 +110,9 @@ def test_the_table_acceleration_is_measured_below_the_cut_off_and_the_expected_o
     n = 2000
     rng = np.random.default_rng(5)
     measured, expected = rng.standard_normal(n), rng.standard_normal(n)
-    inputs = np.zeros((n, le.N_INPUTS))
-    inputs[:, 0], inputs[:, le.I_EXPECTED] = measured, expected
-    got = _step(le.table_acceleration(le.low_pass(20.0, 3, DT)), inputs)[:, 0]
+    inputs = np.zeros((n, le.n_inputs(5)))
+    inputs[:, 0], inputs[:, le.i_expected_input(5)] = measured, expected
+    got = _step(le.table_acceleration(le.low_pass(20.0, 3, DT), 5), inputs)[:, 0]
     b, a = scipy.signal.butter(3, 20.0, fs=1.0 / DT)
     np.testing.assert_allclose(got, expected + scipy.signal.lfilter(b, a, measured - expected), atol=1e-9)
 
@@ -116,7 +120,7 @@ def test_the_table_acceleration_is_measured_below_the_cut_off_and_the_expected_o
 def test_the_soil_block_feeds_the_estimator_the_reference_it_issued_lead_samples_before():
     """step_measured (one composed kernel, the delay line inside) = the estimator stepped by hand
     on the measurement and on row k - lead of the block's own output, then the plain soil step."""
-    from rtdsst.loop.blocks import I_REF_A_TABLE, N_MEASUREMENT, N_REFERENCE, PredictiveSoilBlock
+    from rtdsst.loop.blocks import I_REF_A_TABLE, N_REFERENCE, PredictiveSoilBlock
     from rtdsst.loop.soil_foh import FohSoil
     from test_soil_foh import FLOOR_HEIGHTS, FLOOR_MASSES, random_loop_soil
 
@@ -128,17 +132,17 @@ def test_the_soil_block_feeds_the_estimator_the_reference_it_issued_lead_samples
     composed = PredictiveSoilBlock(FohSoil(a, b, c, d, DT, ug, lead=lead), ug, FLOOR_MASSES, FLOOR_HEIGHTS,
                                    load_estimator=est)
     plain = PredictiveSoilBlock(FohSoil(a, b, c, d, DT, ug, lead=lead), ug, FLOOR_MASSES, FLOOR_HEIGHTS)
-    meas = rng.standard_normal((n, N_MEASUREMENT))
+    meas = rng.standard_normal((n, ROW.size))
     x = np.zeros(est.A.shape[0])
     rows = np.zeros((n, N_REFERENCE))
     want = np.zeros(N_REFERENCE)
     for k in range(n):
         previous = meas[k - 1] if k else None
         composed.step_measured(k, previous, rows[k])
-        u = np.zeros(le.N_INPUTS)
+        u = np.zeros(le.n_inputs(5))
         if previous is not None:
             u[:6] = previous[:6]
-        u[le.I_EXPECTED] = rows[k - lead, 0] if k >= lead else 0.0
+        u[le.i_expected_input(5)] = rows[k - lead, 0] if k >= lead else 0.0
         V, M = est.C @ x + est.D @ u
         x = est.A @ x + est.B @ u
         plain.step(k, V, M, want)

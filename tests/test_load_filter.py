@@ -7,9 +7,13 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from rtdsst.bridge.wire import measurement_row
 from rtdsst.errors import ConfigError
 from rtdsst.loop.load_filter import load_filter, load_filter_coefficients
 from test_soil_foh import FLOOR_HEIGHTS, FLOOR_MASSES, random_loop_soil
+
+#: Where each quantity sits in a measurement row of the paper's specimen.
+ROW = measurement_row()
 
 DT = 1e-3
 
@@ -52,7 +56,7 @@ def test_bad_cutoffs_and_orders_are_config_errors():
 
 def test_the_composed_soil_step_equals_the_load_filtered_apart_then_stepped():
     """step_measured with the filter in its kernel = the (V, M) series filtered by scipy, then the plain step."""
-    from rtdsst.loop.blocks import I_REF_A_TABLE, N_MEASUREMENT, N_REFERENCE, PredictiveSoilBlock
+    from rtdsst.loop.blocks import I_REF_A_TABLE, N_REFERENCE, PredictiveSoilBlock
     from rtdsst.loop.soil_foh import FohSoil
 
     rng, n = np.random.default_rng(11), 500
@@ -61,7 +65,7 @@ def test_the_composed_soil_step_equals_the_load_filtered_apart_then_stepped():
     composed = PredictiveSoilBlock(FohSoil(a, b, c, d, DT, ug, lead=2), ug, masses, heights,
                                    load_filter=load_filter(30.0, 3, DT))
     plain = PredictiveSoilBlock(FohSoil(a, b, c, d, DT, ug, lead=2), ug, masses, heights)
-    meas = rng.standard_normal((n, N_MEASUREMENT))
+    meas = rng.standard_normal((n, ROW.size))
     loads = np.array([(0.0, 0.0)] + [plain.interface_load(meas[k - 1]) for k in range(1, n)])
     fb, fa = load_filter_coefficients(30.0, 3, DT)
     filtered = scipy.signal.lfilter(fb, fa, loads, axis=0)

@@ -5,10 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from rtdsst.bridge.wire import measurement_row
 from rtdsst.config import TestConfig
 from rtdsst.config.schema import LimitsSpec
 from rtdsst.loop import CompensatorBlock, EmulatorBlock, LimitExceeded, LoopBlocks, SoilBlock, run_blocks
-from rtdsst.loop.blocks import N_MEASUREMENT, N_REFERENCE
+from rtdsst.loop.blocks import N_REFERENCE
+
+#: Where each quantity sits in a measurement row of the paper's specimen.
+ROW = measurement_row()
 
 PAPER = TestConfig().structure
 
@@ -35,7 +39,7 @@ def test_hbar_is_the_checked_paper_value():
 
 def test_interface_load_is_the_mass_weighted_relative_acceleration():
     block = SoilBlock(StaticKernel(np.zeros((2, 3))), [0.0], PAPER.masses, PAPER.heights)
-    row = np.zeros(N_MEASUREMENT)
+    row = np.zeros(ROW.size)
     row[0] = 0.5  # table
     row[1:6] = [1.0, 2.0, 3.0, 4.0, 5.0]
     V, M = block.interface_load(row)
@@ -58,11 +62,13 @@ def test_soil_step_forms_the_equivalent_acceleration():
     assert out[0] == pytest.approx(-0.5 + uh + 1.5 * uphi)
 
 
-def test_the_wire_carries_five_dofs_only():
+def test_a_soil_block_needs_one_mass_and_one_height_per_dof():
     from rtdsst.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="5 DOFs"):
-        SoilBlock(StaticKernel(np.zeros((2, 3))), [0.0], [1.0, 2.0], [1.0, 2.0])
+    with pytest.raises(ConfigError, match="one mass and one height per DOF, got 2 masses and 3 heights"):
+        SoilBlock(StaticKernel(np.zeros((2, 3))), [0.0], [1.0, 2.0], [1.0, 2.0, 3.0])
+    block = SoilBlock(StaticKernel(np.zeros((2, 3))), [0.0], [1.0, 2.0], [1.0, 2.0])
+    assert block.row.n_dofs == 2 and block.row.size == 10  # its measurement: a_table, a1, a2, d1, d2, ...
 
 
 class Gain:

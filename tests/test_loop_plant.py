@@ -7,13 +7,16 @@ import math
 import numpy as np
 import pytest
 
+from rtdsst.bridge.wire import measurement_row
 from rtdsst.config import TestConfig
 from rtdsst.config.loader import replace_in
-from rtdsst.loop.blocks import I_CMD_APPLIED, N_MEASUREMENT
 from rtdsst.loop.build import build_emulator_block
 from rtdsst.loop.plant import LinearPlant, linear_plant
 from rtdsst.models.es import ESModel, ESStepper
 from rtdsst.table import EmulatedTable
+
+#: Where each quantity sits in a measurement row of the paper's specimen.
+ROW = measurement_row()
 
 
 def _commands(n=3000, seed=3):
@@ -25,7 +28,7 @@ def _commands(n=3000, seed=3):
 
 def _run(block, commands):
     block.reset()
-    rows = np.zeros((len(commands), N_MEASUREMENT))
+    rows = np.zeros((len(commands), ROW.size))
     for k, u in enumerate(commands):
         block.step(k, float(u), rows[k], k)
     return rows
@@ -45,7 +48,7 @@ def test_the_plant_block_equals_the_table_and_specimen_stepped_apart(delay, nois
     commands = _commands()
     got, want = _run(fast, commands), _run(plain, commands)
     sensed = list(range(1 + 5)) if lsb else []  # a_table, a1..a5: quantised readings
-    exact = np.delete(np.arange(N_MEASUREMENT), [I_CMD_APPLIED, *sensed])
+    exact = np.delete(np.arange(ROW.size), [ROW.command_applied, *sensed])
     scale = np.abs(want[:, exact]).max(axis=0)
     assert np.all(np.abs(got[:, exact] - want[:, exact]) <= 1e-11 * scale), "beyond round-off"
     if sensed:  # round-off may cross a quantisation edge, rarely: then one LSB apart
@@ -54,7 +57,8 @@ def test_the_plant_block_equals_the_table_and_specimen_stepped_apart(delay, nois
     if noise:  # and the noise is there: the reading minus a noise-free run's has the noise's rms
         clean = _run(build_emulator_block(replace_in(config, "emulator.noise_rms", 0.0)), commands)
         assert np.std(got[:, 0] - clean[:, 0]) == pytest.approx(noise, rel=0.1)
-    np.testing.assert_array_equal(got[:, I_CMD_APPLIED], want[:, I_CMD_APPLIED])  # as received, NaN included
+    i_applied = ROW.command_applied
+    np.testing.assert_array_equal(got[:, i_applied], want[:, i_applied])  # as received, NaN included
     g_fast, g_plain = fast.plant.governor, plain.table.table.governor
     assert g_fast.n_limited == g_plain.n_limited > 100 and g_fast.n_invalid == g_plain.n_invalid == 2
     assert fast.plant.applied_command == plain.table.table.applied_command
@@ -66,7 +70,7 @@ def test_the_plant_quantises_the_table_reading_as_the_table_does():
     table = EmulatedTable(config.table, config.emulator, config.limits, dt)
     stepper = ESStepper(ESModel.from_spec(config.structure), dt, config.emulator.substeps, nonlinear=False)
     plant, reference = LinearPlant(table, stepper), EmulatedTable(config.table, config.emulator, config.limits, dt)
-    row = np.zeros(N_MEASUREMENT)
+    row = np.zeros(ROW.size)
     for u in _commands(1000):
         plant.step(float(u), row)
         reading = reference.step(float(u))

@@ -7,11 +7,15 @@ import dataclasses
 import numpy as np
 import pytest
 
+from rtdsst.bridge.wire import measurement_row
 from rtdsst.config import TestConfig
 from rtdsst.errors import ConfigError
 from rtdsst.loop import CompensatorBlock, EmulatorBlock, LoopBlocks, SoilBlock, run_blocks
-from rtdsst.loop.blocks import I_REF_A_TABLE, N_COMMAND, N_MEASUREMENT, N_REFERENCE
+from rtdsst.loop.blocks import I_REF_A_TABLE, N_COMMAND, N_REFERENCE
 from rtdsst.loop.schedule import hop_delays
+
+#: Where each quantity sits in a measurement row of the paper's specimen.
+ROW = measurement_row()
 
 PAPER = TestConfig().structure
 
@@ -108,7 +112,7 @@ def test_ring_step_reaches_table_in_its_own_sample():
 
 def _ring_by_hand(blocks: LoopBlocks, n: int):
     """The ring loop written out: soil, compensator and emulator of step k on step k's messages."""
-    ref, cmd, meas = np.zeros((n, N_REFERENCE)), np.zeros((n, N_COMMAND)), np.zeros((n, N_MEASUREMENT))
+    ref, cmd, meas = np.zeros((n, N_REFERENCE)), np.zeros((n, N_COMMAND)), np.zeros((n, ROW.size))
     blocks.reset()
     for k in range(n):
         blocks.soil.step_measured(k, meas[k - 1] if k else None, ref[k])

@@ -8,10 +8,14 @@ import numpy as np
 import pytest
 
 from rtdsst.bridge import wire
+from rtdsst.bridge.wire import measurement_row
 from rtdsst.config import TestConfig
 from rtdsst.config.schema import LimitsSpec
 from rtdsst.safety import CommandLimiter, Fault, PeerWatchdog, SequenceCounter, check_values
 from rtdsst.safety.sequence import Arrival
+
+#: Where each quantity sits in a measurement row of the paper's specimen.
+ROW = measurement_row()
 
 
 def test_gaps_duplicates_and_out_of_order_steps_are_told_apart_and_counted():
@@ -144,7 +148,6 @@ class _Runtime:
 
 
 def test_the_emulators_guard_and_ramp_take_the_tables_governor_and_bring_it_to_rest_in_closed_loop():
-    from rtdsst.loop.blocks import I_BASE_SHEAR, N_MEASUREMENT
     from rtdsst.loop.build import build_emulator_block
     from rtdsst.nodes.emulator import emulator_guard, ramp_down
     from rtdsst.safety.kinematics import table_governor
@@ -160,8 +163,8 @@ def test_the_emulators_guard_and_ramp_take_the_tables_governor_and_bring_it_to_r
     assert guard.command_limits == MotionLimits.of_governor(governor)
     assert guard.settle == settle_time(emulated.model, guard.command_limits, emulated.delay, RestTolerance())
     # the force is an interlock: it stops the test in the default "saturate" mode too
-    row = np.zeros(N_MEASUREMENT)
-    row[I_BASE_SHEAR] = 1.5 * config.limits.force
+    row = np.zeros(ROW.size)
+    row[ROW.base_shear] = 1.5 * config.limits.force
     with pytest.raises(Fault, match="force interlock"):
         guard.check(0, 0.0, 0.0, row.tolist())
     block.reset()
@@ -199,7 +202,6 @@ def test_the_abort_layout_round_trips_and_names_nodes():
 
 
 def test_the_emulator_never_exceeds_the_limits_whatever_it_is_commanded():
-    from rtdsst.loop.blocks import I_CMD_APPLIED, I_V_TABLE, I_X_TABLE, N_MEASUREMENT
     from rtdsst.loop.build import build_emulator_block
     from rtdsst.safety.kinematics import table_governor
 
@@ -211,14 +213,14 @@ def test_the_emulator_never_exceeds_the_limits_whatever_it_is_commanded():
     rng = np.random.default_rng(3)
     commands = np.concatenate([rng.normal(0.0, 200.0, 1500), np.full(300, 1e6), [math.nan, math.inf, -math.inf],
                                np.full(500, -1e6)])
-    row = np.zeros(N_MEASUREMENT)
+    row = np.zeros(ROW.size)
     peak_x = peak_v = peak_a = 0.0
     for k, u in enumerate(commands):
         block.step(k, float(u), row, k)
-        peak_x = max(peak_x, abs(row[I_X_TABLE]))
-        peak_v = max(peak_v, abs(row[I_V_TABLE]))
+        peak_x = max(peak_x, abs(row[ROW.x_table]))
+        peak_v = max(peak_v, abs(row[ROW.v_table]))
         peak_a = max(peak_a, abs(table.true_acceleration))
-        # (command_applied, I_CMD_APPLIED, records the command as received, NaN included)
-        assert np.all(np.isfinite(np.delete(row, I_CMD_APPLIED)))
+        # (command_applied, ROW.command_applied, records the command as received, NaN included)
+        assert np.all(np.isfinite(np.delete(row, ROW.command_applied)))
     assert peak_x <= lim.stroke and peak_v <= lim.velocity and peak_a <= lim.acceleration
     assert governor.n_limited > 0 and governor.n_invalid == 3

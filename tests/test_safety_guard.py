@@ -9,11 +9,15 @@ import numpy as np
 import pytest
 
 from rtdsst.bridge import wire
+from rtdsst.bridge.wire import measurement_row
 from rtdsst.config import TestConfig
 from rtdsst.safety.faults import Fault
-from rtdsst.safety.guard import I_BASE_SHEAR, TableGuard
+from rtdsst.safety.guard import TableGuard
 from rtdsst.safety.ramp import MotionLimits
 from rtdsst.table.limits import LIMIT_KINDS, CommandGovernor
+
+#: Where each quantity sits in a measurement row of the paper's specimen.
+ROW = measurement_row()
 
 DT = 1e-3
 N = len(wire.MEASUREMENT.fields)
@@ -64,9 +68,9 @@ def test_with_on_limit_abort_the_first_changed_command_is_a_limit_fault_after_th
 def test_the_force_limit_is_an_interlock_in_every_mode(on_limit):
     guard = _guard(on_limit=on_limit)
     row = [0.0] * N
-    row[I_BASE_SHEAR] = 2.0e5  # at the limit: fine
+    row[ROW.base_shear] = 2.0e5  # at the limit: fine
     guard.check(0, 0.0, 0.0, row)
-    row[I_BASE_SHEAR] = -2.5e5
+    row[ROW.base_shear] = -2.5e5
     with pytest.raises(Fault, match="force interlock") as info:
         guard.check(1, 0.0, 0.0, row)
     assert info.value.cause == wire.AbortCause.LIMIT and guard.counts()["force_exceeded"] == 1
@@ -75,7 +79,7 @@ def test_the_force_limit_is_an_interlock_in_every_mode(on_limit):
 def test_a_diverged_row_is_a_divergence_not_a_force_or_limit():
     guard = _guard()
     row = [0.0] * N
-    row[I_BASE_SHEAR] = math.nan
+    row[ROW.base_shear] = math.nan
     with pytest.raises(Fault, match="base_shear") as info:
         guard.check(3, 0.0, 0.0, row)
     assert info.value.cause == wire.AbortCause.DIVERGENCE
@@ -89,7 +93,7 @@ def test_a_diverged_row_is_a_divergence_not_a_force_or_limit():
 def test_during_the_ramp_everything_is_counted_and_nothing_raised():
     guard = _guard(on_limit="abort")
     row = [0.0] * N
-    row[I_BASE_SHEAR] = 1e6
+    row[ROW.base_shear] = 1e6
     guard.follow(100.0, 40.0, row)
     assert guard.counts()["limited_acceleration"] == 1 and guard.counts()["force_exceeded"] == 1
 

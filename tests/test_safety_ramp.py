@@ -16,6 +16,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from numpy.polynomial import Polynomial
 
+from rtdsst.bridge.wire import measurement_row
 from rtdsst.safety.faults import Fault
 from rtdsst.safety.ramp import (
     REST_ACCELERATION,
@@ -28,6 +29,9 @@ from rtdsst.safety.ramp import (
     rest_report,
     settle_time,
 )
+
+#: Where each quantity sits in a measurement row of the paper's specimen.
+ROW = measurement_row()
 
 DT = 1e-3
 LIMITS = dict(stroke=0.25, velocity=1.0, acceleration=40.0)
@@ -241,7 +245,6 @@ def drive_and_ramp(config, block, history, ramp_down=None, stop_after=None):
     Returns (guard, plan, platen trace [x, v, a_true, a_measured] over the whole run, end row,
     the ramp commands the governor changed, by kind).
     """
-    from rtdsst.loop.blocks import I_V_TABLE, I_X_TABLE, N_MEASUREMENT
     from rtdsst.safety.guard import TableGuard
     from rtdsst.safety.kinematics import table_governor
 
@@ -249,13 +252,13 @@ def drive_and_ramp(config, block, history, ramp_down=None, stop_after=None):
     governor, plant = table_governor(block)
     table = block.table.table
     guard = TableGuard.for_table(config, DT, governor=governor, model=table.model, delay=table.delay)
-    row = np.zeros(N_MEASUREMENT)
+    row = np.zeros(ROW.size)
     trace = []
     k = 0
     try:
         for k, u in enumerate(history):
             block.step(k, float(u), row, k)
-            trace.append((row[I_X_TABLE], row[I_V_TABLE], plant.true_acceleration, row[0]))
+            trace.append((row[ROW.x_table], row[ROW.v_table], plant.true_acceleration, row[0]))
             guard.check(k, float(u), plant.applied_command, row.tolist())
     except Fault:  # the force interlock (or a limit with on_limit = "abort"): the emulator ramps from here
         pass
@@ -264,7 +267,7 @@ def drive_and_ramp(config, block, history, ramp_down=None, stop_after=None):
     for j in range(len(plan) if stop_after is None else stop_after):
         u = plan.command(j, guard.commanded[1])
         block.step(k + 1 + j, u, row, k + 1 + j)
-        trace.append((row[I_X_TABLE], row[I_V_TABLE], plant.true_acceleration, row[0]))
+        trace.append((row[ROW.x_table], row[ROW.v_table], plant.true_acceleration, row[0]))
         guard.follow(u, plant.applied_command, row)
     changed = {kind: n - limited_before[kind] for kind, n in guard.limited.items() if n > limited_before[kind]}
     return guard, plan, np.array(trace), row.tolist(), changed

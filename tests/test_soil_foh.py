@@ -5,7 +5,11 @@ from __future__ import annotations
 import numpy as np
 import scipy.signal
 
+from rtdsst.bridge.wire import measurement_row
 from rtdsst.loop.soil_foh import FohSoil, continued, extrapolation_weights
+
+#: Where each quantity sits in a measurement row of the paper's specimen.
+ROW = measurement_row()
 
 
 def _random_soil(rng, n_modes=4):
@@ -79,7 +83,7 @@ def random_loop_soil(rng, n_steps: int, n_states: int = 6):
 
 def test_the_loop_step_from_the_measurement_equals_interface_load_and_stepper():
     """PredictiveSoilBlock.step_measured (one composed kernel) = interface_load + step + a_table."""
-    from rtdsst.loop.blocks import I_REF_A_TABLE, N_MEASUREMENT, N_REFERENCE, PredictiveSoilBlock
+    from rtdsst.loop.blocks import I_REF_A_TABLE, N_REFERENCE, PredictiveSoilBlock
 
     rng = np.random.default_rng(4)
     n = 400
@@ -87,7 +91,7 @@ def test_the_loop_step_from_the_measurement_equals_interface_load_and_stepper():
     masses, heights = FLOOR_MASSES, FLOOR_HEIGHTS
     blocks = [PredictiveSoilBlock(FohSoil(a, b, c, d, 1e-3, ug, lead=lead), ug, masses, heights)
               for lead in (0, 1, 2, 3) for _twice in range(2)]
-    meas = rng.standard_normal((n, N_MEASUREMENT))
+    meas = rng.standard_normal((n, ROW.size))
     for composed, plain in zip(blocks[::2], blocks[1::2]):
         composed.reset()
         plain.reset()

@@ -645,9 +645,10 @@ class LinkSpec:
     def check_feeds(self, n_dofs: int) -> list[tuple[str, str]]:
         """The sensor channels against a specimen of ``n_dofs`` DOFs (keys from the test's root).
 
-        With ``kind = "udp"`` only: the emulator and an outside table do not read the layout.
+        A layout of the test's own always; the built-in one (the paper's specimen's) only
+        with ``kind = "udp"``: the emulator and an outside table do not read it.
         """
-        if self.kind != "udp":
+        if self.kind != "udp" and self.sensors == default_sensor_layout():
             return []
         problems = []
         allowed = link_channel_feeds(n_dofs)
@@ -686,10 +687,6 @@ class LinkSpec:
         names = {f.name for f in self.command}
         if not names & {"acceleration", "displacement"}:
             problems.append(("command[*].name", "a layout with an acceleration or a displacement field (the command)"))
-        feeds = {f.feeds for f in self.sensors if f.name == "channel"}
-        if "a_table" not in feeds:
-            problems.append(("sensors[*].feeds", "a layout with a channel for a_table (the compensator's "
-                             "feedback)"))
         if self.kind == "udp" and self.bind_port and self.bind_port == self.port and \
                 self.bind_address == self.address:
             problems.append(("bind_port", f"a local port other than the controller's own ({self.port}) "
