@@ -348,6 +348,42 @@ class StructureSpec:
         return problems
 
 
+#: How the interface load treats a DOF without an accelerometer (:class:`SensorsSpec`).
+UNINSTRUMENTED = ("interpolate", "model")
+
+
+@dataclass(frozen=True)
+class SensorsSpec:
+    """The specimen's accelerometers as the lab has them: which DOFs carry one.
+
+    The soil's interface load V = sum m_i a_i, M = sum m_i h_i a_i needs every DOF's
+    absolute acceleration. A DOF without an accelerometer is estimated
+    (docs/model.md, "Sensors"): ``interpolate``, linearly in height between the
+    accelerometers below and above it (the table's at the base, height 0; above the top
+    one, the top one's); ``model``, from the specimen's model (``[structure]``) driven by
+    the measured table acceleration.
+    """
+
+    accelerometers: tuple[int, ...] = param((), doc="the DOFs (1-based, the order of [structure]) that carry an "
+                                                    "accelerometer; empty: every DOF")
+    uninstrumented: str = param("interpolate", choices=UNINSTRUMENTED,
+                                doc="a DOF without an accelerometer in the interface load: interpolate (in "
+                                    "height, between the instrumented ones and the table) or model (the "
+                                    "specimen's model driven by the measured table acceleration)")
+
+    def instrumented(self, n_dofs: int) -> tuple[int, ...]:
+        """The 0-based DOFs with an accelerometer, for a specimen of ``n_dofs`` DOFs."""
+        return tuple(i - 1 for i in self.accelerometers) if self.accelerometers else tuple(range(int(n_dofs)))
+
+    def check(self) -> list[tuple[str, str]]:
+        dofs = self.accelerometers
+        if any(b <= a for a, b in zip(dofs, dofs[1:])):
+            return [("accelerometers", "DOF numbers in increasing order, each once")]
+        if any(i < 1 for i in dofs):
+            return [("accelerometers", "DOF numbers from 1 (the first DOF of [structure])")]
+        return []
+
+
 # ---------------------------------------------------------------------------
 # Ground motion and the loop
 # ---------------------------------------------------------------------------
@@ -484,9 +520,11 @@ def link_channel_feeds(n_dofs: int) -> tuple[str, ...]:
             "x_table", "v_table")
 
 
-def link_required_feeds(n_dofs: int) -> tuple[str, ...]:
-    """The channels every sensor layout needs: the compensator's feedback and the soil's interface load."""
-    return ("a_table", *(f"a{i}" for i in range(1, int(n_dofs) + 1)))
+def link_required_feeds(n_dofs: int, instrumented=None) -> tuple[str, ...]:
+    """The channels every sensor layout needs: the compensator's feedback and the soil's interface load
+    (the accelerometer of each instrumented DOF, 0-based; default every DOF)."""
+    dofs = range(int(n_dofs)) if instrumented is None else instrumented
+    return ("a_table", *(f"a{i + 1}" for i in dofs))
 
 
 def _is_feed(name: str) -> bool:
@@ -642,8 +680,11 @@ class LinkSpec:
                 return layout[int(index[:-1])]
         raise AttributeError(key)
 
-    def check_feeds(self, n_dofs: int) -> list[tuple[str, str]]:
+    def check_feeds(self, n_dofs: int, instrumented=None) -> list[tuple[str, str]]:
         """The sensor channels against a specimen of ``n_dofs`` DOFs (keys from the test's root).
+
+        ``instrumented``: the 0-based DOFs with an accelerometer (``[sensors]``; default all),
+        each of which needs a channel.
 
         A layout of the test's own always; the built-in one (the paper's specimen's) only
         with ``kind = "udp"``: the emulator and an outside table do not read it.
@@ -658,7 +699,7 @@ class LinkSpec:
                                  f"{n_dofs}-DOF specimen ([structure]): a_table, a1..a{n_dofs}, d1..d{n_dofs}, "
                                  "x_table or v_table"))
         feeds = {f.feeds for f in self.sensors if f.name == "channel"}
-        required = link_required_feeds(n_dofs)
+        required = link_required_feeds(n_dofs, instrumented)
         missing = [f for f in required if f not in feeds]
         if missing:
             problems.append(("table.link.sensors[*].feeds", "a layout with a channel for each of "
@@ -917,6 +958,7 @@ class TestConfig:
     foundation: FoundationSpec = param(default_factory=FoundationSpec)
     reduction: ReductionSpec = param(default_factory=ReductionSpec)
     structure: StructureSpec = param(default_factory=StructureSpec)
+    sensors: SensorsSpec = param(default_factory=SensorsSpec)
     motion: MotionSpec = param(default_factory=MotionSpec)
     loop: LoopSpec = param(default_factory=LoopSpec)
     table: TableSpec = param(default_factory=TableSpec)
@@ -939,7 +981,11 @@ class TestConfig:
             if len(getattr(eql, name)) not in (1, len(self.soil.layers)):
                 problems.append((f"site.equivalent_linear.{name}",
                                  f"one value, or one per soil layer ({len(self.soil.layers)})"))
-        problems += self.table.link.check_feeds(self.structure.n_dofs)
+        n_dofs = self.structure.n_dofs
+        if self.sensors.accelerometers and self.sensors.accelerometers[-1] > n_dofs:
+            problems.append(("sensors.accelerometers", f"DOF numbers of the {n_dofs}-DOF specimen ([structure]): "
+                             f"1 to {n_dofs}"))
+        problems += self.table.link.check_feeds(n_dofs, self.sensors.instrumented(n_dofs))
         if not self.safety.max_acceleration > self.limits.acceleration:
             problems.append(("safety.max_acceleration", f"a divergence bound above limits.acceleration "
                              f"({self.limits.acceleration:g} m/s^2): the table's own motion is no divergence"))

@@ -116,7 +116,8 @@ def build_soil_block(config, state_space=None, ground=None) -> SoilBlock:
 def interface_load_estimator(config, masses, heights):
     """The load the soil uses (``loop.load_filter_hz``, ``loop.load_filter_order``, ``loop.load_complement``).
 
-    A :class:`rtdsst.loop.stability.DiscreteSystem` from (a_table, a_1..a_N, the expected a_table) to (V, M):
+    A :class:`rtdsst.loop.stability.DiscreteSystem` from (a_table, a_1..a_N, the expected a_table) to (V, M)
+    (the DOFs without an accelerometer, ``[sensors]``, estimated as it says):
     the measured load (filter off), the complementary pair with the specimen's model
     (:func:`rtdsst.loop.load_estimate.complementary`) or the low-pass with its delay
     predicted (:mod:`rtdsst.loop.load_filter`).
@@ -125,17 +126,19 @@ def interface_load_estimator(config, masses, heights):
     from rtdsst.loop.load_filter import load_filter
     from rtdsst.loop.stability import DiscreteSystem
 
+    from rtdsst.models.es import ESModel, ESStepper
+
     loop, dt = config.loop, loop_dt(config)
-    measured = load_estimate.measured_load(masses, heights)
+    es = ESModel.from_spec(config.structure)
+    model = ESStepper(es, dt, config.emulator.substeps, nonlinear=False)  # the specimen as modelled, linear
+    sensors = config.sensors
+    measured = load_estimate.measured_load(masses, heights, sensors.instrumented(len(masses)),
+                                           sensors.uninstrumented, model)
     if loop.load_filter_hz <= 0.0:
         return measured
     if loop.load_complement == "prediction":
         return load_estimate.filtered(measured, DiscreteSystem(*load_filter(loop.load_filter_hz,
                                                                              loop.load_filter_order, dt)))
-    from rtdsst.models.es import ESModel, ESStepper
-
-    es = ESModel.from_spec(config.structure)
-    model = ESStepper(es, dt, config.emulator.substeps, nonlinear=False)
     low_pass = load_estimate.low_pass(loop.load_filter_hz, loop.load_filter_order, dt)
     table = load_estimate.table_acceleration(low_pass, len(masses))
     if loop.load_correction > 0.0:

@@ -73,18 +73,82 @@ def load_weights(masses, heights) -> np.ndarray:
     return np.vstack([m, m * np.asarray(heights, dtype=float)])
 
 
+def interpolation(heights, instrumented) -> np.ndarray:
+    """P (N, N + 1): every DOF's absolute acceleration from [a_table, a_1..a_N], the instrumented ones only.
+
+    An instrumented DOF is its own reading; another one is interpolated linearly in height
+    between the nearest instrumented DOFs below and above it, the table's reading standing
+    at height 0 (the ES base), and above the highest one takes its reading. The columns of
+    the uninstrumented DOFs are zero: their readings are never used.
+    """
+    h = np.asarray(heights, dtype=float)
+    n = h.size
+    inst = sorted(int(i) for i in instrumented)
+    knots = sorted([(0.0, 0)] + [(float(h[i]), 1 + i) for i in inst])  # (height, column), the table first
+    knot_h = np.array([k[0] for k in knots])
+    P = np.zeros((n, n + 1))
+    for j in range(n):
+        if j in inst:
+            P[j, 1 + j] = 1.0
+            continue
+        above = int(np.searchsorted(knot_h, h[j]))
+        if above >= len(knots):  # above the highest accelerometer: its reading
+            P[j, knots[-1][1]] = 1.0
+            continue
+        (h0, c0), (h1, c1) = knots[above - 1], knots[above]
+        w = (h[j] - h0) / (h1 - h0)
+        P[j, c0] += 1.0 - w
+        P[j, c1] += w
+    return P
+
+
+def _parallel_sum(first: DiscreteSystem, second: DiscreteSystem) -> DiscreteSystem:
+    """y = y_first + y_second, the same inputs."""
+    n1, n2 = first.A.shape[0], second.A.shape[0]
+    A = np.block([[first.A, np.zeros((n1, n2))], [np.zeros((n2, n1)), second.A]])
+    return DiscreteSystem(A, np.vstack([first.B, second.B]), np.hstack([first.C, second.C]), first.D + second.D)
+
+
+def table_measured(n_dofs: int) -> DiscreteSystem:
+    """The measured table acceleration (input 0) as a system of the estimator's inputs."""
+    n_in = n_inputs(n_dofs)
+    D = np.zeros((1, n_in))
+    D[0, 0] = 1.0
+    return DiscreteSystem(np.zeros((0, 0)), np.zeros((0, n_in)), np.zeros((1, 0)), D)
+
+
 def uses_expected(system: DiscreteSystem) -> bool:
     """Whether ``system`` reads the expected table acceleration (its last input, :func:`i_expected_input`)."""
     return bool(np.any(system.B[:, -1]) or np.any(system.D[:, -1]))
 
 
-def measured_load(masses, heights) -> DiscreteSystem:
-    """The load as measured: (V, M) = W a, no state."""
+def measured_load(masses, heights, instrumented=None, uninstrumented: str = "interpolate",
+                  stepper=None) -> DiscreteSystem:
+    """The load as measured: (V, M) = W a of the floors' accelerometers.
+
+    ``instrumented``: the 0-based DOFs with an accelerometer (default every DOF: no state).
+    The others (``[sensors]``): ``interpolate`` in height (:func:`interpolation`: still no
+    state), or ``model``, the absolute accelerations of the linear specimen model
+    ``stepper`` (:class:`rtdsst.models.es.ESStepper`) driven by the measured table
+    acceleration.
+    """
     W = load_weights(masses, heights)
-    n_in = n_inputs(W.shape[1])
+    n = W.shape[1]
+    n_in = n_inputs(n)
+    inst = tuple(range(n)) if instrumented is None else tuple(int(i) for i in instrumented)
     D = np.zeros((2, n_in))
-    D[:, 1:1 + W.shape[1]] = W
-    return DiscreteSystem(np.zeros((0, 0)), np.zeros((0, n_in)), np.zeros((2, 0)), D)
+    if uninstrumented == "interpolate" or len(inst) == n:
+        D[:, :n + 1] = W @ interpolation(heights, inst)
+        return DiscreteSystem(np.zeros((0, 0)), np.zeros((0, n_in)), np.zeros((2, 0)), D)
+    if uninstrumented != "model" or stepper is None:
+        raise ValueError(f"uninstrumented DOFs: 'interpolate', or 'model' with the specimen's stepper; "
+                         f"got {uninstrumented!r}")
+    sensed = np.zeros(n)
+    sensed[list(inst)] = 1.0
+    D[:, 1:1 + n] = W * sensed
+    static = DiscreteSystem(np.zeros((0, 0)), np.zeros((0, n_in)), np.zeros((2, 0)), D)
+    modelled = specimen_load(stepper, np.asarray(masses, dtype=float) * (1.0 - sensed), heights, table_measured(n))
+    return _parallel_sum(static, modelled)
 
 
 def table_acceleration(filt: DiscreteSystem, n_dofs: int) -> DiscreteSystem:
@@ -192,16 +256,22 @@ def low_pass(cutoff_hz: float, order: int, dt: float) -> DiscreteSystem:
 
 
 def complementary(model: DiscreteSystem, measured: DiscreteSystem, filt: DiscreteSystem) -> DiscreteSystem:
-    """w_hat = w_model + L (w_measured - w_model), L ``filt`` on V and on M (see the module docstring)."""
+    """w_hat = w_model + L (w_measured - w_model), L ``filt`` on V and on M (see the module docstring).
+
+    State [x_model; x_measured; x_filter] (``measured`` has a state of its own when the
+    uninstrumented DOFs come from the specimen's model, :func:`measured_load`).
+    """
     pair = np.eye(2)
     Af, Bf, Cf, Df = (np.kron(pair, np.atleast_2d(m)) for m in (filt.A, filt.B, filt.C, filt.D))
-    nm, nf = model.A.shape[0], Af.shape[0]
-    # the filter's input: w_measured - w_model = Dm_meas v - (Cm x_m + Dm v)
-    diff_c = -model.C
+    nm, ns, nf = model.A.shape[0], measured.A.shape[0], Af.shape[0]
+    # the filter's input: w_measured - w_model = (Cs x_s + Ds v) - (Cm x_m + Dm v)
+    diff_c = np.hstack([-model.C, measured.C])
     diff_d = measured.D - model.D
-    A = np.block([[model.A, np.zeros((nm, nf))], [Bf @ diff_c, Af]])
-    B = np.vstack([model.B, Bf @ diff_d])
-    C = np.hstack([model.C + Df @ diff_c, Cf])
+    A = np.block([[model.A, np.zeros((nm, ns + nf))],
+                  [np.zeros((ns, nm)), measured.A, np.zeros((ns, nf))],
+                  [Bf @ diff_c, Af]])
+    B = np.vstack([model.B, measured.B, Bf @ diff_d])
+    C = np.hstack([np.hstack([model.C, np.zeros((2, ns))]) + Df @ diff_c, Cf])
     D = model.D + Df @ diff_d
     return DiscreteSystem(A, B, C, D)
 
@@ -210,4 +280,7 @@ def filtered(measured: DiscreteSystem, filt: DiscreteSystem) -> DiscreteSystem:
     """L w_measured: the measured load through ``filt`` on V and on M (no model)."""
     pair = np.eye(2)
     Af, Bf, Cf, Df = (np.kron(pair, np.atleast_2d(m)) for m in (filt.A, filt.B, filt.C, filt.D))
-    return DiscreteSystem(Af, Bf @ measured.D, Cf, Df @ measured.D)
+    ns, nf = measured.A.shape[0], Af.shape[0]
+    A = np.block([[measured.A, np.zeros((ns, nf))], [Bf @ measured.C, Af]])
+    B = np.vstack([measured.B, Bf @ measured.D])
+    return DiscreteSystem(A, B, np.hstack([Df @ measured.C, Cf]), Df @ measured.D)
