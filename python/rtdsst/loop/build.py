@@ -125,7 +125,6 @@ def interface_load_estimator(config, masses, heights):
     from rtdsst.loop import load_estimate
     from rtdsst.loop.load_filter import load_filter
     from rtdsst.loop.stability import DiscreteSystem
-
     from rtdsst.models.es import ESModel, ESStepper
 
     loop, dt = config.loop, loop_dt(config)
