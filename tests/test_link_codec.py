@@ -129,11 +129,25 @@ def test_a_mixed_layout_decodes_bytes_written_by_hand_with_gains_offsets_and_a_w
     assert dec.decode(mixed_bytes()) is Check.OK
     assert dec.unwrap_step(dec.step, 69990) == 70000  # a u16 counter wrapped past 65535
     row = np.zeros(16)
-    dec.write_row(row, masses=(1.0, 2.0, 3.0, 4.0, 5.0))
+    dec.write_row(row, dec.shear_plan((0.0, 1.0, 2.0, 3.0, 4.0, 5.0)))
     assert row[0] == pytest.approx(0.001 * 1234 - 0.5, rel=1e-15)
     assert list(row[1:6]) == [0.25, -0.5, 1.0, 2.0, -4.0]
     assert row[11] == 0.125
     assert row[13] == pytest.approx(0.25 - 1.0 + 3.0 + 8.0 - 20.0)  # base shear sum m_i a_i
+    # floors 1, 2 and 4 interpolated from the table, storey 3 and the equipment (weights m P)
+    from rtdsst.loop.load_estimate import interpolation
+
+    heights = (0.68, 1.31, 1.94, 2.57, 3.07)
+    weights = np.array((1.0, 2.0, 3.0, 4.0, 5.0)) @ interpolation(heights, (2, 4))
+    assert weights[[2, 4]].tolist() == [0.0, 0.0]
+    row[13] = 0.0
+    dec.write_row(row, dec.shear_plan(weights))
+    a_all = interpolation(heights, (2, 4)) @ row[:6]  # every floor's acceleration, independently interpolated
+    assert row[13] == pytest.approx(np.dot((1.0, 2.0, 3.0, 4.0, 5.0), a_all), rel=1e-12)
+    # a layout without the equipment's channel (the default's but a5, x_table, v_table) cannot sum it
+    from rtdsst.config.schema import default_sensor_layout
+
+    assert SensorDecoder(default_sensor_layout()[:-3]).shear_plan(weights) is None
 
 
 @pytest.mark.parametrize("data, check", [

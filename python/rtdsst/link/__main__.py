@@ -26,8 +26,9 @@ def _link(config, armed: bool | None):
     spec = config.table.link
     if spec.kind != "udp":
         raise ConfigError(f"[table.link] kind = {spec.kind!r}: expected 'udp' (a controller over UDP) for this command")
-    return UdpLink(spec, 1.0 / config.loop.rate, config.limits, config.safety, masses=config.structure.masses,
-                   armed=armed).open()
+    s = config.structure
+    return UdpLink(spec, 1.0 / config.loop.rate, config.limits, config.safety, masses=s.masses, armed=armed,
+                   heights=s.heights, instrumented=config.sensors.instrumented(s.n_dofs)).open()
 
 
 def run_check(args) -> int:

@@ -296,8 +296,7 @@ class SensorDecoder:
             raise ValueError(f"link channels feed {', '.join(unknown)}: not fields of the measurement of a "
                              f"{n_dofs}-DOF specimen ({', '.join(row_fields)})")
         self._row_index = tuple(row_fields.index(f) for f in self.feeds)
-        floors = [f"a{i}" for i in range(1, int(n_dofs) + 1)]
-        self._floor_channels = tuple(self.feeds.index(f) for f in floors) if set(floors) <= set(self.feeds) else None
+        self._row_fields = row_fields
         self._words = {name: self.layout.index(name) for name in ("magic", "version", "step", "command_step", "status")}
         self._magic = self.layout.fields[self._words["magic"]].spec.value if self._words["magic"] >= 0 else None
         self._version = self.layout.fields[self._words["version"]].spec.value if self._words["version"] >= 0 else None
@@ -363,17 +362,32 @@ class SensorDecoder:
         full = self.channels[j].spec.full_scale
         return full > 0.0 and abs(x) >= full
 
-    def write_row(self, row, masses=None) -> None:
+    def shear_plan(self, weights) -> tuple[tuple[int, float], ...] | None:
+        """(channel, weight) pairs that sum the base shear from the channels, or None if one is missing.
+
+        ``weights``: the base shear per unit of [a_table, a_1..a_N] (m_i on a_i when every DOF has
+        an accelerometer; with the others interpolated, :func:`rtdsst.loop.load_estimate.interpolation`).
+        """
+        plan = []
+        for field_name, w in zip(self._row_fields[: 1 + self.row.n_dofs], weights):
+            if w == 0.0:
+                continue
+            if field_name not in self.feeds:
+                return None
+            plan.append((self.feeds.index(field_name), float(w)))
+        return tuple(plan)
+
+    def write_row(self, row, shear=None) -> None:
         """Write the decoded channels into a measurement row (the fields the channels feed; the base
-        shear sum m_i a_i when ``masses`` are given and the layout has a1..aN)."""
+        shear from the ``shear`` plan of :meth:`shear_plan` when given)."""
         phys = self.physical
         for i, x in zip(self._row_index, phys):
             row[i] = x
-        if masses is not None and self._floor_channels is not None:
-            shear = 0.0
-            for m, j in zip(masses, self._floor_channels):
-                shear += m * phys[j]
-            row[self.row.base_shear] = shear
+        if shear is not None:
+            total = 0.0
+            for j, w in shear:
+                total += w * phys[j]
+            row[self.row.base_shear] = total
 
 
 def channel_bounds(safety, n_dofs: int = wire.PAPER_DOFS) -> dict:

@@ -151,6 +151,10 @@ class UdpLink:
     masses : sequence of float, optional
         ES masses [kg], one per DOF of the specimen: the row's base shear is sum m_i a_i when
         no channel feeds it. The row has the specimen's DOFs (the paper's 5 without ``masses``).
+    heights, instrumented : sequence, optional
+        The DOFs' heights [m] and the 0-based DOFs with an accelerometer (``[sensors]``): the
+        base shear then interpolates the others' accelerations in height
+        (:func:`rtdsst.loop.load_estimate.interpolation`). Default: every DOF instrumented.
     armed : bool, optional
         Overrides ``spec.armed`` (``--dry-run``).
 
@@ -170,7 +174,8 @@ class UdpLink:
         every sample); the silence limit still is.
     """
 
-    def __init__(self, spec, dt: float, limits, safety=None, masses=None, armed: bool | None = None) -> None:
+    def __init__(self, spec, dt: float, limits, safety=None, masses=None, armed: bool | None = None,
+                 heights=None, instrumented=None) -> None:
         from rtdsst.config.schema import SafetySpec
 
         self.spec = spec
@@ -183,7 +188,16 @@ class UdpLink:
         self.decoder = SensorDecoder(spec.sensors, channel_bounds(safety or SafetySpec(), n_dofs), n_dofs)
         self._i_step, self._i_applied = self.decoder.row.command_step, self.decoder.row.command_applied
         self.shaper = CommandShaper(limits, self.dt, self.armed, spec.drift_corner_hz)
-        self.masses = None if masses is None or "base_shear" in self.decoder.feeds else tuple(float(m) for m in masses)
+        self.shear = None  # the base shear's plan over the channels (None: fed by a channel, or not known)
+        if masses is not None and "base_shear" not in self.decoder.feeds:
+            m = np.asarray(masses, dtype=float)
+            if instrumented is None:
+                weights = np.concatenate([[0.0], m])
+            else:
+                from rtdsst.loop.load_estimate import interpolation
+
+                weights = m @ interpolation(heights, instrumented)
+            self.shear = self.decoder.shear_plan(weights)
         self.counters = LinkCounters()
         self.row = empty_row(n_dofs)
         self.channels_step = -1
@@ -428,16 +442,16 @@ class UdpLink:
             if s < k:  # too late for its step, but the newest sample there is: what a hold holds
                 self.last_arrival = Arrival.LATE
                 c.late += 1
-                dec.write_row(self.row, self.masses)
+                dec.write_row(self.row, self.shear)
                 self._fill_command(self.row, s)
                 continue
             self.last_arrival = Arrival.OK
             if s > k:  # controller clock: samples k..s-1 were lost; this one waits for its step
                 self._pending_step = s
-                dec.write_row(self._pending_row, self.masses)
+                dec.write_row(self._pending_row, self.shear)
                 self._fill_command(self._pending_row, s)
                 return self._held(k)
-            dec.write_row(self.row, self.masses)
+            dec.write_row(self.row, self.shear)
             return self._accept(k)
 
     def _fill_command(self, row, step: int) -> None:

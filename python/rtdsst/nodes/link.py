@@ -59,7 +59,8 @@ class LinkNode(LoopNode):
         spec = config.table.link
         self.config = config
         self.link = UdpLink(spec, self.step_ns * 1e-9, config.limits, safety=config.safety,
-                            masses=config.structure.masses).open()
+                            masses=config.structure.masses, heights=config.structure.heights,
+                            instrumented=config.sensors.instrumented(config.structure.n_dofs)).open()
         self.realtime = config.loop.mode == "realtime"
         self.lockstep = not self.realtime or spec.paces_loop  # wait for each sample as long as the link allows
         self.guard = TableGuard.for_lab_table(config, self.step_ns * 1e-9, self.link.shaper.governor)
