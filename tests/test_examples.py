@@ -27,7 +27,7 @@ def _run(name: str, *args: str, timeout: float = 300.0) -> dict:
 def test_every_example_is_run_by_a_test():
     text = Path(__file__).read_text()
     assert {p.name for p in EXAMPLES.glob("*.py")} == {"soil_from_matrices.py", "soil_files_run.py",
-                                                      "campaign.py", "watch_run.py"}
+                                                      "campaign.py", "watch_run.py", "specimen_run.py"}
     for path in EXAMPLES.glob("*.py"):
         assert f'"{path.name}"' in text, path.name
 
@@ -96,3 +96,59 @@ def test_the_watcher_example_sees_every_measurement_of_a_run(tmp_path):
     assert seen["ended"] and seen["measurements"] == len(measured.steps)
     k = int(np.argmax(np.abs(a_table)))
     assert seen["peak_step"] == int(measured.steps[k]) and seen["peak_a_table"] == pytest.approx(a_table[k], abs=0.0)
+
+
+def _chain_matrices(structure) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """M, K, C of a shear chain written out from the TOML's numbers (spring i joins DOF i to i - 1)."""
+    m, k, c = (np.asarray(getattr(structure, name), dtype=float) for name in ("masses", "stiffnesses", "dampings"))
+    n = m.size
+    K, C = np.zeros((n, n)), np.zeros((n, n))
+    for i in range(n):
+        for mat, v in ((K, k[i]), (C, c[i])):
+            mat[i, i] += v
+            if i > 0:
+                mat[i - 1, i - 1] += v
+                mat[i, i - 1] -= v
+                mat[i - 1, i] -= v
+    return np.diag(m), K, C
+
+
+def _rigid_base_lsim(structure, t, ag) -> np.ndarray:
+    """Absolute accelerations of M q'' + C q' + K q = -M 1 ag by scipy.signal.lsim (state space)."""
+    import scipy.signal
+
+    M, K, C = _chain_matrices(structure)
+    n = M.shape[0]
+    Minv = np.linalg.inv(M)
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ C]])
+    B = np.concatenate([np.zeros(n), -np.ones(n)])[:, None]
+    Cabs = np.hstack([-Minv @ K, -Minv @ C])  # q'' + ag
+    _t, y, _x = scipy.signal.lsim((A, B, Cabs, np.zeros((n, 1))), ag, t)
+    return y
+
+
+@pytest.mark.slow  # two 2 s runs of every process (lockstep, real time), the loop, two integrations, the report
+@pytest.mark.realtime
+@pytest.mark.parametrize("toml", ["three_storey.toml"])
+def test_a_specimen_of_its_own_runs_split_in_both_modes_equals_the_loop_and_its_rigid_base_is_lsims(tmp_path, toml):
+    from rtdsst.config import load_config
+
+    path = EXAMPLES / "specimens" / toml
+    structure = load_config(path).structure
+    n = structure.n_dofs
+    out = _run("specimen_run.py", str(path), "--out", str(tmp_path), "--duration", "2", timeout=900)
+    assert out["measurement_fields"][1:1 + n] == [f"a{i}" for i in range(1, n + 1)]
+    assert len(out["measurement_fields"]) == 2 * n + 6
+    assert out["bit_for_bit"]  # the split lockstep run is the in-process loop
+    assert out["steps"] == {"lockstep": 2001, "realtime": 2001} and out["n_steps"] == 2001
+    assert out["report"] and out["report_names_every_dof"]  # its tables have a row per DOF of the specimen
+    # the loop tracks the integrated solution in both modes (a loaded host: real time within a few %)
+    assert out["equipment_nrms_pct"]["lockstep"] < 5.0 and out["equipment_nrms_pct"]["realtime"] < 10.0
+    # the rigid-base response against scipy's lsim of the same model, written out independently
+    rigid = np.load(out["rigid_base"])
+    t, ag = rigid["time"], rigid["ground_acc"]
+    want = _rigid_base_lsim(structure, t, ag)
+    for j in range(n):
+        got = rigid[f"abs_acc_{j + 1}"]
+        nrms = np.sqrt(np.mean((got - want[:, j]) ** 2) / np.mean(want[:, j] ** 2))
+        assert nrms < 1e-3, (j, nrms)
