@@ -83,3 +83,18 @@ def test_accelerometers_must_be_dofs_of_the_specimen_and_each_needs_a_link_chann
     assert config.sensors.instrumented(5) == (0, 4)
     with pytest.raises(ConfigError, match="missing: a5"):
         _config(tmp_path, text + channels.replace('"a5"', '"d5"'))
+
+
+def test_a_sensor_on_a_dof_that_does_not_exist_exits_2_with_one_line_naming_the_key(tmp_path):
+    import subprocess
+    import sys
+
+    path = tmp_path / "bad.toml"
+    path.write_text("[sensors]\naccelerometers = [2, 7]\n")
+    for argv in (["-m", "rtdsst.cli.main", "simulate", str(path), "--system", "es", "--duration", "0.1"],
+                 ["-m", "rtdsst.cli.up", str(path), "--dry-run"]):
+        done = subprocess.run([sys.executable, *argv], capture_output=True, text=True, timeout=120)
+        assert done.returncode == 2, done.stderr
+        lines = done.stderr.strip().splitlines()
+        assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+        assert "bad.toml" in lines[0] and "sensors.accelerometers" in lines[0] and "1 to 5" in lines[0]
