@@ -304,25 +304,73 @@ class NonlinearSpec:
 MAX_SPREAD = 1.0e9
 
 
+#: ``structure.source``: a shear model from its storeys' masses and springs, or M, K (C) from matrix files.
+STRUCTURE_SOURCES = ("shear", "files")
+
+#: ``[structure]`` keys of the shear model: with ``structure.source = "files"`` they keep their defaults.
+SHEAR_ONLY_KEYS = ("masses", "stiffnesses", "dampings", "steel_yield_strains")
+
+
+@dataclass(frozen=True)
+class StructureFilesSpec:
+    """The specimen's matrices from files (``structure.source = "files"``): lumped masses at its DOFs.
+
+    Paths relative to the test description's folder; SI units; the formats of the soil's
+    files (:mod:`rtdsst.models.matrix_import`). The DOFs' heights, labels and equipment are
+    ``structure.heights``, ``labels`` and ``equipment``.
+    """
+
+    mass: str = param("", path=True, doc="M [kg]: diagonal (lumped masses at the DOFs)")
+    stiffness: str = param("", path=True, doc="K [N/m]: symmetric positive definite, relative to the table")
+    damping: str = param("", path=True, doc="C [N s/m]; '': classical damping from structure.damping_ratios")
+    format: str = param("auto", choices=SOIL_FILE_FORMATS,
+                        doc="auto: by suffix (.mtx Matrix Market; .rb .hb .rua .rsa .hbmat .hbm Harwell-Boeing; .npz)")
+
+
 @dataclass(frozen=True)
 class StructureSpec:
-    """Equipment-structure shear model: storeys bottom-up, the equipment last (paper §3.2)."""
+    """Equipment-structure: a shear chain or tree of storeys and equipment items, or matrices from files.
 
-    labels: tuple[str, ...] = param(("storey 1", "storey 2", "storey 3", "storey 4", "equipment"))
+    The default is the paper's (§3.2): 4 storeys in a chain, the equipment on the 4th.
+    """
+
+    source: str = param("shear", choices=STRUCTURE_SOURCES,
+                        doc="shear: springs from masses, stiffnesses and dampings (or damping_ratios); files: the "
+                            "matrices of [structure.files]")
+    labels: tuple[str, ...] = param(("storey 1", "storey 2", "storey 3", "storey 4", "equipment"),
+                                    doc="one per DOF; []: DOF 1, DOF 2, ...")
     masses: tuple[float, ...] = param((1700.0, 1700.0, 1700.0, 1540.0, 90.0), unit="kg", gt=0.0)
     stiffnesses: tuple[float, ...] = param(
-        (2423080.0, 3833120.0, 3833120.0, 3833120.0, 93046.0), unit="N/m", gt=0.0
+        (2423080.0, 3833120.0, 3833120.0, 3833120.0, 93046.0), unit="N/m", gt=0.0,
+        doc="of the spring below each DOF (joining it to the DOF it is attached to)"
     )
     dampings: tuple[float, ...] = param(
-        (4463.0, 7061.0, 7061.0, 7061.0, 42.0), unit="N s/m", ge=0.0
+        (4463.0, 7061.0, 7061.0, 7061.0, 42.0), unit="N s/m", ge=0.0, doc="of the dashpot beside each spring"
+    )
+    damping_ratios: tuple[float, ...] = param(
+        (), ge=0.0, lt=1.0, doc="instead of dampings (which then keep their default): the damping ratio of each "
+                                "mode, lowest first, or one for every mode (classical damping)"
     )
     heights: tuple[float, ...] = param(
-        (0.68, 1.31, 1.94, 2.57, 3.07), unit="m", ge=0.0, doc="above the rocking pivot"
+        (0.68, 1.31, 1.94, 2.57, 3.07), unit="m", ge=0.0,
+        doc="above the rocking pivot; each DOF higher than the DOF it is attached to"
     )
+    attached_to: tuple[int, ...] = param(
+        (), ge=0, doc="per DOF, the DOF (1-based) its spring joins, 0: the table; each a DOF listed before it; "
+                      "[]: the chain (DOF i on DOF i-1). With files: the DOF each drift is measured from"
+    )
+    equipment: tuple[int, ...] = param((), ge=1, doc="the DOFs (1-based) that are equipment; []: the last DOF")
     steel_yield_strains: tuple[float, ...] = param(
-        (339.6e6 / 202.0e9,) * 4 + (421.4e6 / 192.0e9,), gt=0.0, doc="fy / E per DOF (paper §3.1)"
+        (339.6e6 / 202.0e9,) * 4 + (421.4e6 / 192.0e9,), gt=0.0,
+        doc="fy / E per DOF (paper §3.1); []: none (linear storeys, or nonlinear.yield_displacements)"
     )
     nonlinear: NonlinearSpec = param(default_factory=NonlinearSpec)
+    files: StructureFilesSpec = param(default_factory=StructureFilesSpec)
+
+    @property
+    def n_dofs(self) -> int:
+        """Number of DOFs (of the shear model; with files, of the heights)."""
+        return len(self.masses) if self.source == "shear" else len(self.heights)
 
     @property
     def n_dofs(self) -> int:
@@ -330,22 +378,82 @@ class StructureSpec:
         return len(self.masses)
 
     def check(self) -> list[tuple[str, str]]:
+        problems = self._check_files() if self.source == "files" else self._check_shear()
+        return problems or self._check_tree(self.n_dofs)
+
+    def _check_shear(self) -> list[tuple[str, str]]:
         n = len(self.masses)
-        problems = []
-        for name in ("labels", "stiffnesses", "dampings", "heights", "steel_yield_strains"):
+        problems = [(f"files.{key}", "no [structure.files] keys with structure.source = 'shear'; "
+                     "structure.source = 'files' to take the specimen from them")
+                    for key in changed_keys(self.files, StructureFilesSpec())[:1]]
+        per_dof = ["stiffnesses", "heights"] + ([] if self.damping_ratios else ["dampings"])
+        for name in per_dof:
             if len(getattr(self, name)) != n:
                 problems.append((name, f"{n} values, one per DOF as in 'masses'"))
+        for name in ("labels", "steel_yield_strains"):
+            if len(getattr(self, name)) not in (0, n):
+                problems.append((name, f"{n} values, one per DOF as in 'masses', or []"))
         for name in ("masses", "stiffnesses"):
             values = getattr(self, name)
             if values and max(values) > MAX_SPREAD * min(values):
                 problems.append((name, f"values within a factor {MAX_SPREAD:g} of each other (a wider spread "
                                  "makes the model ill-conditioned: its frequencies lose all their digits)"))
-        if any(b <= a for a, b in zip(self.heights, self.heights[1:])):
-            problems.append(("heights", "strictly increasing heights, bottom DOF first"))
+        if self.damping_ratios and self.dampings != StructureSpec.dampings:
+            problems.append(("damping_ratios", "[] when dampings are given: the dampings or the damping ratios, "
+                             "not both"))
         ny = len(self.nonlinear.yield_displacements)
         if ny not in (0, n):
             problems.append(("nonlinear.yield_displacements", f"empty or {n} values"))
+        elif self.nonlinear.model != "linear" and not ny and not self.steel_yield_strains:
+            problems.append(("nonlinear.yield_displacements", f"{n} yield drifts, or structure.steel_yield_strains "
+                             "to derive them (the hysteretic storeys need one or the other)"))
         return problems
+
+    def _check_files(self) -> list[tuple[str, str]]:
+        from rtdsst.models.specimen_files import check_specimen_files
+
+        default = StructureSpec()
+        problems = [(key, f"its default: structure.source = 'files' takes M, K (C) from [structure.files], and "
+                     "this key describes the shear model") for key in SHEAR_ONLY_KEYS
+                    if getattr(self, key) != getattr(default, key)][:1]
+        if self.nonlinear.model != "linear":
+            problems.append(("nonlinear.model", "'linear' with structure.source = 'files': a specimen from matrix "
+                             "files has no storey springs to yield"))
+        if self.files.damping and self.damping_ratios:
+            problems.append(("damping_ratios", "[] with structure.files.damping: the damping matrix or the damping "
+                             "ratios, not both"))
+        elif not self.files.damping and not self.damping_ratios:
+            problems.append(("files.damping", "a damping matrix file, or structure.damping_ratios (classical "
+                             "damping), with structure.source = 'files'"))
+        if problems:
+            return problems
+        return check_specimen_files(self)
+
+    def _check_tree(self, n: int) -> list[tuple[str, str]]:
+        """attached_to, heights and equipment: the rules of :mod:`rtdsst.models.es`."""
+        from rtdsst.errors import ModelError
+        from rtdsst.models.es import height_problem, parents_of
+
+        if self.source == "files" and len(self.labels) not in (0, n):
+            return [("labels", f"{n} values, one per DOF of the matrices, or []")]
+        if self.damping_ratios and len(self.damping_ratios) not in (1, n):
+            return [("damping_ratios", f"one value for every mode, or {n} (one per mode)")]
+        try:
+            parents = parents_of(self.attached_to, n)
+        except ModelError as exc:
+            return [("attached_to", f"[] (the chain) or {n} values, each 0 (the table) or a DOF listed before its "
+                     f"own ({str(exc).removeprefix('ES model: ')})")]
+        if not self.attached_to and any(b <= a for a, b in zip(self.heights, self.heights[1:])):
+            return [("heights", "strictly increasing heights, bottom DOF first")]
+        problem = height_problem(self.heights, parents)
+        if problem:
+            return [("heights", f"each DOF higher than the DOF it is attached to ({problem})")]
+        bad = [e for e in self.equipment if e > n]
+        if bad or len(set(self.equipment)) != len(self.equipment):
+            return [("equipment", f"distinct DOF numbers 1 to {n}")]
+        if len(self.equipment or (n,)) == n:
+            return [("equipment", f"DOF numbers 1 to {n} that leave at least one DOF to the structure")]
+        return []
 
 
 #: How the interface load treats a DOF without an accelerometer (:class:`SensorsSpec`).

@@ -1,14 +1,17 @@
-"""The equipment-structure (ES) shear model: 4 storeys + the equipment (paper §3.2).
+"""The equipment-structure (ES) model: a shear chain, a tree of springs, or matrices from files.
 
-DOF ``i`` is the horizontal displacement of storey ``i`` (the equipment last)
-relative to the ES base. Spring/dashpot ``i`` joins DOF ``i`` to DOF ``i - 1`` (the
-first to the base): the equipment's spring joins DOF 5 to DOF 4.
+DOF ``i`` is the horizontal displacement of one mass (a storey or an equipment item)
+relative to the ES base. In a shear model, spring/dashpot ``i`` joins DOF ``i`` to the DOF
+it hangs from (``attached_to``; the base for the first storeys): by default each DOF hangs
+from the one before it, the paper's chain of 4 storeys and the equipment on the 4th.
+A tree puts equipment items (or whole wings) on any storey. A model from matrix files
+gives M, K (C) directly; its ``attached_to`` only says which DOF each drift is measured from.
 
 :class:`ESModel` holds M, K, C [kg, N/m, N s/m], the heights above the rocking pivot
-[m] and the modal properties. :class:`ESStepper` advances the ES under a base
-acceleration sample by sample (the emulator's specimen): linear path by the exact
-first-order-hold discretisation (exact for a base acceleration that varies linearly
-over the sample), nonlinear path by Newmark + Newton on ``n_substeps`` substeps.
+[m], which DOFs are equipment and the modal properties. :class:`ESStepper` advances the
+ES under a base acceleration sample by sample (the emulator's specimen): linear path by
+the exact first-order-hold discretisation (exact for a base acceleration that varies
+linearly over the sample), nonlinear path by Newmark + Newton on ``n_substeps`` substeps.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import scipy.linalg as sla
 
 from rtdsst.errors import ModelError
 from rtdsst.models.hysteresis import HystereticSprings, yield_drifts_from_strain
+from rtdsst.models.soil_model import SYMMETRY_TOL  # a matrix is symmetric by the soil's rule
 
 
 def _frozen(a) -> np.ndarray:
@@ -28,48 +32,140 @@ def _frozen(a) -> np.ndarray:
     return arr
 
 
+def _frozen_index(a) -> np.ndarray:
+    arr = np.array(a, dtype=np.intp, copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
+def parents_of(attached_to, n: int) -> np.ndarray:
+    """0-based parent of each DOF (-1: the base) from 1-based ``attached_to`` (empty: the chain).
+
+    Raises ModelError unless each DOF hangs from the base or from a DOF listed before it.
+    """
+    if not len(attached_to):
+        return np.arange(n) - 1
+    if len(attached_to) != n:
+        raise ModelError(f"ES model: attached_to has {len(attached_to)} values, expected {n} (one per DOF)")
+    parents = np.asarray(attached_to, dtype=np.intp) - 1
+    bad = [i for i in range(n) if not -1 <= parents[i] < i]
+    if bad:
+        i = bad[0]
+        raise ModelError(f"ES model: DOF {i + 1} is attached to {int(attached_to[i])}; expected 0 (the base) or "
+                         f"a DOF listed before it (1 to {i})")
+    return parents
+
+
+def incidence(parents: np.ndarray) -> np.ndarray:
+    """T with spring ``i`` deforming by ``q_i - q_parent(i)`` (``q_i`` alone on the base)."""
+    n = parents.size
+    T = np.eye(n)
+    hung = np.flatnonzero(parents >= 0)
+    T[hung, parents[hung]] = -1.0
+    return T
+
+
+def classical_damping(M: np.ndarray, K: np.ndarray, ratios) -> np.ndarray:
+    """C = M Phi diag(2 zeta_j omega_j) Phi^T M (mass-normalised Phi): modal damping ``ratios``.
+
+    ``ratios``: one per mode (lowest first) or one value for every mode.
+    """
+    w2, phi = sla.eigh(K, M)
+    zeta = np.broadcast_to(np.asarray(ratios, dtype=float), w2.shape)
+    MPhi = M @ phi
+    return (MPhi * (2.0 * zeta * np.sqrt(w2))) @ MPhi.T
+
+
+def _square(a, n: int, what: str) -> np.ndarray:
+    """``a`` as a finite symmetric n x n array (ModelError naming ``what`` otherwise)."""
+    A = np.array(a, dtype=float)
+    if A.shape != (n, n) or not np.all(np.isfinite(A)):
+        raise ModelError(f"ES model: the {what} is {'x'.join(map(str, A.shape))}; expected a finite {n} x {n} matrix")
+    if np.abs(A - A.T).max() > SYMMETRY_TOL * max(np.abs(A).max(), np.finfo(float).tiny):
+        raise ModelError(f"ES model: the {what} is not symmetric")
+    return A
+
+
+def height_problem(heights, parents: np.ndarray) -> str:
+    """What is wrong with the heights of a tree ("" if nothing): each DOF above the one it hangs from."""
+    heights = np.asarray(heights, dtype=float)
+    for i, p in enumerate(parents):
+        if p < 0 and heights[i] < 0:
+            return f"DOF {i + 1} (on the base) at {heights[i]:g} m; expected a height >= 0"
+        if p >= 0 and not heights[i] > heights[p]:
+            return (f"DOF {i + 1} at {heights[i]:g} m, not above DOF {p + 1} ({heights[p]:g} m) it is attached "
+                    "to; expected each DOF higher than the DOF it hangs from")
+    return ""
+
+
 @dataclass(frozen=True)
 class ESModel:
-    """Linear chain shear model of the ES; arrays are read-only.
+    """Linear shear model of the ES (a chain or a tree of springs), or M, K, C as given; read-only arrays.
 
     Parameters
     ----------
-    masses, stiffnesses, dampings, heights : array_like (n,)
-        kg, N/m (spring below each DOF), N s/m, m above the rocking pivot (increasing).
+    masses, heights : array_like (n,)
+        kg; m above the rocking pivot (each DOF above the DOF it is attached to).
+    stiffnesses, dampings : array_like (n,) or None
+        N/m, N s/m of the spring and dashpot below each DOF. ``stiffnesses`` None: K is
+        ``stiffness_matrix``. ``dampings`` None: C is ``damping_matrix`` or classical
+        damping with ``modal_damping``.
     labels : tuple of str
     yield_strains : array_like (n,), optional
         fy / E of each spring's member (for the nonlinear option).
     nonlinear : NonlinearSpec or None
+    attached_to : tuple of int
+        1-based DOF each DOF's spring joins (0: the base); empty: the chain (DOF i to DOF i - 1).
+    equipment : tuple of int
+        1-based DOFs that are equipment; empty: the last DOF.
+    modal_damping : tuple of float
+        Damping ratio per mode (or one for all): C classical, instead of ``dampings``.
+    stiffness_matrix, damping_matrix : array_like (n, n), optional
+        K and C as given (a model from matrix files); M is then ``diag(masses)``.
     """
 
     masses: np.ndarray
-    stiffnesses: np.ndarray
-    dampings: np.ndarray
+    stiffnesses: np.ndarray | None
+    dampings: np.ndarray | None
     heights: np.ndarray
     labels: tuple[str, ...] = ()
     yield_strains: np.ndarray | None = None
     nonlinear: object | None = None
+    attached_to: tuple[int, ...] = ()
+    equipment: tuple[int, ...] = ()
+    modal_damping: tuple[float, ...] = ()
+    stiffness_matrix: np.ndarray | None = field(default=None, repr=False)
+    damping_matrix: np.ndarray | None = field(default=None, repr=False)
     M: np.ndarray = field(init=False, repr=False)
     K: np.ndarray = field(init=False, repr=False)
     C: np.ndarray = field(init=False, repr=False)
     T: np.ndarray = field(init=False, repr=False)
+    parents: np.ndarray = field(init=False, repr=False)
+    equipment_dofs: np.ndarray = field(init=False)
+    storey_dofs: np.ndarray = field(init=False)
     frequencies_hz: np.ndarray = field(init=False)
     modes: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         m = _frozen(self.masses)
         n = m.size
-        arrays = {"masses": m}
-        for name in ("stiffnesses", "dampings", "heights"):
-            arrays[name] = _frozen(getattr(self, name))
-            if arrays[name].shape != (n,):
-                raise ModelError(f"ES model: {name} has {arrays[name].size} values, expected {n} (one per DOF)")
-        if n < 1 or np.any(~(m > 0)) or np.any(~(arrays["stiffnesses"] > 0)):
+        arrays = {"masses": m, "heights": _frozen(self.heights)}
+        for name in ("stiffnesses", "dampings"):
+            if getattr(self, name) is not None:
+                arrays[name] = _frozen(getattr(self, name))
+        for name, arr in arrays.items():
+            if arr.shape != (n,):
+                raise ModelError(f"ES model: {name} has {arr.size} values, expected {n} (one per DOF)")
+        if n < 1 or np.any(~(m > 0)) or np.any(~(arrays.get("stiffnesses", m) > 0)):
             raise ModelError("ES model: masses and stiffnesses must be positive")
-        if np.any(arrays["dampings"] < 0) or not np.all(np.isfinite(arrays["dampings"])):
+        if "dampings" in arrays and (np.any(arrays["dampings"] < 0) or not np.all(np.isfinite(arrays["dampings"]))):
             raise ModelError("ES model: dampings must be finite and >= 0")
-        if np.any(np.diff(arrays["heights"]) <= 0) or arrays["heights"][0] < 0:
-            raise ModelError(f"ES model: heights must increase from >= 0, got {list(arrays['heights'])}")
+        parents = parents_of(self.attached_to, n)
+        if not len(self.attached_to):  # the chain: the rule as it always read
+            if np.any(np.diff(arrays["heights"]) <= 0) or arrays["heights"][0] < 0:
+                raise ModelError(f"ES model: heights must increase from >= 0, got {list(arrays['heights'])}")
+        elif problem := height_problem(arrays["heights"], parents):
+            raise ModelError(f"ES model: heights: {problem}")
         for name, arr in arrays.items():
             object.__setattr__(self, name, arr)
         labels = tuple(self.labels) or tuple(f"DOF {i + 1}" for i in range(n))
@@ -78,36 +174,98 @@ class ESModel:
         object.__setattr__(self, "labels", labels)
         if self.yield_strains is not None:
             object.__setattr__(self, "yield_strains", _frozen(self.yield_strains))
-        # Incidence: spring i deforms by q_i - q_{i-1}.
-        T = np.eye(n) - np.eye(n, k=-1)
+        self._set_equipment(n)
+        T = incidence(parents)
+        object.__setattr__(self, "parents", _frozen_index(parents))
         object.__setattr__(self, "T", _frozen(T))
         object.__setattr__(self, "M", _frozen(np.diag(m)))
-        object.__setattr__(self, "K", _frozen(T.T @ (arrays["stiffnesses"][:, None] * T)))
-        object.__setattr__(self, "C", _frozen(T.T @ (arrays["dampings"][:, None] * T)))
+        object.__setattr__(self, "K", _frozen(self._stiffness(T, n)))
+        object.__setattr__(self, "C", _frozen(self._damping(T, n)))
         w2, phi = sla.eigh(self.K, self.M)
         phi = phi / np.sqrt(np.einsum("ij,i,ij->j", phi, m, phi))  # mass-normalised
-        phi = phi * np.sign(phi[-1])  # equipment component positive
+        sign = np.sign(phi[-1])  # the last DOF's component positive, else the largest one's
+        still = sign == 0
+        sign[still] = np.sign(phi[np.argmax(np.abs(phi[:, still]), axis=0), np.flatnonzero(still)])
+        phi = phi * sign
         object.__setattr__(self, "frequencies_hz", _frozen(np.sqrt(w2) / (2 * np.pi)))
         object.__setattr__(self, "modes", _frozen(phi))
+
+    def _set_equipment(self, n: int) -> None:
+        equipment = np.asarray(self.equipment or (n,), dtype=np.intp) - 1
+        if np.any((equipment < 0) | (equipment >= n)) or np.unique(equipment).size != equipment.size:
+            raise ModelError(f"ES model: equipment {list(self.equipment)}; expected distinct DOF numbers 1 to {n}")
+        is_equipment = np.zeros(n, dtype=bool)
+        is_equipment[equipment] = True
+        object.__setattr__(self, "equipment_dofs", _frozen_index(np.flatnonzero(is_equipment)))
+        object.__setattr__(self, "storey_dofs", _frozen_index(np.flatnonzero(~is_equipment)))
+
+    def _stiffness(self, T: np.ndarray, n: int) -> np.ndarray:
+        if self.stiffnesses is not None:
+            if self.stiffness_matrix is not None:
+                raise ModelError("ES model: stiffnesses and a stiffness matrix given; expected one of them")
+            return T.T @ (self.stiffnesses[:, None] * T)
+        K = _square(self.stiffness_matrix, n, "stiffness matrix")
+        try:
+            np.linalg.cholesky(K)
+        except np.linalg.LinAlgError:
+            raise ModelError("ES model: the stiffness matrix is not positive definite") from None
+        return K
+
+    def _damping(self, T: np.ndarray, n: int) -> np.ndarray:
+        given = [name for name, v in (("dampings", self.dampings), ("damping matrix", self.damping_matrix),
+                                      ("damping ratios", self.modal_damping or None)) if v is not None]
+        if len(given) != 1:
+            raise ModelError(f"ES model: damping given as {' and '.join(given) or 'nothing'}; expected exactly one "
+                             "of dampings, a damping matrix or damping ratios")
+        if self.dampings is not None:
+            return T.T @ (self.dampings[:, None] * T)
+        if self.damping_matrix is not None:
+            C = _square(self.damping_matrix, n, "damping matrix")
+            if np.linalg.eigvalsh(C).min() < -1e-12 * max(np.abs(C).max(), np.finfo(float).tiny):
+                raise ModelError("ES model: the damping matrix is not positive semidefinite")
+            return C
+        ratios = np.asarray(self.modal_damping, dtype=float)
+        if ratios.size not in (1, n) or np.any(~(ratios >= 0)) or np.any(~(ratios < 1)):
+            raise ModelError(f"ES model: damping ratios {list(ratios)}; expected one or {n} values in [0, 1)")
+        return classical_damping(np.diag(self.masses), self._stiffness(T, n), ratios)
 
     # --- construction -----------------------------------------------------------------
     @classmethod
     def from_spec(cls, spec) -> ESModel:
-        """Build from a :class:`rtdsst.config.schema.StructureSpec`."""
+        """Build from a :class:`rtdsst.config.schema.StructureSpec` (its files are read when it has them)."""
+        if spec.source == "files":
+            from rtdsst.models.specimen_files import read_specimen_files
+
+            return read_specimen_files(spec)
         return cls(
             masses=spec.masses,
             stiffnesses=spec.stiffnesses,
-            dampings=spec.dampings,
+            dampings=None if spec.damping_ratios else spec.dampings,
             heights=spec.heights,
             labels=spec.labels,
-            yield_strains=spec.steel_yield_strains,
+            yield_strains=spec.steel_yield_strains or None,
             nonlinear=spec.nonlinear,
+            attached_to=spec.attached_to,
+            equipment=spec.equipment,
+            modal_damping=spec.damping_ratios,
         )
 
     # --- derived ----------------------------------------------------------------------
     @property
     def n_dofs(self) -> int:
         return int(self.masses.size)
+
+    @property
+    def has_springs(self) -> bool:
+        """A shear model (storey springs), not K as given by a matrix."""
+        return self.stiffnesses is not None
+
+    @property
+    def top_storey_dof(self) -> int:
+        """0-based index of the structure's (not equipment's) highest DOF: the 'structure top'."""
+        if not self.storey_dofs.size:
+            raise ModelError("ES model: every DOF is equipment; no structure top")
+        return int(self.storey_dofs[np.argmax(self.heights[self.storey_dofs])])
 
     @property
     def total_mass(self) -> float:
@@ -120,8 +278,9 @@ class ESModel:
 
     @property
     def spring_heights(self) -> np.ndarray:
-        """Clear height of each spring [m]: storey heights, the equipment's height."""
-        return np.diff(np.concatenate([[0.0], self.heights]))
+        """Clear height of each spring [m]: h_i - h_parent (h_i on the base)."""
+        below = np.where(self.parents >= 0, self.heights[np.maximum(self.parents, 0)], 0.0)
+        return self.heights - below
 
     @property
     def damping_ratios(self) -> np.ndarray:
@@ -156,6 +315,9 @@ class ESModel:
         """A fresh set of storey springs with this model's hysteresis law (or ``model``)."""
         spec = self.nonlinear
         model = model or getattr(spec, "model", "linear")
+        if not self.has_springs:
+            raise ModelError("ES model: a specimen from matrix files has no storey springs (to yield or to step "
+                             "on the nonlinear path); expected a shear model (structure.masses, stiffnesses)")
         if model == "linear":
             return HystereticSprings(self.stiffnesses, model="linear")
         return HystereticSprings(
