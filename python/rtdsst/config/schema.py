@@ -413,7 +413,7 @@ class StructureSpec:
         from rtdsst.models.specimen_files import check_specimen_files
 
         default = StructureSpec()
-        problems = [(key, f"its default: structure.source = 'files' takes M, K (C) from [structure.files], and "
+        problems = [(key, "its default: structure.source = 'files' takes M, K (C) from [structure.files], and "
                      "this key describes the shear model") for key in SHEAR_ONLY_KEYS
                     if getattr(self, key) != getattr(default, key)][:1]
         if self.nonlinear.model != "linear":

@@ -51,7 +51,7 @@ def parents_of(attached_to, n: int) -> np.ndarray:
     bad = [i for i in range(n) if not -1 <= parents[i] < i]
     if bad:
         i = bad[0]
-        raise ModelError(f"ES model: DOF {i + 1} is attached to {int(attached_to[i])}; expected 0 (the base) or "
+        raise ModelError(f"ES model: DOF {i + 1} is attached to {int(attached_to[i])}, not to 0 (the base) or "
                          f"a DOF listed before it (1 to {i})")
     return parents
 
@@ -91,10 +91,10 @@ def height_problem(heights, parents: np.ndarray) -> str:
     heights = np.asarray(heights, dtype=float)
     for i, p in enumerate(parents):
         if p < 0 and heights[i] < 0:
-            return f"DOF {i + 1} (on the base) at {heights[i]:g} m; expected a height >= 0"
+            return f"DOF {i + 1} (on the base) at {heights[i]:g} m, below the pivot"
         if p >= 0 and not heights[i] > heights[p]:
-            return (f"DOF {i + 1} at {heights[i]:g} m, not above DOF {p + 1} ({heights[p]:g} m) it is attached "
-                    "to; expected each DOF higher than the DOF it hangs from")
+            return (f"DOF {i + 1} at {heights[i]:g} m is not above DOF {p + 1} ({heights[p]:g} m), which it is "
+                    "attached to")
     return ""
 
 
@@ -165,7 +165,7 @@ class ESModel:
             if np.any(np.diff(arrays["heights"]) <= 0) or arrays["heights"][0] < 0:
                 raise ModelError(f"ES model: heights must increase from >= 0, got {list(arrays['heights'])}")
         elif problem := height_problem(arrays["heights"], parents):
-            raise ModelError(f"ES model: heights: {problem}")
+            raise ModelError(f"ES model: heights: {problem}; expected each DOF higher than the DOF it hangs from")
         for name, arr in arrays.items():
             object.__setattr__(self, name, arr)
         labels = tuple(self.labels) or tuple(f"DOF {i + 1}" for i in range(n))

@@ -34,6 +34,11 @@ def _definite(what: str, symbol: str) -> str:
     return f"a symmetric positive {kind} {what} matrix {symbol}"
 
 
+def _found(exc: ModelError) -> str:
+    """What a matrix check found, without the soil's prefix and its own 'expected' clause."""
+    return str(exc).removeprefix("soil model: ").split("; expected")[0].split("; FE stiffness")[0]
+
+
 def _read(files, key: str, symbol: str, what: str, n: int | None) -> np.ndarray:
     """The dense, checked matrix of ``files.<key>`` (raises _Problem)."""
     from rtdsst.models.matrix_import import check_definite, read_matrix
@@ -51,8 +56,7 @@ def _read(files, key: str, symbol: str, what: str, n: int | None) -> np.ndarray:
         a = symmetric_csr(symbol, a, a.shape[0])
         check_definite(symbol, a, semi=symbol == "C")
     except ModelError as exc:
-        raise _Problem(f"files.{key}", f"{_definite(what, symbol)}; found {str(exc).removeprefix('soil model: ')}") \
-            from None
+        raise _Problem(f"files.{key}", f"{_definite(what, symbol)}; found {_found(exc)}") from None
     return a.toarray()
 
 
