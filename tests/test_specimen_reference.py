@@ -101,3 +101,24 @@ def test_the_tree_s_base_shear_is_its_table_springs_force():
         st.step(ag[k - 1], ag[k])
     k1, c1 = TREE10["stiffnesses"][0], TREE10["dampings"][0]
     assert st.base_shear[0] == pytest.approx(-(k1 * st.displacement[0] + c1 * st.velocity[0]), rel=1e-8)
+
+
+def test_the_report_s_spring_shear_on_a_tree_is_the_spring_and_dashpot_force():
+    """shear_i = -sum of m a over DOF i and what hangs from it, = k_i drift_i + c_i drift_rate_i."""
+    from rtdsst.report.signals import storey_shear_and_drift
+
+    es = ESModel.from_spec(_tree10()[0])
+    _, ag = _ground(600)
+    st = ESStepper(es, DT)
+    acc, q, v = (np.zeros((ag.size, 10)) for _ in range(3))
+    for k in range(1, ag.size):
+        st.step(ag[k - 1], ag[k])
+        acc[k], q[k], v[k] = st.absolute_acceleration, st.displacement, st.velocity
+    shear, drift = storey_shear_and_drift(es.masses, acc, q, es.parents)
+    parent = np.array(TREE10["attached_to"]) - 1
+    base = np.zeros((ag.size, 1))
+    below_q = np.hstack([q, base])[:, parent]  # index -1: the base's column of zeros
+    below_v = np.hstack([v, base])[:, parent]
+    force = np.array(TREE10["stiffnesses"]) * (q - below_q) + np.array(TREE10["dampings"]) * (v - below_v)
+    np.testing.assert_allclose(drift, q - below_q, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(shear, force, rtol=0, atol=1e-8 * np.abs(force).max())

@@ -7,9 +7,10 @@
  *   - the table: G(s) = num(s) / den(s), commanded acceleration in, platen
  *     acceleration out, with the platen velocity and displacement integrated, held
  *     command over each sample: exact zero-order-hold discretisation;
- *   - the specimen: a shear chain (masses, storey stiffnesses and dampings) on the
- *     platen, driven by the platen acceleration linear over each sample: exact
- *     first-order-hold discretisation.
+ *   - the specimen: a shear chain (masses, storey stiffnesses and dampings), or
+ *     lumped masses with any stiffness and damping matrices (a tree of springs,
+ *     modal damping, a model from files), on the platen, driven by the platen
+ *     acceleration linear over each sample: exact first-order-hold discretisation.
  * Both by the matrix exponential, computed here (scaling and squaring of a Taylor
  * series), once at start.
  *
@@ -121,13 +122,17 @@ typedef struct {
   double ad[MAXN][MAXN], g0[MAXN], g1[MAXN];
   double xs[MAXN];
   double mass[MAXDOF], k[MAXDOF], c[MAXDOF];
+  int full;                      /* K and C given as matrices (kk, cc), not a chain's springs */
+  double kk[MAXDOF][MAXDOF], cc[MAXDOF][MAXDOF];
   double a_prev;                 /* platen acceleration at the end of the last sample */
   double out_a[MAXDOF], out_q[MAXDOF];
   double a_table, v_table, x_table, base_shear;
 } Plant;
 
+/* kmat, cmat: row-major ne x ne stiffness and damping matrices, or NULL for the chain of stiff, damp. */
 static int plant_init(Plant *p, const double *num, int nnum, const double *den, int nden, const double *mass,
-                      const double *stiff, const double *damp, int ne, double dt) {
+                      const double *stiff, const double *damp, const double *kmat, const double *cmat, int ne,
+                      double dt) {
   memset(p, 0, sizeof *p);
   int n = nden - 1;
   if (n < 1 || nnum > nden || den[0] == 0.0 || ne < 1 || ne > MAXDOF || n + 3 > MAXN || 2 * ne + 2 > MAXN)
@@ -167,7 +172,16 @@ static int plant_init(Plant *p, const double *num, int nnum, const double *den, 
   Mat kk, cc, fe;
   mat_zero(&kk, ne);
   mat_zero(&cc, ne);
-  for (int i = 0; i < ne; ++i) {
+  p->full = kmat != NULL;
+  for (int i = 0; i < ne && p->full; ++i) {
+    p->mass[i] = mass[i];
+    if (!(mass[i] > 0.0)) return -1;
+    for (int j = 0; j < ne; ++j) {
+      AT(&kk, i, j) = p->kk[i][j] = kmat[i * ne + j];
+      AT(&cc, i, j) = p->cc[i][j] = cmat[i * ne + j];
+    }
+  }
+  for (int i = 0; i < ne && !p->full; ++i) {
     p->mass[i] = mass[i];
     p->k[i] = stiff[i];
     p->c[i] = damp[i];
@@ -240,9 +254,14 @@ static void plant_step(Plant *p, double u) {
   double shear = 0.0;
   for (int i = 0; i < ne; ++i) {
     /* absolute acceleration = -(K q + C q_dot)_i / m_i */
-    double f = p->k[i] * p->xs[i] + p->c[i] * p->xs[ne + i];
-    if (i + 1 < ne) f -= p->k[i + 1] * (p->xs[i + 1] - p->xs[i]) + p->c[i + 1] * (p->xs[ne + i + 1] - p->xs[ne + i]);
-    if (i > 0) f -= p->k[i] * p->xs[i - 1] + p->c[i] * p->xs[ne + i - 1];
+    double f = 0.0;
+    if (p->full) {
+      for (int j = 0; j < ne; ++j) f += p->kk[i][j] * p->xs[j] + p->cc[i][j] * p->xs[ne + j];
+    } else {
+      f = p->k[i] * p->xs[i] + p->c[i] * p->xs[ne + i];
+      if (i + 1 < ne) f -= p->k[i + 1] * (p->xs[i + 1] - p->xs[i]) + p->c[i + 1] * (p->xs[ne + i + 1] - p->xs[ne + i]);
+      if (i > 0) f -= p->k[i] * p->xs[i - 1] + p->c[i] * p->xs[ne + i - 1];
+    }
     p->out_a[i] = -f / p->mass[i];
     p->out_q[i] = p->xs[i];
     shear += p->mass[i] * p->out_a[i];
@@ -399,7 +418,8 @@ typedef struct {
   int controller_clock;
   Layout cmd, sen;
   double num[16], den[16], mass[MAXDOF], stiff[MAXDOF], damp[MAXDOF];
-  int nnum, nden, nmass, nstiff, ndamp;
+  double kmat[MAXDOF * MAXDOF], cmat[MAXDOF * MAXDOF];
+  int nnum, nden, nmass, nstiff, ndamp, nkmat, ncmat;
   long watchdog;
   double ramp_time, accel_limit, stroke, velocity_limit, noise, max_seconds;
   int priority, cpu; /* SCHED_FIFO priority (0: the normal policy) and the core to run on (-1: any) */
@@ -426,6 +446,8 @@ static void usage(FILE *out) {
     "  --print-layouts      print the default layouts and exit\n"
     "  --table-num LIST, --table-den LIST    G(s) coefficients, descending powers (default: nominal)\n"
     "  --mass LIST, --stiffness LIST, --damping LIST   specimen, bottom DOF first (default: 5-DOF)\n"
+    "  --stiffness-matrix LIST, --damping-matrix LIST   instead of --stiffness and --damping: K and C,\n"
+    "                       row by row (n x n values for the n masses: a tree, modal damping, files)\n"
     "  --watchdog N         periods without a command before the ramp-down (default 50)\n"
     "  --ramp-time S        ramp-down time (default 0.5)\n"
     "  --accel-limit A      commands clipped to +-A m/s^2 (default 40)\n"
@@ -535,6 +557,8 @@ static void parse_options(int argc, char **argv, Options *o) {
     else if (!strcmp(a, "--mass")) { TAKE(); o->nmass = parse_list(v, o->mass, MAXDOF); }
     else if (!strcmp(a, "--stiffness")) { TAKE(); o->nstiff = parse_list(v, o->stiff, MAXDOF); }
     else if (!strcmp(a, "--damping")) { TAKE(); o->ndamp = parse_list(v, o->damp, MAXDOF); }
+    else if (!strcmp(a, "--stiffness-matrix")) { TAKE(); o->nkmat = parse_list(v, o->kmat, MAXDOF * MAXDOF); }
+    else if (!strcmp(a, "--damping-matrix")) { TAKE(); o->ncmat = parse_list(v, o->cmat, MAXDOF * MAXDOF); }
     else if (!strcmp(a, "--watchdog")) { TAKE(); o->watchdog = atol(v); }
     else if (!strcmp(a, "--ramp-time")) { TAKE(); o->ramp_time = strtod(v, NULL); }
     else if (!strcmp(a, "--accel-limit")) { TAKE(); o->accel_limit = strtod(v, NULL); }
@@ -582,8 +606,11 @@ static void parse_options(int argc, char **argv, Options *o) {
   }
   if (!(o->rate >= 10.0 && o->rate <= 20000.0)) die("--rate: expected 10 to 20000 Hz");
   if (o->port < 0 || o->port > 65535) die("--port: expected 0 (any free port) to 65535");
-  if (o->nnum < 1 || o->nden < 2 || o->nmass < 1 || o->nmass != o->nstiff || o->nmass != o->ndamp)
+  int matrices = o->nkmat || o->ncmat;
+  if (o->nnum < 1 || o->nden < 2 || o->nmass < 1 || (!matrices && (o->nmass != o->nstiff || o->nmass != o->ndamp)))
     die("model: --table-num/--table-den need coefficients, --mass/--stiffness/--damping equal lengths");
+  if (matrices && (o->nkmat != o->nmass * o->nmass || o->ncmat != o->nmass * o->nmass))
+    die("model: --stiffness-matrix and --damping-matrix need n x n values each for the n --mass values");
   if (parse_layout(cmd, &o->cmd, err, sizeof err)) { fprintf(stderr, "reference_controller: --command-layout: %s\n", err); exit(2); }
   if (parse_layout(sen, &o->sen, err, sizeof err)) { fprintf(stderr, "reference_controller: --sensor-layout: %s\n", err); exit(2); }
 }
@@ -995,7 +1022,8 @@ int main(int argc, char **argv) {
   c.period_ns = (int64_t)(1e9 / o.rate + 0.5);
   c.last_cmd_step = -1;
   c.rng = o.seed;
-  if (plant_init(&c.plant, o.num, o.nnum, o.den, o.nden, o.mass, o.stiff, o.damp, o.nmass, 1.0 / o.rate))
+  if (plant_init(&c.plant, o.num, o.nnum, o.den, o.nden, o.mass, o.stiff, o.damp, o.nkmat ? o.kmat : NULL,
+                 o.nkmat ? o.cmat : NULL, o.nmass, 1.0 / o.rate))
     die("model: G(s) must be proper with a non-zero leading coefficient, masses and stiffnesses > 0");
   c.sock = socket(AF_INET, SOCK_DGRAM, 0);
   if (c.sock < 0) die("cannot open a UDP socket");

@@ -123,12 +123,8 @@ MASSLESS_SCALE = 1e-6
 
 
 def massless_es(es):
-    """``es`` with masses, stiffnesses and dampings scaled by :data:`MASSLESS_SCALE`."""
-    from rtdsst.models.es import ESModel
-
-    return ESModel(masses=np.asarray(es.masses) * MASSLESS_SCALE,
-                   stiffnesses=np.asarray(es.stiffnesses) * MASSLESS_SCALE,
-                   dampings=np.asarray(es.dampings) * MASSLESS_SCALE, heights=es.heights, labels=es.labels)
+    """``es`` with M, K and C scaled by :data:`MASSLESS_SCALE`."""
+    return es.scaled(MASSLESS_SCALE)
 
 
 def peaks_of(result) -> dict:
@@ -144,21 +140,26 @@ def peaks_of(result) -> dict:
     }
 
 
-def quantities_of(peaks: dict) -> dict:
-    """The five compared values (see :data:`QUANTITIES`) from :func:`peaks_of` output."""
+def quantities_of(peaks: dict, es) -> dict:
+    """The five compared values (see :data:`QUANTITIES`) from :func:`peaks_of` output.
+
+    The equipment top and the structure top are the highest equipment DOF and the highest
+    storey DOF of ``es`` (an :class:`~rtdsst.models.es.ESModel`).
+    """
     acc, disp = peaks["absolute_acceleration"], peaks["relative_displacement"]
+    equipment, structure = es.top_equipment_dof, es.top_storey_dof
     return {
-        "equipment_top_acceleration": acc[-1],
-        "structure_top_acceleration": acc[-2],
+        "equipment_top_acceleration": acc[equipment],
+        "structure_top_acceleration": acc[structure],
         "base_shear": peaks["base_shear"],
-        "equipment_top_displacement": disp[-1],
-        "structure_top_displacement": disp[-2],
+        "equipment_top_displacement": disp[equipment],
+        "structure_top_displacement": disp[structure],
     }
 
 
-def reductions(es_peaks: dict, ess_peaks: dict) -> dict:
-    """Reduction ESS vs ES [%] of every compared quantity."""
-    es_q, ess_q = quantities_of(es_peaks), quantities_of(ess_peaks)
+def reductions(es_peaks: dict, ess_peaks: dict, es) -> dict:
+    """Reduction ESS vs ES [%] of every compared quantity (``es``: the specimen, for its tops)."""
+    es_q, ess_q = quantities_of(es_peaks, es), quantities_of(ess_peaks, es)
     return {k: reduction_pct(es_q[k], ess_q[k]) for k in QUANTITIES}
 
 
@@ -338,8 +339,9 @@ def run_campaign(config, motions: list[CampaignMotion], *, settings=None, stages
                     trace = _run_loop(cfg, reduced, on_grid(base, dt, dt, duration)[1])
                     cell.peaks["RTDSST"] = _loop_peaks(trace, reduced.es)
                     # the loop runs the one-axis table (ESS-eq); against the ESS it also carries the idealisation
-                    cell.loop_vs_integrated = _loop_vs(trace, {"ess-eq": ess_eq, "ess": ess})
-                    cell.histories["RTDSST_equipment_acc"] = trace.column("measurement", "a5")
+                    cell.loop_vs_integrated = _loop_vs(trace, {"ess-eq": ess_eq, "ess": ess}, reduced.es)
+                    cell.histories["RTDSST_equipment_acc"] = trace.column(
+                        "measurement", f"a{reduced.es.top_equipment_dof + 1}")
         runs[setting.key] = cells
     report("campaign done", 1.0)
     simulated = [c for cells in runs.values() for c in cells if c.peaks]
@@ -382,17 +384,18 @@ def _simulate_cell(cell: CampaignCell, es, base, reduced, dt: float, duration, n
     peaks = {"ES": peaks_of(es), "ESS": peaks_of(ess), "ES-surface": peaks_of(es_surface), "ESS-eq": peaks_of(ess_eq)}
     cell.duration = float(es.time[-1])
     cell.peaks = peaks
-    cell.reductions_pct = reductions(peaks["ES"], peaks["ESS"])
-    cell.surface_reductions_pct = reductions(peaks["ES-surface"], peaks["ESS"])
-    cell.tested_reductions_pct = reductions(peaks["ES"], peaks["ESS-eq"])
-    cell.tested_surface_reductions_pct = reductions(peaks["ES-surface"], peaks["ESS-eq"])
-    cell.one_axis_pct = {q: -reduction_pct(v, quantities_of(peaks["ESS-eq"])[q])
-                         for q, v in quantities_of(peaks["ESS"]).items()}
+    specimen = reduced.es
+    cell.reductions_pct = reductions(peaks["ES"], peaks["ESS"], specimen)
+    cell.surface_reductions_pct = reductions(peaks["ES-surface"], peaks["ESS"], specimen)
+    cell.tested_reductions_pct = reductions(peaks["ES"], peaks["ESS-eq"], specimen)
+    cell.tested_surface_reductions_pct = reductions(peaks["ES-surface"], peaks["ESS-eq"], specimen)
+    cell.one_axis_pct = {q: -reduction_pct(v, quantities_of(peaks["ESS-eq"], specimen)[q])
+                         for q, v in quantities_of(peaks["ESS"], specimen).items()}
     cell.surface_pga = float(np.max(np.abs(surface)))
     cell.model = _model_summary(reduced)
     cell.histories = {"time": es.time, "ES_base_shear": es.base_shear, "ESS_base_shear": ess.base_shear,
-                      "ES_equipment_acc": es.absolute_acceleration[:, -1],
-                      "ESS_equipment_acc": ess.absolute_acceleration[:, -1]}
+                      "ES_equipment_acc": es.absolute_acceleration[:, specimen.top_equipment_dof],
+                      "ESS_equipment_acc": ess.absolute_acceleration[:, specimen.top_equipment_dof]}
     return ess, ess_eq
 
 
@@ -426,8 +429,8 @@ def _loop_peaks(trace, es) -> dict:
             "ground_acceleration": float(np.max(np.abs(trace.column("reference", "ug"))))}
 
 
-def _loop_vs(trace, solutions: dict) -> dict:
-    """Equipment/structure-top peak and NRMS errors of the loop against integrated solutions.
+def _loop_vs(trace, solutions: dict, es) -> dict:
+    """Equipment/structure-top peak and NRMS errors of the loop against integrated solutions (``es``'s tops).
 
     Measurement row k is the response at the end of sample k, i.e. sample k + 1 of the
     integrated solution on the grid k dt.
@@ -438,8 +441,8 @@ def _loop_vs(trace, solutions: dict) -> dict:
     for system, sim in solutions.items():
         n = min(trace.n_steps, sim.absolute_acceleration.shape[0] - 1)
         row = {}
-        for label, fld, dof in (("equipment_top", "a5", 4), ("structure_top", "a4", 3)):
-            loop = trace.column("measurement", fld)[:n]
+        for label, dof in (("equipment_top", es.top_equipment_dof), ("structure_top", es.top_storey_dof)):
+            loop = trace.column("measurement", f"a{dof + 1}")[:n]
             ref = sim.absolute_acceleration[1:n + 1, dof]
             row[label] = {"peak_error_pct": peak_difference(loop, ref), "nrms_pct": nrms_error(loop, ref)}
         out[system] = row

@@ -82,6 +82,7 @@ def sweep_specimen(stepper, dt: float, amplitude: float = 0.05, f_band: tuple[fl
     worst = 0.0
     d0 = stepper.displacement.copy()
     dy = None if yield_drifts is None else np.asarray(yield_drifts, float)
+    read = stepper.model.top_equipment_dof  # the paper's response channel: the equipment (on top)
     for k in range(n):
         if table is None:
             a = float(drive[k])
@@ -91,7 +92,7 @@ def sweep_specimen(stepper, dt: float, amplitude: float = 0.05, f_band: tuple[fl
         stepper.step(previous, a)
         previous = a
         base[k] = a
-        top[k] = stepper.absolute_acceleration[-1]
+        top[k] = stepper.absolute_acceleration[read]
         if dy is not None:
             worst = max(worst, float(np.max(np.abs(stepper.model.drifts(stepper.displacement - d0)) / dy)))
     fft = natural_frequencies(top, dt, n_modes=2, band=band).frequencies

@@ -105,6 +105,23 @@ def target_placement(realtime) -> list[str]:
             "--priority", str(min(99, role_priority(realtime, "soil") + 1))]
 
 
+def specimen_arguments(structure) -> list[str]:
+    """The reference controller's specimen options for ``structure`` (a StructureSpec).
+
+    The chain of springs and dashpots as such (``--stiffness``, ``--damping``); any other
+    specimen (a tree, damping ratios, matrices from files) as its lumped masses and its
+    K and C matrices, row by row.
+    """
+    if structure.source == "shear" and not structure.attached_to and not structure.damping_ratios:
+        return ["--mass", _numbers(structure.masses), "--stiffness", _numbers(structure.stiffnesses),
+                "--damping", _numbers(structure.dampings)]
+    from rtdsst.models.es import ESModel
+
+    es = ESModel.from_spec(structure)
+    return ["--mass", _numbers(es.masses), "--stiffness-matrix", _numbers(es.K.ravel()),
+            "--damping-matrix", _numbers(es.C.ravel())]
+
+
 def controller_arguments(config, clock: str | None = None, placed: bool = True) -> list[str]:
     """Arguments that make the reference controller the table and specimen of ``config``.
 
@@ -120,7 +137,7 @@ def controller_arguments(config, clock: str | None = None, placed: bool = True) 
     placement = target_placement(config.realtime) if placed else []
     return placement + ["--rate", repr(float(config.loop.rate)), "--clock", clock or link.clock,
             "--table-num", _numbers(config.table.numerator), "--table-den", _numbers(config.table.denominator),
-            "--mass", _numbers(s.masses), "--stiffness", _numbers(s.stiffnesses), "--damping", _numbers(s.dampings),
+            *specimen_arguments(s),
             "--accel-limit", repr(float(lim.acceleration)), "--stroke", repr(float(lim.stroke)),
             "--velocity-limit", repr(float(lim.velocity)),
             "--command-layout", DatagramLayout(link.command).controller_spec(),

@@ -16,6 +16,7 @@ linearly over the sample), nonlinear path by Newmark + Newton on ``n_substeps`` 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -268,6 +269,20 @@ class ESModel:
         return int(self.storey_dofs[np.argmax(self.heights[self.storey_dofs])])
 
     @property
+    def top_equipment_dof(self) -> int:
+        """0-based index of the highest equipment DOF: the 'equipment top'."""
+        return int(self.equipment_dofs[np.argmax(self.heights[self.equipment_dofs])])
+
+    def scaled(self, factor: float) -> ESModel:
+        """This model with M, K and C scaled by ``factor``: the same frequencies, modes shapes and damping ratios."""
+        def times(a):
+            return None if a is None else np.asarray(a) * factor
+
+        return dataclasses.replace(self, masses=self.masses * factor, stiffnesses=times(self.stiffnesses),
+                                   dampings=times(self.dampings), stiffness_matrix=times(self.stiffness_matrix),
+                                   damping_matrix=times(self.damping_matrix))
+
+    @property
     def total_mass(self) -> float:
         return float(self.masses.sum())
 
@@ -299,6 +314,7 @@ class ESModel:
 
     def yield_displacements(self) -> np.ndarray:
         """Yield drift of each spring [m]: given, or from the steel's yield strain."""
+        self._need_springs()
         spec = self.nonlinear
         given = tuple(getattr(spec, "yield_displacements", ()) or ())
         if given:
@@ -306,6 +322,11 @@ class ESModel:
         if self.yield_strains is None:
             raise ModelError("ES model: nonlinear springs need yield displacements or yield strains")
         return yield_drifts_from_strain(self.yield_strains, self.spring_heights)
+
+    def _need_springs(self) -> None:
+        if not self.has_springs:
+            raise ModelError("ES model: a specimen from matrix files has no storey springs (to yield, or to step "
+                             "on the nonlinear path); expected a shear model (structure.source = 'shear')")
 
     @property
     def is_nonlinear(self) -> bool:
@@ -315,9 +336,7 @@ class ESModel:
         """A fresh set of storey springs with this model's hysteresis law (or ``model``)."""
         spec = self.nonlinear
         model = model or getattr(spec, "model", "linear")
-        if not self.has_springs:
-            raise ModelError("ES model: a specimen from matrix files has no storey springs (to yield or to step "
-                             "on the nonlinear path); expected a shear model (structure.masses, stiffnesses)")
+        self._need_springs()
         if model == "linear":
             return HystereticSprings(self.stiffnesses, model="linear")
         return HystereticSprings(

@@ -456,7 +456,7 @@ class _Report:
         self._table("es_vs_ess_storeys", ["DOF", "ES acc [m/s^2]", "ESS acc [m/s^2]", "RT acc [m/s^2]",
                                           "acc reduction ESS vs ES [%]", "ES disp [mm]", "ESS disp [mm]",
                                           "RT disp [mm]"], rows)
-        q_es, q_ess = quantities_of(p_es), quantities_of(p_ess)
+        q_es, q_ess = quantities_of(p_es, self.model.es), quantities_of(p_ess, self.model.es)
         red_rows = [[QUANTITIES[k][0], QUANTITIES[k][1], fmt(q_es[k], 4), fmt(q_ess[k], 4),
                      fmt(reduction_pct(q_es[k], q_ess[k]), 1, True)] for k in QUANTITIES]
         self.doc.paragraph("Reductions (Tables 3-4 and the text of sections 4.4-4.6); positive = the soil lowers the "
@@ -466,7 +466,7 @@ class _Report:
         # storey hysteresis of the RT test: the measured floors
         acc = np.column_stack([self._meas(f"a{i}") for i in range(1, len(labels) + 1)])
         disp = np.column_stack([self._meas(f"d{i}") for i in range(1, len(labels) + 1)])
-        shear, drift = signals.storey_shear_and_drift(self.model.es.masses, acc, disp)
+        shear, drift = signals.storey_shear_and_drift(self.model.es.masses, acc, disp, self.model.es.parents)
         loops = [(f"{label}: spring {i + 1}", drift[:, i], shear[:, i]) for i, label in enumerate(labels)]
         self._figure(fig.hysteresis(self.fig_dir / "storey_hysteresis.png",
                                     self._title("Storey hysteresis, RT test"), loops),

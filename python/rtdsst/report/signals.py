@@ -78,8 +78,8 @@ def strongest_window(time: np.ndarray, x: np.ndarray, width: float) -> tuple[flo
     return t0, t0 + width
 
 
-def storey_shear_and_drift(masses, absolute_acc: np.ndarray, displacement: np.ndarray):
-    """Shear and drift of every storey spring of a chain of masses (spring i below mass i).
+def storey_shear_and_drift(masses, absolute_acc: np.ndarray, displacement: np.ndarray, parents=None):
+    """Shear and drift of every spring of a chain or a tree of masses (spring i below mass i).
 
     Parameters
     ----------
@@ -88,15 +88,26 @@ def storey_shear_and_drift(masses, absolute_acc: np.ndarray, displacement: np.nd
         Absolute accelerations of the masses.
     displacement : (nt, n) [m]
         Displacements relative to the base.
+    parents : (n,) int, optional
+        0-based DOF each spring joins (-1: the base), each before its own
+        (:attr:`rtdsst.models.es.ESModel.parents`); None: the chain (DOF i - 1).
 
     Returns
     -------
     shear, drift : (nt, n)
-        Shear of spring i = -sum_(j >= i) m_j a_j [N] (the inertia forces it carries),
-        drift of spring i = d_i - d_(i-1) [m] (d_0 = 0, the base).
+        Shear of spring i = -sum m_j a_j over mass i and the masses it carries [N] (the
+        inertia forces it carries), drift of spring i = d_i - d_parent [m] (d = 0 at the base).
     """
     m = np.asarray(masses, dtype=float)
     inertia = absolute_acc * m
-    shear = -np.cumsum(inertia[:, ::-1], axis=1)[:, ::-1]
-    drift = np.diff(np.hstack([np.zeros((displacement.shape[0], 1)), displacement]), axis=1)
-    return shear, drift
+    if parents is None:
+        shear = -np.cumsum(inertia[:, ::-1], axis=1)[:, ::-1]
+        drift = np.diff(np.hstack([np.zeros((displacement.shape[0], 1)), displacement]), axis=1)
+        return shear, drift
+    parents = np.asarray(parents)
+    carried = np.array(inertia, dtype=float)
+    for i in range(m.size - 1, -1, -1):  # each DOF after the one it hangs from: leaves first
+        if parents[i] >= 0:
+            carried[:, parents[i]] += carried[:, i]
+    below = np.where(parents[None, :] >= 0, displacement[:, np.maximum(parents, 0)], 0.0)
+    return -carried, displacement - below
