@@ -272,3 +272,9 @@ def test_the_command_line_refuses_a_bad_specimen_in_one_line_with_exit_2(tmp_pat
     assert code == 2
     lines = err.getvalue().strip().splitlines()
     assert len(lines) == 1 and "[structure.attached_to]" in lines[0] and "Traceback" not in err.getvalue()
+
+
+def test_files_with_the_emulator_s_nonlinear_specimen_are_refused(tmp_path):
+    text = toml_of(_files_spec(tmp_path), "files") + '[emulator]\nspecimen = "nonlinear"\n'
+    with pytest.raises(ConfigError, match=r"\[emulator\.specimen\] = 'nonlinear'.*no storey springs"):
+        parse_config(text, base_dir=tmp_path)

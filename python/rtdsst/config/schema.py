@@ -369,13 +369,11 @@ class StructureSpec:
 
     @property
     def n_dofs(self) -> int:
-        """Number of DOFs (of the shear model; with files, of the heights)."""
-        return len(self.masses) if self.source == "shear" else len(self.heights)
+        """The specimen's DOFs: what a measurement of the run carries (a1..aN, d1..dN).
 
-    @property
-    def n_dofs(self) -> int:
-        """The specimen's DOFs: what a measurement of the run carries (a1..aN, d1..dN)."""
-        return len(self.masses)
+        Of the shear model, its masses; with files, its heights (one per DOF of the matrices).
+        """
+        return len(self.masses) if self.source == "shear" else len(self.heights)
 
     def check(self) -> list[tuple[str, str]]:
         problems = self._check_files() if self.source == "files" else self._check_shear()
@@ -1080,6 +1078,9 @@ class TestConfig:
 
     def check(self) -> list[tuple[str, str]]:
         problems = self._check_soil_source()
+        if self.structure.source == "files" and self.emulator.specimen == "nonlinear":
+            problems.append(("emulator.specimen", "'linear' with structure.source = 'files': a specimen from matrix "
+                             "files has no storey springs for the nonlinear path"))
         if self.foundation.length_x >= self.soil.length_x or self.foundation.width_y >= self.soil.width_y:
             problems.append(("foundation.length_x", "a foundation smaller than the soil box"))
         if self.foundation.height >= self.soil.layers[0].thickness if self.soil.layers else False:
