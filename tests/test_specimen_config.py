@@ -278,3 +278,20 @@ def test_files_with_the_emulator_s_nonlinear_specimen_are_refused(tmp_path):
     text = toml_of(_files_spec(tmp_path), "files") + '[emulator]\nspecimen = "nonlinear"\n'
     with pytest.raises(ConfigError, match=r"\[emulator\.specimen\] = 'nonlinear'.*no storey springs"):
         parse_config(text, base_dir=tmp_path)
+
+
+def test_the_guide_s_examples_load(tmp_path):
+    """Every TOML example of docs/model.md §1.1 is a valid description (the files one with its files)."""
+    import re
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "model.md").read_text()
+    section = text[text.index("### 1.1"):text.index("## 2.")]
+    examples = re.findall(r"```toml\n(.*?)```", section, re.S)
+    assert len(examples) == 4
+    _, (M, K, C) = write_files_specimen(tmp_path)
+    for name in ("M", "K", "C"):
+        (tmp_path / f"spec_{name}.mtx").rename(tmp_path / f"specimen_{name}.mtx")
+    for example in examples:
+        es = ESModel.from_spec(parse_config(example, base_dir=tmp_path).structure)
+        assert es.n_dofs in (3, 4, 10)
+    np.testing.assert_allclose(es.K, K)  # the files example is the last

@@ -79,6 +79,9 @@ def run(args) -> int:
 
         model = build_reduced_model(config, cache_dir=args.cache_dir, progress=progress)
         es, soil = model.es, model.soil_block
+    if nonlinear and not es.has_springs:
+        raise ConfigError("--nonlinear: structure.source = 'files': a specimen from matrix files has no storey "
+                          "springs to yield")
     if nonlinear and not es.is_nonlinear:
         raise ConfigError("--nonlinear: [structure.nonlinear] model is 'linear'; set it to 'bilinear' or 'bouc-wen'")
     progress("simulating", 0.0)
