@@ -295,3 +295,15 @@ def test_the_guide_s_examples_load(tmp_path):
         es = ESModel.from_spec(parse_config(example, base_dir=tmp_path).structure)
         assert es.n_dofs in (3, 4, 10)
     np.testing.assert_allclose(es.K, K)  # the files example is the last
+
+
+def test_a_tree_s_yield_drifts_treat_each_equipment_item_as_a_cantilever_over_its_clear_height():
+    from rtdsst.models.hysteresis import ASSUMED_EQUIPMENT_HALF_DEPTH as c_e
+    from rtdsst.models.hysteresis import ASSUMED_STOREY_HALF_DEPTH as c_s
+
+    eps = 1.7e-3
+    text = toml_of({**TREE10, "steel_yield_strains": [eps] * 10}) + '[structure.nonlinear]\nmodel = "bilinear"\n'
+    dy = ESModel.from_spec(parse_config(text).structure).yield_displacements()
+    # storeys: a fixed-fixed column of 3 m; equipment 9: 0.6 m above storey 3, 10: 0.8 m above the roof
+    np.testing.assert_allclose(dy[:8], eps * 3.0**2 / (6 * c_s), rtol=1e-12)
+    np.testing.assert_allclose(dy[8:], [eps * 0.6**2 / (3 * c_e), eps * 0.8**2 / (3 * c_e)], rtol=1e-12)

@@ -173,8 +173,9 @@ class ESModel:
         if len(labels) != n:
             raise ModelError(f"ES model: {len(labels)} labels for {n} DOFs")
         object.__setattr__(self, "labels", labels)
-        if self.yield_strains is not None:
-            object.__setattr__(self, "yield_strains", _frozen(self.yield_strains))
+        for name in ("yield_strains", "stiffness_matrix", "damping_matrix"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, _frozen(getattr(self, name)))
         self._set_equipment(n)
         T = incidence(parents)
         object.__setattr__(self, "parents", _frozen_index(parents))
@@ -321,7 +322,7 @@ class ESModel:
             return np.array(given, dtype=float)
         if self.yield_strains is None:
             raise ModelError("ES model: nonlinear springs need yield displacements or yield strains")
-        return yield_drifts_from_strain(self.yield_strains, self.spring_heights)
+        return yield_drifts_from_strain(self.yield_strains, self.spring_heights, cantilevers=self.equipment_dofs)
 
     def _need_springs(self) -> None:
         if not self.has_springs:

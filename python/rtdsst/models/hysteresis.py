@@ -40,6 +40,7 @@ def yield_drifts_from_strain(
     storey_heights,
     *,
     cantilever_last: bool = True,
+    cantilevers=None,
     storey_half_depth: float = ASSUMED_STOREY_HALF_DEPTH,
     equipment_half_depth: float = ASSUMED_EQUIPMENT_HALF_DEPTH,
 ) -> np.ndarray:
@@ -53,14 +54,19 @@ def yield_drifts_from_strain(
         Clear height of each spring (storey height, equipment height) [m].
     cantilever_last : bool
         The last spring is the equipment, a cantilever (``d_y = eps h^2 / 3c``).
+    cantilevers : array_like of int, optional
+        Instead of ``cantilever_last``: the 0-based springs that are equipment cantilevers
+        (:attr:`rtdsst.models.es.ESModel.equipment_dofs`).
     """
     eps = np.asarray(yield_strains, dtype=float)
     h = np.asarray(storey_heights, dtype=float)
     if eps.shape != h.shape or np.any(eps <= 0) or np.any(h <= 0):
         raise ModelError("yield strains and storey heights must be positive and one per spring")
     d_y = eps * h**2 / (6.0 * storey_half_depth)
-    if cantilever_last:
-        d_y[-1] = eps[-1] * h[-1] ** 2 / (3.0 * equipment_half_depth)
+    if cantilevers is None:
+        cantilevers = [h.size - 1] if cantilever_last else []
+    for i in cantilevers:
+        d_y[i] = eps[i] * h[i] ** 2 / (3.0 * equipment_half_depth)
     return d_y
 
 
