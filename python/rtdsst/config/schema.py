@@ -852,7 +852,7 @@ class TableSpec:
     def check(self) -> list[tuple[str, str]]:
         if len(self.numerator) > len(self.denominator):
             return [("numerator", "a proper transfer function: no more coefficients than the denominator")]
-        if self.denominator[0] == 0.0:
+        if not self.denominator or self.denominator[0] == 0.0:
             return [("denominator", "a non-zero leading coefficient")]
         return []
 
