@@ -92,7 +92,7 @@ def run_one(config, model, label: str, source: str, level: str, method: str) -> 
     trace = run_blocks(blocks)
     governor, _table = table_governor(emulator)
     n = trace.n_steps
-    cmp = compare(trace, {"ess-eq": sol})["ess-eq"]
+    cmp = compare(trace, {"ess-eq": sol}, model.es)["ess-eq"]
     errors = {key: {"peak_pct": cmp[label]["peak_error_pct"], "nrms_pct": cmp[label]["nrms_pct"]}
               for key, label in (("equipment", "equipment_top"), ("structure", "structure_top"))}
     drive = trace_drive_quality(trace, cfg.compensator.bandwidth_hz)

@@ -72,8 +72,11 @@ def test_the_in_process_loop_runs_any_specimen_with_its_own_measurement_row(tmp_
                                rtol=1e-9, atol=1e-6)
     np.testing.assert_allclose(trace.column("reference", "M")[k],
                                trace.measurement[k - 1, 1:1 + n] @ (masses * heights), rtol=1e-9, atol=1e-6)
-    # the summary compares the specimen's top DOF and the one below it
-    assert compared(n) == (("equipment_top", f"a{n}", n - 1), ("structure_top", f"a{n - 1}", n - 2))
+    # the summary compares the specimen's top equipment DOF and its top storey
+    from rtdsst.models.es import ESModel
+
+    es = ESModel.from_spec(config.structure)
+    assert compared(es) == (("equipment_top", f"a{n}", n - 1), ("structure_top", f"a{n - 1}", n - 2))  # the default
 
 
 @pytest.mark.slow

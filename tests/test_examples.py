@@ -98,26 +98,13 @@ def test_the_watcher_example_sees_every_measurement_of_a_run(tmp_path):
     assert seen["peak_step"] == int(measured.steps[k]) and seen["peak_a_table"] == pytest.approx(a_table[k], abs=0.0)
 
 
-def _chain_matrices(structure) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """M, K, C of a shear chain written out from the TOML's numbers (spring i joins DOF i to i - 1)."""
-    m, k, c = (np.asarray(getattr(structure, name), dtype=float) for name in ("masses", "stiffnesses", "dampings"))
-    n = m.size
-    K, C = np.zeros((n, n)), np.zeros((n, n))
-    for i in range(n):
-        for mat, v in ((K, k[i]), (C, c[i])):
-            mat[i, i] += v
-            if i > 0:
-                mat[i - 1, i - 1] += v
-                mat[i, i - 1] -= v
-                mat[i - 1, i] -= v
-    return np.diag(m), K, C
-
-
 def _rigid_base_lsim(structure, t, ag) -> np.ndarray:
     """Absolute accelerations of M q'' + C q' + K q = -M 1 ag by scipy.signal.lsim (state space)."""
     import scipy.signal
 
-    M, K, C = _chain_matrices(structure)
+    from _specimens import spring_matrices
+
+    M, K, C = spring_matrices(structure.masses, structure.stiffnesses, structure.dampings, structure.attached_to)
     n = M.shape[0]
     Minv = np.linalg.inv(M)
     A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ C]])
@@ -129,7 +116,7 @@ def _rigid_base_lsim(structure, t, ag) -> np.ndarray:
 
 @pytest.mark.slow  # two 2 s runs of every process (lockstep, real time), the loop, two integrations, the report
 @pytest.mark.realtime
-@pytest.mark.parametrize("toml", ["three_storey.toml"])
+@pytest.mark.parametrize("toml", ["three_storey.toml", "ten_storey_two_equipment.toml"])
 def test_a_specimen_of_its_own_runs_split_in_both_modes_equals_the_loop_and_its_rigid_base_is_lsims(tmp_path, toml):
     from rtdsst.config import load_config
 

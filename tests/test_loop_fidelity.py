@@ -61,7 +61,9 @@ def window():
 
 
 def _errors(trace, solutions, system="ess-eq"):
-    res = compare(trace, solutions)[system]
+    from rtdsst.models.es import ESModel
+
+    res = compare(trace, solutions, ESModel.from_spec(load_config(None).structure))[system]
     return {k: (res[k]["peak_error_pct"], res[k]["nrms_pct"]) for k in ("equipment_top", "structure_top")}
 
 

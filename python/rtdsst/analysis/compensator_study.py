@@ -188,7 +188,7 @@ def run_case(context: StudyContext, method: str, case: str, emulator: EmulatorSp
     except MetricError:
         j = (nan,) * 3
     try:
-        err = compare(trace, {"ess-eq": context.solution})["ess-eq"]
+        err = compare(trace, {"ess-eq": context.solution}, context.model.es)["ess-eq"]
         g = (err["equipment_top"]["peak_error_pct"], err["equipment_top"]["nrms_pct"],
              err["structure_top"]["peak_error_pct"], err["structure_top"]["nrms_pct"])
     except MetricError:

@@ -78,7 +78,9 @@ def run_loop(args) -> int:
     result = {"steps": trace.n_steps, "dt": trace.dt, "limited": limiter.counts(),
               "peaks": {k: v["value"] for k, v in peaks(trace).items()}}
     try:
-        result["comparison"] = compare(trace, module.integrated_solutions(config))
+        from rtdsst.models.es import ESModel
+
+        result["comparison"] = compare(trace, module.integrated_solutions(config), ESModel.from_spec(config.structure))
     except Exception as exc:  # the loop result still stands
         result["comparison"] = {"unavailable": str(exc)}
     json.dump(result, sys.stdout, indent=2)

@@ -76,7 +76,7 @@ def run_schedule(config, schedule: str, rate: float, progress=None) -> ScheduleR
     blocks = build.build_blocks(cfg)
     trace = run_blocks(blocks)
     solution = build.integrated_solution("ess-eq", cfg, model, blocks.soil.ground_acceleration)
-    err = compare(trace, {"ess-eq": solution})["ess-eq"]
+    err = compare(trace, {"ess-eq": solution}, model.es)["ess-eq"]
     radius, margin = linear_stability(cfg, model.state_space, model.es)
     if progress is not None:
         progress(schedule, rate)

@@ -15,19 +15,17 @@ from pathlib import Path
 import numpy as np
 
 from rtdsst.loop.trace import LoopTrace
+from rtdsst.models.es import ESModel
 
 
-def compared(n_dofs: int) -> tuple[tuple[str, str, int], ...]:
+def compared(es) -> tuple[tuple[str, str, int], ...]:
     """Response columns compared with the integrated solution: (label, measurement field, ES DOF index).
 
-    The equipment top is the specimen's last DOF and the structure top the one below it
-    (the paper's: a5 and a4); a specimen of one DOF has only the first.
+    ``es``: the specimen (:class:`rtdsst.models.es.ESModel`); its equipment top is its highest
+    equipment DOF and its structure top its highest storey (the paper's: a5 and a4).
     """
-    n = int(n_dofs)
-    columns = [("equipment_top", f"a{n}", n - 1)]
-    if n >= 2:
-        columns.append(("structure_top", f"a{n - 1}", n - 2))
-    return tuple(columns)
+    equipment, structure = int(es.top_equipment_dof), int(es.top_storey_dof)
+    return (("equipment_top", f"a{equipment + 1}", equipment), ("structure_top", f"a{structure + 1}", structure))
 
 
 def _read_json(path: Path) -> dict:
@@ -81,8 +79,8 @@ def peaks(trace: LoopTrace) -> dict:
     return out
 
 
-def compare(trace: LoopTrace, solutions: dict) -> dict:
-    """Peak and NRMS errors of the equipment and structure tops against each integrated solution.
+def compare(trace: LoopTrace, solutions: dict, es) -> dict:
+    """Peak and NRMS errors of the equipment and structure tops of specimen ``es`` against each integrated solution.
 
     Measurement row k is compared with integrated sample k + 1
     (:func:`rtdsst.analysis.metrics.align_with_integrated`).
@@ -92,7 +90,7 @@ def compare(trace: LoopTrace, solutions: dict) -> dict:
     out = {}
     for system, sim in solutions.items():
         errs = {"integrated": system}
-        for label, field, dof in compared(trace.n_dofs):
+        for label, field, dof in compared(es):
             loop, ref = align_with_integrated(trace.column("measurement", field), sim.absolute_acceleration[:, dof])
             errs["samples"] = int(loop.size)
             errs[label] = dict(response_errors(loop, ref), unit="m/s^2")
@@ -197,7 +195,7 @@ def build_summary(run_dir, config, module, names, n_steps: int, ground=None) -> 
             summary["tracking"] = {"unavailable": str(exc)}
         try:
             solutions = module.integrated_solutions(config, ground=ground)
-            summary["comparison"] = compare(trace, solutions)
+            summary["comparison"] = compare(trace, solutions, ESModel.from_spec(config.structure))
         except Exception as exc:  # the run itself is still reported
             summary["comparison"] = {"unavailable": f"{type(exc).__name__}: {exc}"}
     return summary

@@ -55,11 +55,12 @@ class LinkNode(LoopNode):
 
     def build(self, config) -> None:
         from rtdsst.link import UdpLink
+        from rtdsst.models.es import ESModel
 
         spec = config.table.link
         self.config = config
         self.link = UdpLink(spec, self.step_ns * 1e-9, config.limits, safety=config.safety,
-                            masses=config.structure.masses, heights=config.structure.heights,
+                            masses=ESModel.from_spec(config.structure).masses, heights=config.structure.heights,
                             instrumented=config.sensors.instrumented(config.structure.n_dofs)).open()
         self.realtime = config.loop.mode == "realtime"
         self.lockstep = not self.realtime or spec.paces_loop  # wait for each sample as long as the link allows

@@ -237,13 +237,13 @@ class _Report:
         self.doc.heading("1. RT test against the integrated numerical solution (paper Fig. 10)")
         systems = {k: v for k, v in self.sims.items() if k != "es"}
         try:
-            comparison = compare(self.run.trace, systems)
+            comparison = compare(self.run.trace, systems, self.model.es)
         except MetricError as exc:
             comparison = {}
             self.doc.paragraph(f"Errors not available: {exc}")
         self.merit["comparison"] = comparison
         rows = []
-        columns = compared(self.run.trace.n_dofs)
+        columns = compared(self.model.es)
         for label, _field, _dof in columns:
             for system in systems:
                 e = comparison.get(system, {}).get(label, {})
