@@ -44,22 +44,46 @@ def test_full_plan_covers_every_kind_rate_and_placement_without_spinning_fifo():
 
 
 def test_a_hops_work_is_done_not_waited_for():
-    """The work is a count of iterations: a pause of the process inside it lengthens it, as it would real compute."""
+    """The work is a count of iterations: the ones not done before a pause of the process are done after it,
+    as real compute would (a spin on the clock to the work's length would end with the pause instead).
+
+    Both arms in this run, on the same loop count: the work's own length now is the fastest of a few
+    uninterrupted runs, so neither the calibration's accuracy nor the host's speed enters the comparison.
+    """
     import signal
 
     lb = _bench_module()
     assert lb.work_loops(0) == 0
     loops = lb.work_loops(2_000_000)  # 2 ms of work, calibrated on an uninterrupted run
-    handler = signal.signal(signal.SIGALRM, lambda *_: time.sleep(0.005))
-    try:
-        signal.setitimer(signal.ITIMER_REAL, 0.0005)  # a 5 ms "host gap" inside the work
+
+    def timed_work() -> int:
         t = time.perf_counter_ns()
         lb.busy_work(loops)
-        took = time.perf_counter_ns() - t
+        return time.perf_counter_ns() - t
+
+    alone = min(timed_work() for _ in range(5))
+    pause_ns = max(5_000_000, 2 * alone)  # a "host gap" longer than the work: a spin on the clock ends with it
+    pauses = []  # (the pause came inside busy_work, its start, its end)
+
+    def pause(_signum, frame):
+        start = time.perf_counter_ns()
+        time.sleep(pause_ns * 1e-9)
+        pauses.append((frame is not None and frame.f_code is lb.busy_work.__code__, start, time.perf_counter_ns()))
+
+    handler = signal.signal(signal.SIGALRM, pause)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, alone * 0.125e-9)  # an eighth of the way into the work
+        lb.busy_work(loops)
+        done = time.perf_counter_ns()
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, handler)
-    assert took >= 5_000_000 + 1_500_000  # the pause, plus (nearly all) the work: a clock spin would take 2 ms
+    assert [inside for inside, _, _ in pauses] == [True], "the pause did not come inside the work"
+    _, start, end = pauses[0]
+    assert end - start >= pause_ns
+    # the iterations left at the pause (about seven eighths) take after it at least their uninterrupted time
+    # (a host stall only lengthens it); a spin on the clock would end as soon as the pause did
+    assert done - end >= alone / 2, (done - end, alone)
 
 
 def test_ratios_divide_the_zenoh_percentiles_by_the_floors():
