@@ -176,8 +176,15 @@ def _run_against_ess_eq(config):
     return trace, loop, ref
 
 
+@pytest.fixture(scope="module")
+def clean_drive_peak():
+    """The drive's peak of the noise-free test (both noise levels compare with it)."""
+    clean, _loop, _ref = _run_against_ess_eq(_small_noisy_config(0.0))
+    return np.max(np.abs(clean.column("command", "drive")))
+
+
 @pytest.mark.parametrize("noise", [0.01, 0.03])
-def test_the_default_loop_with_noisy_accelerometers_stays_within_the_targets(noise):
+def test_the_default_loop_with_noisy_accelerometers_stays_within_the_targets(noise, clean_drive_peak):
     """White noise on every accelerometer (table and floors), the default loop, 4 s of El Centro on a small soil.
 
     Targets: no drive sample limited; at most 1 % of the drive's energy above 50 Hz and a
@@ -186,14 +193,13 @@ def test_the_default_loop_with_noisy_accelerometers_stays_within_the_targets(noi
     With the load as measured the same test limits the drive (the premise, below).
     """
     trace, loop, ref = _run_against_ess_eq(_small_noisy_config(noise))
-    clean, _loop, _ref = _run_against_ess_eq(_small_noisy_config(0.0))
     drive = trace.column("command", "drive")
     assert np.all(np.isfinite(drive))
     assert trace.column("command", "limited").sum() == 0
     spectrum = np.abs(np.fft.rfft(drive)) ** 2
     above = np.fft.rfftfreq(drive.size, trace.dt) > 50.0
     assert spectrum[above].sum() <= 0.01 * spectrum.sum()
-    assert np.max(np.abs(drive)) <= 1.1 * np.max(np.abs(clean.column("command", "drive")))
+    assert np.max(np.abs(drive)) <= 1.1 * clean_drive_peak
     peak_error = 100 * (np.max(np.abs(loop)) - np.max(np.abs(ref))) / np.max(np.abs(ref))
     nrms = 100 * np.sqrt(np.sum((loop - ref) ** 2) / np.sum(ref ** 2))
     assert abs(peak_error) <= 3.0 and nrms <= 5.0

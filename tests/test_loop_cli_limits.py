@@ -13,9 +13,11 @@ from rtdsst.loop.trace import LoopTrace
 
 
 def _loop(tmp_path, on_limit, *extra):
+    # lockstep: the limiter's counts do not depend on the wall clock, and 3 s of record take a fraction of 3 s
     toml = tmp_path / f"{on_limit}.toml"
     toml.write_text(f'[limits]\nstroke = 0.01\non_limit = "{on_limit}"\n')
-    return subprocess.run([sys.executable, "-m", "rtdsst.cli.main", "loop", str(toml), "--duration", "3", *extra],
+    return subprocess.run([sys.executable, "-m", "rtdsst.cli.main", "loop", str(toml), "--duration", "3",
+                           "--mode", "lockstep", *extra],
                           capture_output=True, text=True, timeout=600)
 
 

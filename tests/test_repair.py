@@ -106,7 +106,10 @@ def _steps(messages, topic) -> list[int]:
     return [int.from_bytes(data[4 + 8: 4 + 16], "little") for t, data in messages if t == topic]
 
 
-@pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
+# ~100 cuts each: the uncompressed file (every message exact) in the quick tier, the compressed ones in make test;
+# a compressed cut file is repaired in make check too (the damaged-chunk, atomic, ros2 and killed-writer tests)
+@pytest.mark.parametrize("compression", ["none", pytest.param("zstd", marks=pytest.mark.slow),
+                                         pytest.param("lz4", marks=pytest.mark.slow)])
 def test_a_file_cut_at_any_offset_opens_in_the_standard_readers_after_repair(tmp_path, compression):
     good = tmp_path / "good.mcap"
     _write(good, compression)
