@@ -19,6 +19,9 @@ PYTEST_ARGS ?=
 # worker and every realtime test on the same worker, one after another; make test runs those on their own.
 PYTEST_WORKERS ?= 2
 XDIST := -n $(PYTEST_WORKERS) --dist loadgroup
+# pytest keeps each test file's assertion-rewritten bytecode in tests/__pycache__ unless PYTHONDONTWRITEBYTECODE
+# is set (some shells set it): without that cache every worker rewrites all the test files at each run (~8 s).
+PYTEST_PY := PYTHONDONTWRITEBYTECODE= $(PY)
 
 .PHONY: run test check ctest pytest install browser clean
 
@@ -62,15 +65,15 @@ ctest: $(STAMP)
 # (Exit code 5: no test of that kind among the PYTEST_ARGS selection.)
 pytest: $(STAMP) $(BROWSER_STAMP)
 	@export RTDSST_CACHE_DIR=$(abspath build/model-cache) RTDSST_BROWSER_TEST=required; \
-	$(PY) -m pytest $(XDIST) -m "not realtime" $(PYTEST_ARGS); a=$$?; \
-	$(PY) -m pytest -p no:xdist -m realtime $(PYTEST_ARGS); b=$$?; \
+	$(PYTEST_PY) -m pytest $(XDIST) -m "not realtime" $(PYTEST_ARGS); a=$$?; \
+	$(PYTEST_PY) -m pytest -p no:xdist -m realtime $(PYTEST_ARGS); b=$$?; \
 	[ $$a -eq 5 ] && a=0; [ $$b -eq 5 ] && b=0; test $$a -eq 0 && test $$b -eq 0
 
 # The quick tier: a syntax error anywhere (package, tests, benchmarks) fails in seconds, then the tests
 # not marked slow or browser, on the same model cache as make test. No browser install needed.
 check: $(STAMP)
 	$(PY) -m compileall -q python tests bench examples
-	RTDSST_CACHE_DIR=$(abspath build/model-cache) $(PY) -m pytest $(XDIST) -W error -m "not slow and not browser" $(PYTEST_ARGS)
+	RTDSST_CACHE_DIR=$(abspath build/model-cache) $(PYTEST_PY) -m pytest $(XDIST) -W error -m "not slow and not browser" $(PYTEST_ARGS)
 
 clean:
 	rm -rf build $(VENV)
