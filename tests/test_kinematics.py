@@ -10,9 +10,9 @@ import dataclasses as dc
 import numpy as np
 import pytest
 import scipy.sparse as sp
-import scipy.sparse.linalg as sla
 
 from _column import layered_column_f1
+from _eigen import lowest_modes
 from rtdsst.config.schema import BoundarySpec, FoundationSpec, MeshSpec, SoilLayer, SoilSpec
 from rtdsst.models.boundaries import viscoelastic_boundary
 from rtdsst.models.constraints import dof_selection
@@ -33,20 +33,8 @@ def soil_spec(kinematics="3d", kind="viscoelastic", tie="none", source_distance=
 FOUNDATION = FoundationSpec(length_x=2.0, width_y=2.0, height=0.5)
 
 
-def lowest_eigenvalues(K, M, k, return_eigenvectors=True):
-    """The ``k`` lowest eigenpairs of K v = w^2 M v (K positive definite): ARPACK in shift-invert mode about 0
-    on scipy's SuperLU of K in its symmetric mode (a minimum-degree order of K + K^T, no pivoting). The default
-    (a column order, partial pivoting) fills in the dense rows of the foundation and the ties several times
-    more, for the same eigenvalues."""
-    K = sp.csc_matrix(K)
-    lu = sla.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-    inverse = sla.LinearOperator(K.shape, matvec=lu.solve, dtype=float)
-    return sla.eigsh(K, k=k, M=sp.csc_matrix(M), sigma=0, which="LM", OPinv=inverse,
-                     return_eigenvectors=return_eigenvectors)
-
-
 def lowest(model, k=4):
-    w2, V = lowest_eigenvalues(model.K, model.M, k)
+    w2, V = lowest_modes(model.K, model.M, k)
     Miota = model.M @ model.iota
     part = (V.T @ Miota) ** 2 / np.einsum("ij,ij->j", V, model.M @ V) / model.total_x_mass
     return np.sqrt(w2) / (2 * np.pi), part
@@ -161,7 +149,7 @@ def test_tied_model_sums_the_tied_rows(models):
     kept = np.unique(col_of)
     S = sp.csr_matrix((np.ones(n), (np.arange(n), np.searchsorted(kept, col_of))), shape=(n, kept.size))
     K_ref, M_ref = (S.T @ full.K @ S).tocsc(), (S.T @ full.M @ S).tocsc()
-    w2 = lowest_eigenvalues(K_ref, M_ref, 3, return_eigenvectors=False)
+    w2 = lowest_modes(K_ref, M_ref, 3, return_eigenvectors=False)
     f_tied, _ = lowest(tied, 3)
     np.testing.assert_allclose(np.sort(f_tied), np.sort(np.sqrt(w2)) / (2 * np.pi), rtol=1e-8)
     assert tied.n_dofs == kept.size

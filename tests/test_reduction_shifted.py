@@ -8,9 +8,8 @@ coupled ESS matrices of eq. [5] (coupling.coupled_matrices).
 import numpy as np
 import pytest
 import scipy.linalg as la
-import scipy.sparse as sp
-import scipy.sparse.linalg as sla
 
+from _eigen import lowest_modes
 from _small_case import SMALL_SOIL_TOML
 from rtdsst.config import load_config, parse_config, replace_in
 from rtdsst.config.schema import ReductionSpec, StructureSpec
@@ -98,7 +97,7 @@ def test_code_full_transfer_matches_dense_complex_solve(model):
 def test_ritz_frequencies_bound_and_converge_to_exact_modes(model, basis):
     """Rayleigh-Ritz: the k-th Ritz frequency is never below the k-th exact one (scipy's own
     shift-invert Lanczos on the full model), and the first x mode is reproduced."""
-    w2, v = sla.eigsh(sp.csc_matrix(model.K), k=30, M=sp.csc_matrix(model.M), sigma=0.0)
+    w2, v = lowest_modes(model.K, model.M, 30)
     order = np.argsort(w2)
     w2, v = w2[order], v[:, order]
     exact = np.sqrt(w2) / (2 * np.pi)
