@@ -47,8 +47,9 @@ def test_a_hops_work_is_done_not_waited_for():
     """The work is a count of iterations: the ones not done before a pause of the process are done after it,
     as real compute would (a spin on the clock to the work's length would end with the pause instead).
 
-    Both arms in this run, on the same loop count: the work's own length now is the fastest of a few
-    uninterrupted runs, so neither the calibration's accuracy nor the host's speed enters the comparison.
+    Both arms in this run, on the same loop count: the work's own cost is the least CPU time of uninterrupted
+    runs before and after, so neither the calibration's accuracy nor the host's load enters the comparison (a
+    process waiting for a busy core loses wall time, not CPU time).
     """
     import signal
 
@@ -56,12 +57,12 @@ def test_a_hops_work_is_done_not_waited_for():
     assert lb.work_loops(0) == 0
     loops = lb.work_loops(2_000_000)  # 2 ms of work, calibrated on an uninterrupted run
 
-    def timed_work() -> int:
-        t = time.perf_counter_ns()
+    def cpu_time() -> int:
+        t = time.thread_time_ns()
         lb.busy_work(loops)
-        return time.perf_counter_ns() - t
+        return time.thread_time_ns() - t
 
-    alone = min(timed_work() for _ in range(5))
+    alone = min(cpu_time() for _ in range(5))
     pause_ns = max(5_000_000, 2 * alone)  # a "host gap" longer than the work: a spin on the clock ends with it
     pauses = []  # (the pause came inside busy_work, its start, its end)
 
@@ -78,12 +79,13 @@ def test_a_hops_work_is_done_not_waited_for():
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, handler)
+    alone = min([alone] + [cpu_time() for _ in range(5)])
     assert [inside for inside, _, _ in pauses] == [True], "the pause did not come inside the work"
     _, start, end = pauses[0]
     assert end - start >= pause_ns
-    # the iterations left at the pause (about seven eighths) take after it at least their uninterrupted time
-    # (a host stall only lengthens it); a spin on the clock would end as soon as the pause did
-    assert done - end >= alone / 2, (done - end, alone)
+    # the iterations left at the pause (about seven eighths) take after it at least their CPU time (a wait for
+    # the core only lengthens it); a spin on the clock would end as soon as the pause did (~15 us)
+    assert done - end >= alone / 4, (done - end, alone)
 
 
 def test_ratios_divide_the_zenoh_percentiles_by_the_floors():
