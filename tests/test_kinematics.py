@@ -10,9 +10,9 @@ import dataclasses as dc
 import numpy as np
 import pytest
 import scipy.sparse as sp
-import scipy.sparse.linalg as sla
 
 from _column import layered_column_f1
+from _eigen import lowest_modes
 from rtdsst.config.schema import BoundarySpec, FoundationSpec, MeshSpec, SoilLayer, SoilSpec
 from rtdsst.models.boundaries import viscoelastic_boundary
 from rtdsst.models.constraints import dof_selection
@@ -34,7 +34,7 @@ FOUNDATION = FoundationSpec(length_x=2.0, width_y=2.0, height=0.5)
 
 
 def lowest(model, k=4):
-    w2, V = sla.eigsh(model.K.tocsc(), k=k, M=model.M.tocsc(), sigma=0, which="LM")
+    w2, V = lowest_modes(model.K, model.M, k)
     Miota = model.M @ model.iota
     part = (V.T @ Miota) ** 2 / np.einsum("ij,ij->j", V, model.M @ V) / model.total_x_mass
     return np.sqrt(w2) / (2 * np.pi), part
@@ -149,7 +149,7 @@ def test_tied_model_sums_the_tied_rows(models):
     kept = np.unique(col_of)
     S = sp.csr_matrix((np.ones(n), (np.arange(n), np.searchsorted(kept, col_of))), shape=(n, kept.size))
     K_ref, M_ref = (S.T @ full.K @ S).tocsc(), (S.T @ full.M @ S).tocsc()
-    w2 = sla.eigsh(K_ref, k=3, M=M_ref, sigma=0, which="LM", return_eigenvectors=False)
+    w2 = lowest_modes(K_ref, M_ref, 3, return_eigenvectors=False)
     f_tied, _ = lowest(tied, 3)
     np.testing.assert_allclose(np.sort(f_tied), np.sort(np.sqrt(w2)) / (2 * np.pi), rtol=1e-8)
     assert tied.n_dofs == kept.size
