@@ -12,9 +12,10 @@ then names them in the test description::
     dof_map = "column.toml"       # dof_h, dof_phi and the x translations
 
 This program writes the files and that TOML, runs the test split into its processes in
-lockstep (``rtdsst-up --mode lockstep``: the table is the emulator), the same test in one
-process (``rtdsst simulate``, the ESS-eq integration) and reports the run
-(``rtdsst report``). It prints the run's numbers as JSON::
+lockstep and in real time at 1 kHz (``rtdsst-up``: the table is the emulator), the loop in
+one process (``rtdsst loop``: the split lockstep run equals it bit for bit), the
+integration (``rtdsst simulate``, ESS-eq) and reports the run (``rtdsst report``). It
+prints the run's numbers as JSON::
 
     python examples/soil_files_run.py [--out DIR] [--duration 2]
 """
@@ -27,6 +28,8 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 from soil_from_matrices import export
 
@@ -85,13 +88,23 @@ def main(argv=None) -> int:
         model = json.loads(_run([py, "-m", "rtdsst.cli.main", "model", "build", str(toml), "--json"]).stdout)
         run_dir = folder / "run"
         _run([py, "-m", "rtdsst.cli.up", str(toml), "--mode", "lockstep", "--out", str(run_dir), "--quiet"])
+        realtime_dir = folder / "realtime"
+        _run([py, "-m", "rtdsst.cli.up", str(toml), "--mode", "realtime", "--rate", "1000", "--out", str(realtime_dir),
+              "--quiet"])
+        in_process = folder / "loop.npz"
+        _run([py, "-m", "rtdsst.cli.main", "loop", str(toml), "--out", str(in_process)])
         simulated = folder / "simulated.npz"
         _run([py, "-m", "rtdsst.cli.main", "simulate", str(toml), "--system", "ess-eq", "--out", str(simulated)])
         _run([py, "-m", "rtdsst.cli.main", "report", str(run_dir)])
         summary = json.loads((run_dir / "summary.json").read_text())
+        realtime = json.loads((realtime_dir / "summary.json").read_text())
+        split, alone = np.load(run_dir / "trace.npz"), np.load(in_process)
         print(json.dumps({"toml": str(toml), "soil_frequencies_hz": model["soil_frequencies_hz"][:3],
                           "soil_dofs": model["soil_dofs"], "ritz_vectors": model["ritz_vectors"],
                           "steps": summary["steps"], "n_steps": summary["n_steps"],
+                          "realtime_steps": realtime["steps"],
+                          "bit_for_bit": all(np.array_equal(split[c], alone[c])
+                                             for c in ("reference", "command", "measurement")),
                           "report": (run_dir / "report.md").is_file(), "simulated": simulated.is_file()}))
     return 0
 

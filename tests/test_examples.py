@@ -44,14 +44,16 @@ def test_a_soil_from_exported_matrices_is_reduced_to_its_own_modes(tmp_path):
     assert out["full_hz"][0] < out["bare_column_hz"]
 
 
-@pytest.mark.slow  # a 2 s lockstep run of every process, an integration and the run's report (~50 s)
+@pytest.mark.slow  # a lockstep and a real-time run of every process, the loop, an integration, the report (~80 s)
+@pytest.mark.realtime
 def test_a_test_on_a_soil_from_files_runs_split_simulated_and_reported(tmp_path):
     import scipy.io
     import scipy.linalg
 
     out = _run("soil_files_run.py", "--out", str(tmp_path), "--duration", "2")
     assert out["toml"] == str(tmp_path / "column_test.toml")
-    assert out["steps"] == out["n_steps"] == 2001  # the split run went to its end: 2 s at 1 kHz
+    assert out["steps"] == out["n_steps"] == out["realtime_steps"] == 2001  # both split runs: 2 s at 1 kHz
+    assert out["bit_for_bit"]  # the split lockstep run is the in-process loop
     assert out["report"] and out["simulated"]
     # the soil the run used is the files': its first frequencies are theirs (dense scipy eigensolution)
     K, M = (scipy.io.mmread(tmp_path / f"column_{m}.mtx").toarray() for m in "KM")
