@@ -96,6 +96,15 @@ def emulator_response(config, commands) -> np.ndarray:
 FIELDS = ("a_table", "a1", "a2", "a3", "a4", "a5", "d1", "d2", "d3", "d4", "d5", "x_table", "v_table")
 
 
+def errors_against_emulator(config, record) -> tuple[np.ndarray, np.ndarray]:
+    """The emulator's response to the commands ``record`` sent, and each field's largest error / its peak."""
+    want = emulator_response(config, record.command)
+    got = np.column_stack([record.column(f) for f in FIELDS])
+    peak = np.max(np.abs(want), axis=0)
+    assert np.all(peak > 0)
+    return want, np.max(np.abs(got - want), axis=0) / peak
+
+
 def test_the_programs_default_layouts_are_the_specifications(binary):
     out = subprocess.run([str(binary), "--print-layouts"], capture_output=True, text=True, check=True).stdout
     link = load_config().table.link
@@ -111,11 +120,7 @@ def test_the_controllers_table_and_specimen_agree_with_the_emulators(binary, rat
     n = int(2.0 * rate)
     record, summary, _ = run(binary, config, sweep(n, 1.0 / rate), pace=False, timeout=2.0)
     assert record.fault == "" and record.counters["ok"] == n and summary["commands"] == n
-    want = emulator_response(config, record.command)
-    got = np.column_stack([record.column(f) for f in FIELDS])
-    peak = np.max(np.abs(want), axis=0)
-    assert np.all(peak > 0)
-    error = np.max(np.abs(got - want), axis=0) / peak
+    _want, error = errors_against_emulator(config, record)
     assert np.all(error < 1e-6), dict(zip(FIELDS, error))
     assert np.array_equal(record.column("command_applied"), record.command)
 

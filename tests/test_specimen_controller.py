@@ -17,7 +17,15 @@ import pytest
 from rtdsst.link.controller import specimen_arguments
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_link_controller import ALL_CHANNELS, FIELDS, emulator_response, run, sweep, udp_config  # noqa: E402
+from test_link_controller import (  # noqa: E402
+    ALL_CHANNELS,
+    FIELDS,
+    emulator_response,
+    errors_against_emulator,
+    run,
+    sweep,
+    udp_config,
+)
 
 pytestmark = pytest.mark.realtime  # the reference controller keeps the wall clock
 
@@ -42,13 +50,9 @@ def test_the_controllers_tree_specimen_agrees_with_the_emulators(binary):
     n = 2000
     record, summary, _ = run(binary, config, sweep(n, 1e-3), pace=False, timeout=2.0)
     assert record.fault == "" and record.counters["ok"] == n
-    want = emulator_response(config, record.command)
-    got = np.column_stack([record.column(f) for f in FIELDS])
-    peak = np.max(np.abs(want), axis=0)
-    assert np.all(peak > 0)
-    error = np.max(np.abs(got - want), axis=0) / peak
+    want, error = errors_against_emulator(config, record)
     assert np.all(error < 1e-6), dict(zip(FIELDS, error))
     # the tree differs from the chain of the same springs (the test could fail)
     chain = emulator_response(udp_config(1000.0, sensors=ALL_CHANNELS + TREE5.replace(
         "attached_to = [0, 1, 2, 3, 2]", "").replace("1.81]", "3.07]")), record.command)
-    assert np.max(np.abs(chain - want)[:, 5]) > 0.05 * peak[5]
+    assert np.max(np.abs(chain - want)[:, 5]) > 0.05 * np.max(np.abs(want[:, 5]))

@@ -620,10 +620,11 @@ LINK_TABLE_FEEDS = ("a_table", "x_table", "v_table")
 
 
 def link_channel_feeds(n_dofs: int) -> tuple[str, ...]:
-    """The measurement fields a sensor channel can feed, for a specimen of ``n_dofs`` DOFs."""
-    n = int(n_dofs)
-    return ("a_table", *(f"a{i}" for i in range(1, n + 1)), *(f"d{i}" for i in range(1, n + 1)),
-            "x_table", "v_table")
+    """The measurement fields a sensor channel can feed, for a specimen of ``n_dofs`` DOFs (wire order)."""
+    from rtdsst.bridge import wire
+
+    rtdsst_own = {f.name for f in wire.MEASUREMENT_TAIL} - set(LINK_TABLE_FEEDS)
+    return tuple(f for f in wire.measurement_layout(n_dofs).field_names if f not in rtdsst_own)
 
 
 def link_required_feeds(n_dofs: int, instrumented=None) -> tuple[str, ...]:

@@ -22,15 +22,11 @@ from rtdsst.errors import ConfigError, RtdsstError
 
 def _link(config, armed: bool | None):
     from rtdsst.link.udp import UdpLink
-    from rtdsst.models.es import ESModel
 
     spec = config.table.link
     if spec.kind != "udp":
         raise ConfigError(f"[table.link] kind = {spec.kind!r}: expected 'udp' (a controller over UDP) for this command")
-    s = config.structure
-    masses = ESModel.from_spec(s).masses  # a specimen from files: its mass matrix's
-    return UdpLink(spec, 1.0 / config.loop.rate, config.limits, config.safety, masses=masses, armed=armed,
-                   heights=s.heights, instrumented=config.sensors.instrumented(s.n_dofs)).open()
+    return UdpLink.for_test(config, 1.0 / config.loop.rate, armed).open()
 
 
 def run_check(args) -> int:

@@ -221,6 +221,19 @@ class UdpLink:
         self.last_sent_step = -1
         self.peer = f"{spec.address}:{spec.port}"
 
+    @classmethod
+    def for_test(cls, config, dt: float, armed: bool | None = None) -> UdpLink:
+        """The link of test description ``config`` (``[table.link]``, ``[limits]``, ``[safety]``), not yet open.
+
+        Its rows carry the specimen's DOFs, and its base shear sums the instrumented
+        channels of ``[sensors]`` with the specimen model's masses (a files specimen's too).
+        """
+        from rtdsst.models.es import ESModel
+
+        s = config.structure
+        return cls(config.table.link, dt, config.limits, config.safety, masses=ESModel.from_spec(s).masses,
+                   armed=armed, heights=s.heights, instrumented=config.sensors.instrumented(s.n_dofs))
+
     # --- life cycle -------------------------------------------------------------------
     def open(self) -> UdpLink:
         """Bind the local port and fix the controller as the only peer; raise :class:`LinkError` if not possible."""

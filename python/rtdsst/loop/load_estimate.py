@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rtdsst.loop.stability import DiscreteSystem
+from rtdsst.loop.stability import DiscreteSystem, parallel
 from rtdsst.lti import butterworth_lowpass, tf2ss
 
 
@@ -102,13 +102,6 @@ def interpolation(heights, instrumented) -> np.ndarray:
     return P
 
 
-def _parallel_sum(first: DiscreteSystem, second: DiscreteSystem) -> DiscreteSystem:
-    """y = y_first + y_second, the same inputs."""
-    n1, n2 = first.A.shape[0], second.A.shape[0]
-    A = np.block([[first.A, np.zeros((n1, n2))], [np.zeros((n2, n1)), second.A]])
-    return DiscreteSystem(A, np.vstack([first.B, second.B]), np.hstack([first.C, second.C]), first.D + second.D)
-
-
 def table_measured(n_dofs: int) -> DiscreteSystem:
     """The measured table acceleration (input 0) as a system of the estimator's inputs."""
     n_in = n_inputs(n_dofs)
@@ -148,7 +141,7 @@ def measured_load(masses, heights, instrumented=None, uninstrumented: str = "int
     D[:, 1:1 + n] = W * sensed
     static = DiscreteSystem(np.zeros((0, 0)), np.zeros((0, n_in)), np.zeros((2, 0)), D)
     modelled = specimen_load(stepper, np.asarray(masses, dtype=float) * (1.0 - sensed), heights, table_measured(n))
-    return _parallel_sum(static, modelled)
+    return parallel(static, modelled)
 
 
 def table_acceleration(filt: DiscreteSystem, n_dofs: int) -> DiscreteSystem:

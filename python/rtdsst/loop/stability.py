@@ -42,6 +42,13 @@ def series(first: DiscreteSystem, second: DiscreteSystem) -> DiscreteSystem:
     return DiscreteSystem(A, B, C, second.D @ first.D)
 
 
+def parallel(first: DiscreteSystem, second: DiscreteSystem) -> DiscreteSystem:
+    """y = y_first + y_second, both driven by the same inputs."""
+    n1, n2 = first.A.shape[0], second.A.shape[0]
+    A = np.block([[first.A, np.zeros((n1, n2))], [np.zeros((n2, n1)), second.A]])
+    return DiscreteSystem(A, np.vstack([first.B, second.B]), np.hstack([first.C, second.C]), first.D + second.D)
+
+
 def close_unity(system: DiscreteSystem) -> np.ndarray:
     """A of the loop closed by u = y (positive unity feedback)."""
     m = system.D.shape[0]

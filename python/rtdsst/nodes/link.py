@@ -37,7 +37,6 @@ import time
 
 import numpy as np
 
-from rtdsst.bridge import wire
 from rtdsst.nodes.runner import LoopNode
 from rtdsst.rt.clock import epoch_to_monotonic_ns
 from rtdsst.safety.faults import Fault
@@ -55,19 +54,16 @@ class LinkNode(LoopNode):
 
     def build(self, config) -> None:
         from rtdsst.link import UdpLink
-        from rtdsst.models.es import ESModel
 
         spec = config.table.link
         self.config = config
-        self.link = UdpLink(spec, self.step_ns * 1e-9, config.limits, safety=config.safety,
-                            masses=ESModel.from_spec(config.structure).masses, heights=config.structure.heights,
-                            instrumented=config.sensors.instrumented(config.structure.n_dofs)).open()
+        self.link = UdpLink.for_test(config, self.step_ns * 1e-9).open()
         self.realtime = config.loop.mode == "realtime"
         self.lockstep = not self.realtime or spec.paces_loop  # wait for each sample as long as the link allows
         self.guard = TableGuard.for_lab_table(config, self.step_ns * 1e-9, self.link.shaper.governor)
         # lockstep: a sample is waited for up to half the silence limit, then held (a lost datagram never comes)
         self.lockstep_wait_ns = spec.silence_periods * self.step_ns // 2
-        width = wire.run_layouts(config.structure.n_dofs).row.size  # the run's measurement
+        width = self.link.row.size  # the run's measurement: its specimen's DOFs
         self.traces = {"measurement": width}
         self.ramp_rows = np.zeros((0, width))
         self.ramp_info = {}

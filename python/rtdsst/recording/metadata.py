@@ -66,8 +66,7 @@ def layouts_record(n_dofs: int) -> dict[str, str]:
     """The run's wire layouts (``wire.layouts(n_dofs)``: its specimen's DOFs) as JSON, with the layout version."""
     from rtdsst.bridge import wire
 
-    return {"json": json.dumps(wire.layouts(n_dofs), sort_keys=True), "layout_version": str(wire.LAYOUT_VERSION),
-            "n_dofs": str(int(n_dofs))}
+    return {"json": json.dumps(wire.layouts(n_dofs), sort_keys=True), "layout_version": str(wire.LAYOUT_VERSION)}
 
 
 def recorded_layouts(metadata: Mapping[str, Mapping[str, str]]):
