@@ -165,7 +165,8 @@ def test_reset_makes_runs_repeatable(method):
     np.testing.assert_array_equal(first[0], second[0])
 
 
-@pytest.mark.parametrize("rate", [500.0, 1000.0, 5000.0])
+# 5 kHz: the same loop five times as long (make test runs it)
+@pytest.mark.parametrize("rate", [500.0, 1000.0, pytest.param(5000.0, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("method", METHODS)
 def test_stable_on_nominal_and_perturbed_tables(method, rate):
     """Reference then silence: the response must die out (stable), commands stay bounded."""

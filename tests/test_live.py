@@ -181,7 +181,8 @@ def test_the_live_view_never_publishes_on_the_bus(tmp_path):
     assert heard == sent, f"the live view put on {sorted({k for k, _p in heard} - {k for k, _p in sent})}"
 
 
-@pytest.mark.parametrize("ending", ["up-failed", "silence"])
+# silence: waits the silence out (make test runs it)
+@pytest.mark.parametrize("ending", ["up-failed", pytest.param("silence", marks=pytest.mark.slow)])
 def test_the_live_view_stops_when_the_run_is_over_without_a_stop(ending):
     """After a fault rtdsst-up may stop every process without a STOP: its final heartbeat, or the
     bus falling silent once the run was heard, ends the live view."""

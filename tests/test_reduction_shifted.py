@@ -86,6 +86,7 @@ def test_reduced_transfer_equals_full_at_the_shifts_damping_included(model, basi
     assert err_new.max() < err_old.max()
 
 
+@pytest.mark.slow  # a dense complex solve of the whole soil per frequency
 def test_code_full_transfer_matches_dense_complex_solve(model):
     f = np.array([5.0, 11.0])
     G = full_interface_transfer(model, f)

@@ -263,6 +263,7 @@ def test_repair_is_atomic_the_original_survives_a_failure(tmp_path, monkeypatch)
     assert path.read_bytes() == cut and sorted(p.name for p in tmp_path.iterdir()) == ["good.mcap", "run.mcap"]
 
 
+@pytest.mark.slow  # writes a 60 000-message file, then kills a repair of it
 def test_a_repair_killed_midway_leaves_the_original_or_a_whole_file(tmp_path):
     big = tmp_path / "big.mcap"
     with RunWriter(big, chunk_size=1 << 16) as w:

@@ -325,7 +325,7 @@ def test_the_mesh_plan_keeps_the_loop_s_data_on_a_bus_of_the_loop_s_nodes():
     assert not Path(directory).exists()
 
 
-@pytest.mark.parametrize("read_only", [True, False])
+@pytest.mark.parametrize("read_only", [True, pytest.param(False, marks=pytest.mark.slow)])
 def test_the_watch_endpoint_lets_an_outsider_watch_and_drops_everything_it_publishes(read_only):
     from rtdsst.bridge.zenoh_config import SIDE_PROFILE, free_loopback_endpoint, load_zenoh_config, plan_run_links
 

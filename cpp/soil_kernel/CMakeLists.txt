@@ -6,6 +6,7 @@ set(RTDSST_KERNEL_SOURCES
     src/hysteretic_stepper.cpp
     src/modal_structure.cpp
     src/plant_step.cpp
+    src/sdof_recurrence.cpp
     src/state_space_kernel.cpp
     src/validation.cpp)
 list(TRANSFORM RTDSST_KERNEL_SOURCES PREPEND "${CMAKE_CURRENT_SOURCE_DIR}/")

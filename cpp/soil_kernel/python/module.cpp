@@ -17,6 +17,7 @@
 #include "rtdsst/soil_kernel/errors.hpp"
 #include "rtdsst/soil_kernel/hysteretic_stepper.hpp"
 #include "rtdsst/soil_kernel/plant_step.hpp"
+#include "rtdsst/soil_kernel/sdof_recurrence.hpp"
 #include "rtdsst/soil_kernel/state_space_kernel.hpp"
 #include "rtdsst/soil_kernel/validation.hpp"
 
@@ -514,6 +515,58 @@ instance per thread; touching an instance while its run() is working in
 another thread raises RuntimeError). Different instances are independent.
 )doc";
 
+// ---- SDOF recurrence (response spectra) ----------------------------------------------------
+// The caller (rtdsst.motion.spectrum) has checked the periods and damping; here only the shapes.
+using CoefficientMap = Eigen::Map<const Eigen::Array<double, 8, Eigen::Dynamic, Eigen::RowMajor>>;
+
+CoefficientMap coefficient_map(const DoubleArray& coefficients, Index n_oscillators) {
+  if (coefficients.ndim() != 2 || coefficients.shape(0) != 8 || coefficients.shape(1) != n_oscillators) {
+    throw std::invalid_argument("coefficients must have shape (8, " + std::to_string(n_oscillators) +
+                                "); got " + shape_of(coefficients));
+  }
+  return CoefficientMap(coefficients.data(), 8, n_oscillators);
+}
+
+void require_vector(const DoubleArray& array, const char* name) {
+  if (array.ndim() != 1) throw std::invalid_argument(std::string(name) + " must be 1-D; got " + shape_of(array));
+}
+
+py::tuple sdof_histories_py(const DoubleArray& p, const DoubleArray& coefficients) {
+  require_vector(p, "p");
+  const Index m = coefficients.ndim() == 2 ? coefficients.shape(1) : 0;
+  const Eigen::Array<double, 8, Eigen::Dynamic> k = coefficient_map(coefficients, m);
+  const Index n = p.shape(0);
+  py::array_t<double> u({n, m}), v({n, m});
+  {
+    py::gil_scoped_release release;
+    rtdsst::sdof_histories(k, p.data(), n, u.mutable_data(), v.mutable_data());
+  }
+  return py::make_tuple(u, v);
+}
+
+py::tuple sdof_peaks_py(const DoubleArray& p, const DoubleArray& coefficients, const DoubleArray& cv,
+                        const DoubleArray& ck, bool absolute) {
+  require_vector(p, "p");
+  require_vector(cv, "cv");
+  require_vector(ck, "ck");
+  const Index m = cv.shape(0);
+  if (ck.shape(0) != m) throw std::invalid_argument("cv and ck must have the same length");
+  const Eigen::Array<double, 8, Eigen::Dynamic> k = coefficient_map(coefficients, m);
+  py::array_t<double> sd(m);
+  py::object sa = py::none();
+  double* sa_data = nullptr;
+  if (absolute) {
+    py::array_t<double> out(m);
+    sa_data = out.mutable_data();
+    sa = out;
+  }
+  {
+    py::gil_scoped_release release;
+    rtdsst::sdof_peaks(k, p.data(), p.shape(0), cv.data(), ck.data(), sd.mutable_data(), sa_data);
+  }
+  return py::make_tuple(sd, sa);
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_soil_kernel, module) {
@@ -528,6 +581,13 @@ PYBIND11_MODULE(_soil_kernel, module) {
   module.attr("UnstableSystemWarning") = warning;
 
   py::register_exception_translator(&translate_model_error);
+
+  module.def("sdof_histories", &sdof_histories_py, py::arg("p"), py::arg("coefficients"),
+             "SDOF histories from rest under p = -a_g: (u, v), each (n, P) [m, m/s]; ``coefficients`` (8, P): "
+             "the recurrence's a, b, c, d, a', b', c', d' (rtdsst.motion.spectrum.recurrence_coefficients).");
+  module.def("sdof_peaks", &sdof_peaks_py, py::arg("p"), py::arg("coefficients"), py::arg("cv"), py::arg("ck"),
+             py::arg("absolute"),
+             "Peaks of the same histories: (max |u|, max |cv v + ck u| and |p[0]|, or None unless ``absolute``).");
 
   py::class_<PyKernel>(module, "StateSpaceKernel", kClassDoc)
       .def(py::init(&make_continuous), py::arg("A"), py::arg("B"), py::arg("C"), py::arg("D"),

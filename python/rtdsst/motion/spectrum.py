@@ -3,7 +3,8 @@
 For an SDOF oscillator  u'' + 2 z w u' + w^2 u = -a_g(t)  with a_g linear between samples,
 the state (u, u') at step i+1 follows exactly from the state at i and a_g at i and
 i+1 (Nigam & Jennings 1969; coefficients as in Chopra, *Dynamics of Structures*,
-Table 5.2.1). The recurrence runs once over time, vectorised over all periods.
+Table 5.2.1). The recurrence runs in the C++ extension, one oscillator at a time over the
+whole record (``rtdsst._soil_kernel.sdof_peaks``, ``sdof_histories``).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rtdsst._soil_kernel import sdof_histories, sdof_peaks
 from rtdsst.errors import ConfigError
 from rtdsst.motion.record import GroundMotion
 
@@ -88,18 +90,8 @@ def sdof_history(acceleration: np.ndarray, dt: float, periods, damping: float = 
     """
     periods = _check_periods(periods)
     _check_damping(damping)
-    coef = recurrence_coefficients(2 * np.pi / periods, damping, dt)
-    p = -np.asarray(acceleration, dtype=float)
-    u = np.zeros((p.size, periods.size))
-    v = np.zeros_like(u)
-    for i in range(p.size - 1):
-        u[i + 1], v[i + 1] = _step(coef, u[i], v[i], p[i], p[i + 1])
-    return u, v
-
-
-def _step(coef, u, v, p0, p1):
-    a, b, c, d, a1, b1, c1, d1 = coef
-    return a * u + b * v + c * p0 + d * p1, a1 * u + b1 * v + c1 * p0 + d1 * p1
+    coef = np.array(recurrence_coefficients(2 * np.pi / periods, damping, dt))
+    return sdof_histories(-np.asarray(acceleration, dtype=float), coef)
 
 
 def response_spectrum(motion: GroundMotion, periods=None, damping: float = 0.05) -> ResponseSpectrum:
@@ -131,20 +123,9 @@ def peak_responses(
     periods = _check_periods(periods)
     _check_damping(damping)
     w = 2 * np.pi / periods
-    a, b, c, d, a1, b1, c1, d1 = recurrence_coefficients(w, damping, dt)
-    p = -np.asarray(acceleration, dtype=float)
-    u = np.zeros(periods.size)
-    v = np.zeros(periods.size)
-    sd = np.zeros(periods.size)
-    sa = np.full(periods.size, abs(p[0])) if absolute else None
-    cv, ck = 2 * damping * w, w**2
-    for i in range(p.size - 1):
-        u, v = a * u + b * v + c * p[i] + d * p[i + 1], a1 * u + b1 * v + c1 * p[i] + d1 * p[i + 1]
-        np.maximum(sd, np.abs(u), out=sd)
-        if absolute:
-            # absolute acceleration = u'' + a_g = -(2 z w v + w^2 u)
-            np.maximum(sa, np.abs(cv * v + ck * u), out=sa)
-    return sd, sa
+    coef = np.array(recurrence_coefficients(w, damping, dt))
+    # absolute acceleration = u'' + a_g = -(2 z w v + w^2 u)
+    return sdof_peaks(-np.asarray(acceleration, dtype=float), coef, 2 * damping * w, w**2, absolute)
 
 
 def _check_periods(periods) -> np.ndarray:
