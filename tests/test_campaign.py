@@ -9,12 +9,12 @@ soil softens with the level.
 
 import json
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.signal
 
+from _shared import GROUNDMOTIONS
 from _small_case import SMALL_LAYERS_TOML, SMALL_SOIL_TOML
 from rtdsst.analysis.campaign import (
     CampaignMotion,
@@ -28,8 +28,7 @@ from rtdsst.config import parse_config
 from rtdsst.report import paper_tables as pt
 from rtdsst.report.campaign_report import write_campaign_report
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-RSN6 = SHARED / "groundmotions" / "RSN6_IMPVALL.I_I-ELC180.AT2"
+RSN6 = GROUNDMOTIONS / "RSN6_IMPVALL.I_I-ELC180.AT2"
 DURATION = 3.0
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

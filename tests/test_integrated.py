@@ -4,13 +4,13 @@ References are written out here: continuous first-order systems of the equations
 docs/model.md §2, run by scipy.signal.lsim (exact for a linearly interpolated input).
 """
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.linalg as sla
 import scipy.signal as sig
 
+from _shared import GROUNDMOTIONS
 from rtdsst.config.schema import NonlinearSpec, StructureSpec
 from rtdsst.constants import STANDARD_GRAVITY
 from rtdsst.errors import ConfigError, ModelError
@@ -20,8 +20,7 @@ from rtdsst.sim.integrated import simulate
 from rtdsst.sim.toy_soil import toy_soil_model
 
 PAPER = StructureSpec()
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-ELCENTRO = SHARED / "groundmotions" / "elcentro_1940_NS_chopra_dt0.02.csv"
+ELCENTRO = GROUNDMOTIONS / "elcentro_1940_NS_chopra_dt0.02.csv"
 
 
 @pytest.fixture(scope="module")

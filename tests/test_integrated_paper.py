@@ -6,11 +6,11 @@ that needs the default model builds it, in seconds, and the others load it), the
 runs the integrated simulation of the reduced and the unreduced (sparse, ~23k DOFs) systems.
 """
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from _shared import GROUNDMOTIONS
 from rtdsst.config import load_config
 from rtdsst.constants import STANDARD_GRAVITY
 from rtdsst.models.coupling import SoilBlock
@@ -19,8 +19,7 @@ from rtdsst.sim.integrated import simulate
 
 pytestmark = pytest.mark.slow
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-ELCENTRO = SHARED / "groundmotions" / "elcentro_1940_NS_chopra_dt0.02.csv"
+ELCENTRO = GROUNDMOTIONS / "elcentro_1940_NS_chopra_dt0.02.csv"
 MINOR, MEDIUM = 0.70, 2.00  # m/s^2, GB 50011 intensity VIII frequent / design
 
 

@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _shared import GROUNDMOTIONS
 from rtdsst.cli.main import main
 from rtdsst.motion.readers import read_motion
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "groundmotions"
+SHARED = GROUNDMOTIONS
 
 
 def run(capsys, *argv):

@@ -11,13 +11,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from _shared import GROUNDMOTIONS
 from rtdsst.constants import GAL, STANDARD_GRAVITY
 from rtdsst.errors import MotionFileError
 from rtdsst.motion.readers import read_motion
 from rtdsst.motion.resolve import builtin_path, resolve_motion
 from rtdsst.motion.writers import write_motion
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "groundmotions"
+SHARED = GROUNDMOTIONS
 needs_shared = pytest.mark.skipif(not SHARED.is_dir(), reason="../shared/groundmotions not present")
 
 # Expected values: the README of ../shared/groundmotions (dt, points, PGA in g to 4 digits).

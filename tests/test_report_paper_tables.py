@@ -5,13 +5,13 @@ each other (the reductions stated in the text follow from Tables 3-4).
 """
 
 import re
-from pathlib import Path
 
 import pytest
 
+from _shared import PAPER_TEXT
 from rtdsst.report import paper_tables as pt
 
-PAPER = Path(__file__).resolve().parents[1].parent / "shared" / "paper" / "ess-rtdsst-shaking-table-paper.txt"
+PAPER = PAPER_TEXT
 
 
 def _paper_text() -> str:
