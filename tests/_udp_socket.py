@@ -2,13 +2,12 @@
 and its program has not read yet, and the datagrams that arrived while its receive buffer was full (dropped
 before any read: a program stalled longer than its buffer lasts).
 
-A program's own count of what it received is the truth only once it has read its queue: the reference
-controller stopped (SIGTERM) with datagrams still queued never counts them.
+The reference controller reads what is still queued when it is stopped (SIGTERM) before its summary, so
+its counts miss only the datagrams dropped on arrival.
 """
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 PROC_NET_UDP = Path("/proc/net/udp")
@@ -24,12 +23,6 @@ def udp_socket(port: int) -> tuple[int, int]:
     raise LookupError(f"no UDP socket bound to port {port} in {PROC_NET_UDP}")
 
 
-def read_out(port: int, timeout: float = 10.0) -> int:
-    """Wait (up to ``timeout`` s) until the program bound to ``port`` has read everything queued at its
-    socket; return the datagrams the socket dropped (they never reached the program)."""
-    end = time.monotonic() + timeout
-    queued, dropped = udp_socket(port)
-    while queued and time.monotonic() < end:
-        time.sleep(0.001)
-        queued, dropped = udp_socket(port)
-    return dropped
+def dropped(port: int) -> int:
+    """The datagrams the socket bound to ``port`` dropped on arrival (they never reached its program)."""
+    return udp_socket(port)[1]

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from _link_layouts import LOOP_FEEDS, SENSOR_HEAD, channels, layout_toml
-from _udp_socket import read_out
+from _udp_socket import dropped
 from rtdsst.config import load_config, parse_config
 from rtdsst.config.loader import replace_in
 from rtdsst.link.codec import SENSOR_RAMPING, Check, DatagramLayout
@@ -58,7 +58,6 @@ def run(binary, config, drives, extra=(), pace=True, timeout=None, controller_cl
                      masses=config.structure.masses).open() as link:
             guard = TableGuard.for_lab_table(config, link.dt, link.shaper.governor) if guarded else None
             record = drive_link(link, drives, pace=pace, timeout=timeout, guard=guard)
-        read_out(ctl.port)  # its counts include every datagram that reached it (or dropped on arrival)
     return record, ctl.summary, ctl.output
 
 
@@ -184,8 +183,10 @@ def test_a_delay_past_the_hold_limit_ends_the_test_naming_the_link(binary):
     # the delay, the frequent-holds rule (a tenth of the last 500 steps) can trip a few steps earlier
     assert record.fault.startswith("hold: link: "), record.fault
     assert "no usable sample from the controller at 127.0.0.1:" in record.fault and "hold limit 50" in record.fault
-    assert K_FAULT + 40 <= record.steps <= K_FAULT + 50 and record.counters["held_run_max"] >= 40
-    assert not record.received[K_FAULT:].any()
+    assert not record.received[K_FAULT:].any() and record.steps <= K_FAULT + 50
+    assert record.counters["held_run_max"] >= record.steps - K_FAULT
+    # the step that tripped was the 51st hold: of the run, or of the last 500 steps (10 x the limit)
+    assert np.count_nonzero(~record.received[max(0, record.steps - 499):record.steps]) >= 50
 
 
 def test_a_controller_that_stops_ends_the_test_by_the_silence_limit(binary):
@@ -334,9 +335,8 @@ def test_the_links_safe_stop_ramps_the_commanded_motion_to_rest_through_the_cont
             rows = link.ramp_down(n, config.limits.ramp_down)
             assert link.status_word() & CMD_RAMP
             link.close(final_step=n + len(rows))
-        # The controller counts the commands it reads: stopped with some still queued (it runs late on a
-        # loaded host) it never counts them, and a stall longer than its receive buffer lasts drops some.
-        dropped = read_out(ctl.port)
+        # a stall of the controller longer than its receive buffer lasts drops commands on arrival
+        lost = dropped(ctl.port)
     assert v0 == pytest.approx(3.0 / (4 * np.pi), rel=1e-2)
     assert len(rows) == round(config.limits.ramp_down * 1000)
     assert abs(link.shaper.velocity) < 1e-12 and abs(link.shaper.acceleration) < 1e-12  # commanded: at rest
@@ -345,7 +345,7 @@ def test_the_links_safe_stop_ramps_the_commanded_motion_to_rest_through_the_cont
     assert v.size > 0.5 * len(rows) and abs(v[-1]) < 0.05 * abs(v0)
     assert link.counters.sent == n + len(rows) + 1  # and the FINAL datagram
     assert ctl.summary["duplicate_commands"] == ctl.summary["bad_commands"] == 0
-    assert ctl.summary["commands"] + dropped == link.counters.sent - link.counters.refused  # each one came
+    assert ctl.summary["commands"] + lost == link.counters.sent - link.counters.refused  # each one came
     assert ctl.summary["watchdog_ramps"] == 0
 
 
@@ -396,10 +396,10 @@ def test_the_lab_commands_check_the_sensors_and_record_a_sweep(binary, tmp_path,
         path = write_config(tmp_path, ctl.port, hold_limit=5000, silence_periods=5000)
         refused = link_cli(capsys, "sweep", path, "--out", tmp_path / "s", "--duration", 2.5)
         done = link_cli(capsys, "sweep", path, "--out", tmp_path / "s", "--duration", 2.5, "--arm")
-        dropped = read_out(ctl.port)
+        lost = dropped(ctl.port)
     assert refused.returncode == 2 and "armed = true or pass --arm" in refused.stderr
     assert done.returncode == 0, done.stderr
     record = LinkRecord.load(tmp_path / "s")
     assert record.steps == 2500 and record.info["armed"] and record.info["sweep"]["duration"] == 2.5
     assert np.max(np.abs(record.command)) > 0.1
-    assert ctl.summary["commands"] + dropped == 2501  # the sweep and its FINAL datagram
+    assert ctl.summary["commands"] + lost == 2501  # the sweep and its FINAL datagram

@@ -25,6 +25,8 @@
  *
  * Faults to inject (each once): --drop, --delay, --duplicate, --reorder, --stop,
  * --malformed, and channel faults --dead, --nan, --saturate. Run with --help.
+ * SIGINT or SIGTERM: the commands already queued are still handled, then one line
+ * "summary steps=... commands=..." on stdout, and exit.
  */
 #define _GNU_SOURCE /* sched_setaffinity, CPU_SET: placement like a real-time target's */
 
@@ -930,6 +932,28 @@ static void on_command(Controller *c, long s, const double kin[3], unsigned stat
   else if (c->tripped && c->state == RUN) start_ramp(c, "tripped");
 }
 
+/* After a stop request: the commands already queued at the socket reached the controller, so each is
+ * handled as any other (counted; in rtdsst's clock applied and answered) before the summary line. */
+static void drain(Controller *c, uint8_t *buf, size_t size) {
+  for (;;) {
+    struct sockaddr_in from;
+    socklen_t fl = sizeof from;
+    ssize_t n = recvfrom(c->sock, buf, size, MSG_DONTWAIT, (struct sockaddr *)&from, &fl);
+    if (n < 0) return;
+    if (c->stopped) continue;
+    long s = 0;
+    double kin[3];
+    unsigned status;
+    if (!decode_command(c, buf, (int)n, &s, kin, &status)) {
+      c->bad_commands++;
+    } else {
+      c->peer = from;
+      c->have_peer = 1;
+      on_command(c, s, kin, status);
+    }
+  }
+}
+
 static int run(Controller *c) {
   Options *o = c->o;
   int64_t end = now_ns() + (int64_t)(o->max_seconds * 1e9);
@@ -1005,6 +1029,7 @@ static int run(Controller *c) {
       next_tick += c->period_ns; /* absolute grid: no drift */
     }
   }
+  if (g_quit) drain(c, buf, sizeof buf);
   printf("summary steps=%ld commands=%ld bad_commands=%ld duplicate_commands=%ld late_commands=%ld sent=%ld "
          "watchdog_ramps=%ld limited=%ld trips=%ld max_target_error=%.17g\n",
          c->samples, c->commands, c->bad_commands, c->duplicate_commands, c->late_commands, c->sent,
