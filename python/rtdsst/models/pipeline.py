@@ -197,7 +197,7 @@ def build_reduced_model(config, *, cache_dir=None, progress: Progress | None = N
 
 def cached_soil_model(config, *, cache_dir=None, progress: Progress | None = None, use_cache: bool = True):
     """The unreduced soil model of ``config`` (built once, then read from the cache)."""
-    from rtdsst.models.soil_model import SoilModel, build_soil_model
+    from rtdsst.models.soil_model import MirrorSymmetry, SoilModel, build_soil_model
 
     path = _cache_dir(cache_dir) / f"soil-{soil_digest(config)}.npz" if use_cache else None
     if path is not None and path.exists():
@@ -206,12 +206,16 @@ def cached_soil_model(config, *, cache_dir=None, progress: Progress | None = Non
             with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
                 mats = {name: sp.csr_matrix((z[f"{name}_data"], z[f"{name}_indices"], z[f"{name}_indptr"]),
                                             shape=tuple(z[f"{name}_shape"])) for name in ("K", "M", "C")}
-                # the fill-reducing order makes every factorisation ~10x cheaper: an entry
-                # without it (written before it was stored) is rebuilt
+                # the fill-reducing order makes every factorisation ~10x cheaper, and the mirror
+                # halves the reduction's: an entry without them (written before they were stored)
+                # is rebuilt
                 order = z["fill_order"] if "fill_order" in z.files else None
+                mirror = (MirrorSymmetry(perm=z["mirror_perm"], sign=z["mirror_sign"], order=z["mirror_order"])
+                          if "mirror_perm" in z.files else None)
+                current = order is not None and "mirror_checked" in z.files
                 model = SoilModel(iota=z["iota"], dof_h=int(z["dof_h"]), dof_phi=int(z["dof_phi"]),
-                                  metadata=json.loads(str(z["meta"])), fill_order=order, **mats)
-            if int(model.n_dofs) == mats["K"].shape[0] and order is not None:
+                                  metadata=json.loads(str(z["meta"])), fill_order=order, mirror=mirror, **mats)
+            if int(model.n_dofs) == mats["K"].shape[0] and current:
                 return model
         except Exception as exc:  # noqa: BLE001 - any unreadable entry is rebuilt
             warnings.warn(f"cache entry {path} unreadable ({exc}); rebuilding the soil model", stacklevel=2)
@@ -226,6 +230,11 @@ def cached_soil_model(config, *, cache_dir=None, progress: Progress | None = Non
                   "meta": np.array(json.dumps(_jsonable(model.metadata)))}
         if model.fill_order is not None:
             arrays["fill_order"] = np.asarray(model.fill_order)
+        arrays["mirror_checked"] = np.array(model.mirror is not None)
+        if model.mirror is not None:
+            arrays.update(mirror_perm=model.mirror.perm, mirror_sign=model.mirror.sign,
+                          mirror_order=model.mirror.order if model.mirror.order is not None
+                          else np.arange(model.n_dofs))
         for name in ("K", "M", "C"):
             X = getattr(model, name)
             arrays.update({f"{name}_data": X.data, f"{name}_indices": X.indices, f"{name}_indptr": X.indptr,

@@ -43,7 +43,7 @@ from rtdsst.models.constraints import (
 from rtdsst.models.hexahedra import NODE_XI, element_matrices
 from rtdsst.models.ordering import grid_nested_dissection
 from rtdsst.models.soil_mesh import FOUNDATION_ID, SoilGrid, build_grid, layer_properties
-from rtdsst.models.soil_model import Progress, SoilModel, rayleigh_coefficients
+from rtdsst.models.soil_model import MirrorSymmetry, Progress, SoilModel, rayleigh_coefficients
 
 
 def layer_damping_ratios(soil) -> np.ndarray:
@@ -125,14 +125,35 @@ def _sym(a: sp.spmatrix) -> sp.csr_matrix:
     return (0.5 * (a + a.T)).tocsr()
 
 
-def _dof_order(grid: SoilGrid, fixed: np.ndarray, rigid: np.ndarray, master: int) -> np.ndarray:
-    """Nested-dissection order of the model DOFs (free node DOFs as numbered by T, masters last)."""
+def _dof_order(grid: SoilGrid, fixed: np.ndarray, rigid: np.ndarray, master: int,
+               node_order: np.ndarray | None = None) -> np.ndarray:
+    """Nested-dissection order of the model DOFs (free node DOFs as numbered by T, masters last).
+
+    ``node_order``: the grid's nodes in another order (default: the nested dissection of the grid).
+    """
     free = ~fixed & ~rigid
     reduced = np.full(grid.n_nodes, -1)
     reduced[free] = np.arange(np.count_nonzero(free))
-    nodes = reduced[grid_nested_dissection(len(grid.x), len(grid.y), len(grid.z))]
+    if node_order is None:
+        node_order = grid_nested_dissection(len(grid.x), len(grid.y), len(grid.z))
+    nodes = reduced[node_order]
     nodes = nodes[nodes >= 0]
     return np.concatenate([(3 * nodes[:, None] + np.arange(3)).ravel(), master + np.arange(6)])
+
+
+def _half_node_order(grid: SoilGrid) -> np.ndarray:
+    """The nodes with the nested dissection of the grid's half y <= mirror plane first, then the others.
+
+    Taken through the mirror (:meth:`MirrorSymmetry.symmetric_basis`), it orders the symmetric
+    half of the DOFs as the dissection of a grid half the size: a quarter of the flops of the whole.
+    """
+    nxp, nyp, nzp = len(grid.x), len(grid.y), len(grid.z)
+    nyh = (nyp + 1) // 2
+    h = grid_nested_dissection(nxp, nyh, nzp)
+    i, j, k = h % nxp, (h // nxp) % nyh, h // (nxp * nyh)
+    first = i + nxp * (j + nyp * k)
+    rest = np.setdiff1d(np.arange(grid.n_nodes), first)
+    return np.concatenate([first, rest])
 
 
 def _constrained_order(order: np.ndarray, S: sp.csr_matrix, representative: np.ndarray,
@@ -196,6 +217,49 @@ def kinematic_constraints(soil, grid: SoilGrid, fixed: np.ndarray, rigid: np.nda
     column[representative] = np.arange(representative.size)
     tied = np.array([column[g[0]] for g in groups], dtype=np.int64)
     return S, representative, tied, n_master
+
+
+#: The reflection y -> -y: sign of each node DOF (x, y, z) and of each master (U_x, U_y, U_z, theta_x..z).
+_NODE_SIGN = np.array([1.0, -1.0, 1.0])
+_MASTER_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+
+
+def mirror_symmetry(grid: SoilGrid, free: np.ndarray, master: int, S: sp.csr_matrix, representative: np.ndarray,
+                    pivot_y: float, order: np.ndarray | None = None) -> MirrorSymmetry | None:
+    """The reflection in the x-z plane through the foundation's centre, on the model's DOFs.
+
+    None when the grid is not its own mirror image there (the foundation off the centre in
+    y, or an uneven grading), or when the constraints do not map onto themselves. The
+    caller checks that K, M, C and iota are unchanged by it (:class:`MirrorSymmetry`).
+    """
+    y = grid.y
+    if not np.allclose(y + y[::-1], 2.0 * pivot_y, rtol=0.0, atol=1e-9 * max(1.0, float(np.ptp(y)))):
+        return None
+    nxp, nyp = len(grid.x), len(grid.y)
+    node = np.arange(grid.n_nodes)
+    i, j, k = node % nxp, (node // nxp) % nyp, node // (nxp * nyp)
+    mirrored = i + nxp * ((nyp - 1 - j) + nyp * k)
+    if not np.array_equal(free[mirrored], free):
+        return None
+    position = np.full(grid.n_nodes, -1)
+    position[free] = np.arange(np.count_nonzero(free))
+    free_nodes = np.flatnonzero(free)
+    # on the DOFs before the constraints (3 per free node, then the 6 masters)
+    t_perm = np.concatenate([(3 * position[mirrored[free_nodes]][:, None] + np.arange(3)).ravel(),
+                             master + np.arange(6)])
+    t_sign = np.concatenate([np.tile(_NODE_SIGN, free_nodes.size), _MASTER_SIGN])
+    # through the constraints: each kept DOF to the DOF its mirror follows
+    rows = S.tocsr()
+    counts = np.diff(rows.indptr)
+    follows = np.full(rows.shape[0], -1)
+    follows[counts == 1] = rows.indices[rows.indptr[:-1][counts == 1]]
+    perm = follows[t_perm[representative]]
+    if np.any(perm < 0):
+        return None
+    try:
+        return MirrorSymmetry(perm=perm, sign=t_sign[representative], order=order)
+    except ModelError:
+        return None
 
 
 def build_soil_model(soil, foundation, *, progress: Progress | None = None, lumped_mass: bool = False,
@@ -335,8 +399,15 @@ def build_soil_model(soil, foundation, *, progress: Progress | None = None, lump
                                     * foundation.height),
         "build_time_s": None,
     }
+    half_order = _dof_order(grid, fixed, rigid, master, _half_node_order(grid))
+    if constrained:
+        half_order = _constrained_order(half_order, S, representative, tied, n_master)
+    mirror = mirror_symmetry(grid, ~fixed & ~rigid, master, S, representative, pivot[1], half_order)
+    if mirror is not None and not (mirror.is_symmetric(iota) and all(mirror.leaves_unchanged(A) for A in (K, M, C))):
+        mirror = None  # a grid that looks symmetric but whose matrices are not (materials, boundaries)
+    metadata["mirror"] = ("the x-z plane through the foundation centre" if mirror is not None else "none")
     model = SoilModel(K=K, M=M, C=C, iota=iota, dof_h=dof_h, dof_phi=dof_phi,
-                      metadata=metadata, fill_order=order)
+                      metadata=metadata, fill_order=order, mirror=mirror)
     model.metadata["build_time_s"] = time.perf_counter() - t0
     report("done", 1.0)
     return model

@@ -56,6 +56,86 @@ def _frozen_csr(name: str, matrix: Any, n: int | None) -> sp.csr_matrix:
     return a
 
 
+@dataclass(frozen=True, eq=False)
+class MirrorSymmetry:
+    """A reflection of the model onto itself: DOF d moves to ``perm[d]`` with the factor ``sign[d]`` (+1 or -1).
+
+    The soil box built from the test description is its own mirror image in the x-z
+    plane through the foundation's centre: x and z displacements keep their sign, y
+    displacements and the rotations about x and z change it. K, M, C, the influence
+    vector and both interface DOFs are unchanged by the reflection (checked when the
+    model is built), so the response to the x ground motion and to the interface
+    loads is symmetric: it lies in the subspace :meth:`symmetric_basis` spans, of
+    about half the DOFs.
+    """
+
+    perm: np.ndarray
+    sign: np.ndarray
+    #: A DOF order whose first DOF of each pair is a fill-reducing order of the symmetric half, or None.
+    order: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        perm = np.array(self.perm, dtype=np.int64, copy=True).reshape(-1)
+        sign = np.array(self.sign, dtype=float, copy=True).reshape(-1)
+        n = perm.size
+        if (sign.shape != (n,) or not np.array_equal(np.sort(perm), np.arange(n))
+                or not np.array_equal(perm[perm], np.arange(n)) or not np.all(np.abs(sign) == 1.0)
+                or not np.array_equal(sign[perm], sign)):
+            raise ModelError("soil model: the mirror must be a signed permutation that is its own inverse")
+        arrays = [("perm", perm), ("sign", sign)]
+        if self.order is not None:
+            order = np.array(self.order, dtype=np.int64, copy=True).reshape(-1)
+            if not np.array_equal(np.sort(order), np.arange(n)):
+                raise ModelError(f"soil model: the mirror's order must be a permutation of 0..{n - 1}")
+            arrays.append(("order", order))
+        for name, a in arrays:
+            a.flags.writeable = False
+            object.__setattr__(self, name, a)
+
+    def reflect(self, x: np.ndarray) -> np.ndarray:
+        """The mirror image of the field(s) ``x`` (n,) or (n, k)."""
+        s = self.sign if x.ndim == 1 else self.sign[:, None]
+        out = np.empty_like(x)
+        out[self.perm] = s * x
+        return out
+
+    def is_symmetric(self, x: np.ndarray, rtol: float = 1e-12) -> bool:
+        """Whether the field(s) ``x`` equal their mirror image (to ``rtol`` of the largest entry)."""
+        scale = float(np.max(np.abs(x))) if x.size else 0.0
+        return bool(np.max(np.abs(self.reflect(x) - x), initial=0.0) <= rtol * scale)
+
+    def leaves_unchanged(self, matrix: sp.csr_matrix, rtol: float = SYMMETRY_TOL) -> bool:
+        """Whether the reflection maps ``matrix`` onto itself (to ``rtol`` of its largest entry)."""
+        S = sp.csr_matrix((self.sign, (self.perm, np.arange(self.perm.size))), shape=matrix.shape)
+        diff = abs(S.T @ matrix @ S - matrix)
+        scale = float(np.max(np.abs(matrix.data))) if matrix.nnz else 0.0
+        return not diff.nnz or float(diff.max()) <= rtol * max(scale, 1e-300)
+
+    def symmetric_basis(self, order: np.ndarray | None = None) -> sp.csc_matrix:
+        """Orthonormal P (n, n_s) spanning the symmetric fields: one column per pair of mirrored DOFs
+        ((e_d + sign e_perm[d]) / sqrt 2) and per DOF on the mirror plane that keeps its sign (e_d).
+
+        The columns follow ``order`` (default 0..n-1), each at the first DOF of its pair: with
+        :attr:`order`, 0..n_s-1 is then a fill-reducing order of P^T K P.
+        """
+        n = self.perm.size
+        if order is None:
+            order = np.arange(n)
+        position = np.empty(n, dtype=np.int64)
+        position[np.asarray(order)] = np.arange(n)
+        first = (position <= position[self.perm]) & ~((self.perm == np.arange(n)) & (self.sign < 0.0))
+        first_dofs = np.flatnonzero(first)
+        first_dofs = first_dofs[np.argsort(position[first_dofs], kind="stable")]
+        partner = self.perm[first_dofs]
+        paired = partner != first_dofs
+        column = np.arange(first_dofs.size)
+        half = 1.0 / np.sqrt(2.0)
+        rows = np.concatenate([first_dofs, partner[paired]])
+        cols = np.concatenate([column, column[paired]])
+        vals = np.concatenate([np.where(paired, half, 1.0), half * self.sign[first_dofs[paired]]])
+        return sp.csc_matrix((vals, (rows, cols)), shape=(n, first_dofs.size))
+
+
 @dataclass(frozen=True)
 class SoilModel:
     """Soil + rigid foundation: sparse matrices and the two interface DOFs.
@@ -81,6 +161,9 @@ class SoilModel:
     fill_order : numpy.ndarray or None
         Optional fill-reducing permutation of the DOFs for sparse factorisations of K
         (the builder gives a nested-dissection order of its grid); None: the solver's own.
+    mirror : MirrorSymmetry or None
+        A reflection that leaves the model unchanged (the builder finds the soil box's), or
+        None. The Ritz reduction then works on the symmetric half of the DOFs.
     """
 
     K: sp.csr_matrix
@@ -91,6 +174,7 @@ class SoilModel:
     dof_phi: int
     metadata: dict = field(default_factory=dict)
     fill_order: np.ndarray | None = None
+    mirror: MirrorSymmetry | None = None
 
     def __post_init__(self) -> None:
         K = _frozen_csr("K", self.K, None)
@@ -137,11 +221,44 @@ class SoilModel:
                 raise ModelError(f"soil model: fill_order must be a permutation of 0..{n - 1}")
             order.flags.writeable = False
             object.__setattr__(self, "fill_order", order)
+        mirror = self.mirror
+        if mirror is not None:
+            if mirror.perm.size != n:
+                raise ModelError(f"soil model: the mirror has {mirror.perm.size} DOFs, expected {n}")
+            for d in (dof_h, dof_phi):
+                if mirror.perm[d] != d or mirror.sign[d] != 1.0:
+                    raise ModelError(f"soil model: the mirror moves interface DOF {d}; it must keep dof_h and dof_phi")
+            if not mirror.is_symmetric(iota) or not all(mirror.leaves_unchanged(A) for A in (K, M, C)):
+                raise ModelError("soil model: the mirror does not leave K, M, C and iota unchanged")
         meta = dict(self.metadata)
         meta.setdefault("n_dofs", n)
         for name, value in (("K", K), ("M", M), ("C", C), ("iota", iota), ("dof_h", dof_h),
                             ("dof_phi", dof_phi), ("metadata", meta)):
             object.__setattr__(self, name, value)
+
+    @classmethod
+    def derived(cls, K, M, C, iota, dof_h: int, dof_phi: int, metadata: dict, fill_order=None) -> SoilModel:
+        """A model computed from a validated one by a congruence (``P^T A P`` with P orthonormal), kept
+        without checking again: symmetry, a positive mass and stiffness diagonal and the interface
+        DOFs carry over. The matrices are taken as given (CSR, read-only from here on)."""
+        model = object.__new__(cls)
+        fields = dict(K=sp.csr_matrix(K), M=sp.csr_matrix(M), C=sp.csr_matrix(C),
+                      iota=np.array(iota, dtype=float).reshape(-1), dof_h=int(dof_h), dof_phi=int(dof_phi),
+                      metadata=dict(metadata, n_dofs=int(K.shape[0])),
+                      fill_order=None if fill_order is None else np.array(fill_order, dtype=np.int64), mirror=None)
+        for name in ("K", "M", "C"):
+            a = fields[name]
+            a.sum_duplicates()  # canonical, as every model's matrices: scipy sorts nothing in place later
+            a.sort_indices()
+            a.eliminate_zeros()
+            for array in (a.data, a.indices, a.indptr):
+                array.flags.writeable = False
+        for name in ("iota", "fill_order"):
+            if fields[name] is not None:
+                fields[name].flags.writeable = False
+        for name, value in fields.items():
+            object.__setattr__(model, name, value)
+        return model
 
     @property
     def n_dofs(self) -> int:
