@@ -932,6 +932,23 @@ static void on_command(Controller *c, long s, const double kin[3], unsigned stat
   else if (c->tripped && c->state == RUN) start_ramp(c, "tripped");
 }
 
+/* One datagram from the link: a command is handled (its sender becomes the peer), anything else counted.
+ * Returns whether it was a command. */
+static int take_datagram(Controller *c, const uint8_t *buf, ssize_t n, const struct sockaddr_in *from) {
+  if (n < 0 || c->stopped) return 0;
+  long s = 0;
+  double kin[3];
+  unsigned status;
+  if (!decode_command(c, buf, (int)n, &s, kin, &status)) {
+    c->bad_commands++;
+    return 0;
+  }
+  c->peer = *from; /* samples go to where the commands come from */
+  c->have_peer = 1;
+  on_command(c, s, kin, status);
+  return 1;
+}
+
 /* After a stop request: the commands already queued at the socket reached the controller, so each is
  * handled as any other (counted; in rtdsst's clock applied and answered) before the summary line. */
 static void drain(Controller *c, uint8_t *buf, size_t size) {
@@ -940,17 +957,7 @@ static void drain(Controller *c, uint8_t *buf, size_t size) {
     socklen_t fl = sizeof from;
     ssize_t n = recvfrom(c->sock, buf, size, MSG_DONTWAIT, (struct sockaddr *)&from, &fl);
     if (n < 0) return;
-    if (c->stopped) continue;
-    long s = 0;
-    double kin[3];
-    unsigned status;
-    if (!decode_command(c, buf, (int)n, &s, kin, &status)) {
-      c->bad_commands++;
-    } else {
-      c->peer = from;
-      c->have_peer = 1;
-      on_command(c, s, kin, status);
-    }
+    take_datagram(c, buf, n, &from);
   }
 }
 
@@ -983,23 +990,13 @@ static int run(Controller *c) {
       struct sockaddr_in from;
       socklen_t fl = sizeof from;
       ssize_t n = recvfrom(c->sock, buf, sizeof buf, 0, (struct sockaddr *)&from, &fl);
-      if (n >= 0 && !c->stopped) {
-        long s = 0;
-        double kin[3];
-        unsigned status;
-        if (!decode_command(c, buf, (int)n, &s, kin, &status)) {
-          c->bad_commands++;
-        } else {
-          c->peer = from; /* samples go to where the commands come from */
-          c->have_peer = 1;
-          int was_idle = c->state == IDLE;
-          on_command(c, s, kin, status);
-          if (was_idle && c->state == RUN && o->controller_clock) {
-            t0 = now_ns();
-            next_tick = t0 + c->period_ns;
-          }
-          if (c->state == RAMP && c->ramp_j == 0 && (was_idle || next_tick <= now)) next_tick = now_ns() + c->period_ns;
+      int was_idle = c->state == IDLE;
+      if (take_datagram(c, buf, n, &from)) {
+        if (was_idle && c->state == RUN && o->controller_clock) {
+          t0 = now_ns();
+          next_tick = t0 + c->period_ns;
         }
+        if (c->state == RAMP && c->ramp_j == 0 && (was_idle || next_tick <= now)) next_tick = now_ns() + c->period_ns;
       }
       continue;
     }
