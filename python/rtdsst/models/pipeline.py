@@ -206,15 +206,18 @@ def cached_soil_model(config, *, cache_dir=None, progress: Progress | None = Non
             with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
                 mats = {name: sp.csr_matrix((z[f"{name}_data"], z[f"{name}_indices"], z[f"{name}_indptr"]),
                                             shape=tuple(z[f"{name}_shape"])) for name in ("K", "M", "C")}
-                # the fill-reducing order makes every factorisation ~10x cheaper, and the mirror
-                # halves the reduction's: an entry without them (written before they were stored)
-                # is rebuilt
+                # the fill-reducing order makes every factorisation ~10x cheaper, and the mirrors
+                # the reduction's ~4x: an entry without them (written before they were stored) is
+                # rebuilt
                 order = z["fill_order"] if "fill_order" in z.files else None
-                mirror = (MirrorSymmetry(perm=z["mirror_perm"], sign=z["mirror_sign"], order=z["mirror_order"])
-                          if "mirror_perm" in z.files else None)
-                current = order is not None and "mirror_checked" in z.files
+                current = order is not None and "n_mirrors" in z.files
+                mirrors = tuple(MirrorSymmetry(perm=z[f"mirror{i}_perm"], sign=z[f"mirror{i}_sign"],
+                                               parity=float(z[f"mirror{i}_parity"]))
+                                for i in range(int(z["n_mirrors"]) if current else 0))
+                symmetric_order = z["symmetric_order"] if "symmetric_order" in z.files else None
                 model = SoilModel(iota=z["iota"], dof_h=int(z["dof_h"]), dof_phi=int(z["dof_phi"]),
-                                  metadata=json.loads(str(z["meta"])), fill_order=order, mirror=mirror, **mats)
+                                  metadata=json.loads(str(z["meta"])), fill_order=order, mirrors=mirrors,
+                                  symmetric_order=symmetric_order, **mats)
             if int(model.n_dofs) == mats["K"].shape[0] and current:
                 return model
         except Exception as exc:  # noqa: BLE001 - any unreadable entry is rebuilt
@@ -230,11 +233,12 @@ def cached_soil_model(config, *, cache_dir=None, progress: Progress | None = Non
                   "meta": np.array(json.dumps(_jsonable(model.metadata)))}
         if model.fill_order is not None:
             arrays["fill_order"] = np.asarray(model.fill_order)
-        arrays["mirror_checked"] = np.array(model.mirror is not None)
-        if model.mirror is not None:
-            arrays.update(mirror_perm=model.mirror.perm, mirror_sign=model.mirror.sign,
-                          mirror_order=model.mirror.order if model.mirror.order is not None
-                          else np.arange(model.n_dofs))
+        arrays["n_mirrors"] = np.array(len(model.mirrors))
+        for i, mirror in enumerate(model.mirrors):
+            arrays.update({f"mirror{i}_perm": mirror.perm, f"mirror{i}_sign": mirror.sign,
+                           f"mirror{i}_parity": np.array(mirror.parity)})
+        if model.symmetric_order is not None:
+            arrays["symmetric_order"] = np.asarray(model.symmetric_order)
         for name in ("K", "M", "C"):
             X = getattr(model, name)
             arrays.update({f"{name}_data": X.data, f"{name}_indices": X.indices, f"{name}_indptr": X.indptr,

@@ -41,7 +41,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from rtdsst.errors import ModelError
-from rtdsst.models.soil_model import Progress, SoilModel
+from rtdsst.models.soil_model import Progress, SoilModel, symmetric_part
 
 # factorize_dynamic is used through this module by the frequency response
 from rtdsst.models.sparse_direct import (  # noqa: F401
@@ -54,7 +54,7 @@ from rtdsst.models.sparse_direct import (  # noqa: F401
 
 #: Version of the generation algorithm, part of the reduced model's cache key
 #: (2: damped frequency-shifted blocks, ``shifts_hz``; 3: block Gram-Schmidt and the
-#: PARDISO factorisations; 4: on the symmetric half of a mirror-symmetric model - 3 and 4
+#: PARDISO factorisations; 4: on the fields the mirrors of the model keep - 3 and 4
 #: span the same space, with other rounding). Bump it with any change that changes the vectors.
 RITZ_METHOD_VERSION = 4
 
@@ -304,9 +304,9 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
     and converges from the lowest frequency up - missing the foundation's 5-15 Hz response
     of the default soil with 60 vectors.
 
-    A model with a mirror (:attr:`SoilModel.mirror`, the built soil box) is reduced on its
-    symmetric half when every start load is symmetric: the same space at about a quarter of
-    the factorisations' cost (``info["symmetric_dofs"]``; docs/reduction.md).
+    A model with mirrors (:attr:`SoilModel.mirrors`, the built soil box's two) is reduced on
+    the fields they keep when every start load is kept by them: the same space, from a
+    quarter of the DOFs (``info["symmetric_dofs"]``; docs/reduction.md).
 
     Parameters
     ----------
@@ -342,9 +342,9 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
         raise ModelError(f"Ritz reduction: stop = {stop!r}, expected 'count' or 'participation'")
     options = dict(n_vectors=n_vectors, stop=stop, participation_target=participation_target,
                    damping_vectors=damping_vectors, shifts_hz=shifts_hz, backend=backend, progress=progress)
-    mirror = model.mirror
-    if mirror is not None and (extra_loads is None or mirror.is_symmetric(np.asarray(extra_loads, dtype=float))):
-        return _on_the_symmetric_half(model, extra_loads, options)
+    extra = None if extra_loads is None else np.asarray(extra_loads, dtype=float).reshape(model.n_dofs, -1)
+    if model.mirrors and (extra is None or all(m.keeps(extra) for m in model.mirrors)):
+        return _on_the_symmetric_part(model, extra, options)
     n = model.n_dofs
     if not 1 <= int(n_vectors) <= n:
         raise ModelError(f"Ritz reduction: n_vectors = {n_vectors!r}, expected 1..{n} (the model's DOFs)")
@@ -459,33 +459,32 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
                            "cpu_s": time.process_time() - cpu0})
 
 
-def _on_the_symmetric_half(model: SoilModel, extra_loads, options: dict) -> RitzBasis:
-    """The Ritz vectors of a mirror-symmetric model, generated on its symmetric DOFs.
+def _on_the_symmetric_part(model: SoilModel, extra_loads, options: dict) -> RitzBasis:
+    """The Ritz vectors of a mirror-symmetric model, generated on the fields its mirrors keep.
 
-    Every start load is symmetric and K, M and C commute with the reflection, so every
-    vector the generation makes is symmetric: with P the orthonormal basis of the
-    symmetric fields, ``Z(w)^-1 L = P (P^T Z(w) P)^-1 P^T L``, and likewise for K and for
-    the M-inner products. The generation on ``P^T K P``, ``P^T M P``, ``P^T C P`` (about
-    half the DOFs, factorised at about a quarter of the cost) therefore spans the same
-    space as on the whole model; the vectors are ``P Phi_s``.
+    Every start load is kept by each mirror (``R L = parity L``) and K, M and C commute with
+    the reflections, so every vector the generation makes is kept too: with P the orthonormal
+    basis of the kept fields, ``Z(w)^-1 L = P (P^T Z(w) P)^-1 P^T L``, and likewise for K
+    and for the M-inner products. The generation on ``P^T K P``, ``P^T M P``, ``P^T C P``
+    (a quarter of the DOFs with the soil box's two mirrors) therefore spans the same space
+    as on the whole model; the vectors are ``P Phi_s``.
     """
     t0, cpu0 = time.perf_counter(), time.process_time()
-    mirror = model.mirror
-    order = mirror.order if mirror.order is not None else model.fill_order
-    P = mirror.symmetric_basis(order)
+    order = model.symmetric_order if model.symmetric_order is not None else model.fill_order
+    P = symmetric_part(model.mirrors, order)
     Pt = P.T.tocsr()
     column = np.full(model.n_dofs, -1)
-    column[P.indices[P.indptr[:-1]]] = np.arange(P.shape[1])  # each column's first DOF
-    half = SoilModel.derived(K=Pt @ model.K @ P, M=Pt @ model.M @ P, C=Pt @ model.C @ P, iota=Pt @ model.iota,
+    column[P.indices[P.indptr[:-1]]] = np.arange(P.shape[1])  # a DOF of each column (the interface DOFs: theirs)
+    part = SoilModel.derived(K=Pt @ model.K @ P, M=Pt @ model.M @ P, C=Pt @ model.C @ P, iota=Pt @ model.iota,
                              dof_h=int(column[model.dof_h]), dof_phi=int(column[model.dof_phi]),
-                             metadata={"source": "the symmetric half of the model"},
+                             metadata={"source": "the fields the model's mirrors keep"},
                              fill_order=None if order is None else np.arange(P.shape[1]))
     projection_s, projection_cpu_s = time.perf_counter() - t0, time.process_time() - cpu0
-    extra = None if extra_loads is None else Pt @ np.asarray(extra_loads, dtype=float).reshape(model.n_dofs, -1)
-    basis = load_dependent_ritz(half, extra_loads=extra, **options)
-    info = dict(basis.info, n_dofs=model.n_dofs, symmetric_dofs=half.n_dofs, mirror=model.metadata.get("mirror"))
-    info["timings_s"] = {"symmetric half": projection_s, **info["timings_s"]}
-    info["cpu_timings_s"] = {"symmetric half": projection_cpu_s, **info["cpu_timings_s"]}
+    basis = load_dependent_ritz(part, extra_loads=None if extra_loads is None else Pt @ extra_loads, **options)
+    info = dict(basis.info, n_dofs=model.n_dofs, symmetric_dofs=part.n_dofs,
+                mirrors=list(model.metadata.get("mirrors", [])))
+    info["timings_s"] = {"symmetric part": projection_s, **info["timings_s"]}
+    info["cpu_timings_s"] = {"symmetric part": projection_cpu_s, **info["cpu_timings_s"]}
     info["cpu_s"] = time.process_time() - cpu0
     return RitzBasis(Phi=np.asarray(P @ basis.Phi), frequencies_hz=basis.frequencies_hz,
                      participation=basis.participation, cumulative_participation=basis.cumulative_participation,

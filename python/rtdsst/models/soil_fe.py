@@ -141,21 +141,6 @@ def _dof_order(grid: SoilGrid, fixed: np.ndarray, rigid: np.ndarray, master: int
     return np.concatenate([(3 * nodes[:, None] + np.arange(3)).ravel(), master + np.arange(6)])
 
 
-def _half_node_order(grid: SoilGrid) -> np.ndarray:
-    """The nodes with the nested dissection of the grid's half y <= mirror plane first, then the others.
-
-    Taken through the mirror (:meth:`MirrorSymmetry.symmetric_basis`), it orders the symmetric
-    half of the DOFs as the dissection of a grid half the size: a quarter of the flops of the whole.
-    """
-    nxp, nyp, nzp = len(grid.x), len(grid.y), len(grid.z)
-    nyh = (nyp + 1) // 2
-    h = grid_nested_dissection(nxp, nyh, nzp)
-    i, j, k = h % nxp, (h // nxp) % nyh, h // (nxp * nyh)
-    first = i + nxp * (j + nyp * k)
-    rest = np.setdiff1d(np.arange(grid.n_nodes), first)
-    return np.concatenate([first, rest])
-
-
 def _constrained_order(order: np.ndarray, S: sp.csr_matrix, representative: np.ndarray,
                        tied: np.ndarray, n_master: int) -> np.ndarray:
     """The fill order of the constrained DOFs: ``order`` mapped through S, tied DOFs just before the masters.
@@ -219,35 +204,51 @@ def kinematic_constraints(soil, grid: SoilGrid, fixed: np.ndarray, rigid: np.nda
     return S, representative, tied, n_master
 
 
-#: The reflection y -> -y: sign of each node DOF (x, y, z) and of each master (U_x, U_y, U_z, theta_x..z).
-_NODE_SIGN = np.array([1.0, -1.0, 1.0])
-_MASTER_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+#: The loads' parity in the mirror normal to x and to y: the x ground motion, the x force and the
+#: moment about y are reversed by the first and kept by the second.
+_PARITY = {0: -1.0, 1: 1.0}
 
 
-def mirror_symmetry(grid: SoilGrid, free: np.ndarray, master: int, S: sp.csr_matrix, representative: np.ndarray,
-                    pivot_y: float, order: np.ndarray | None = None) -> MirrorSymmetry | None:
-    """The reflection in the x-z plane through the foundation's centre, on the model's DOFs.
+def _reflection_signs(axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """Signs of a node's (u_x, u_y, u_z) and of the masters (U_x, U_y, U_z, theta_x, theta_y, theta_z) in
+    the reflection normal to ``axis``: the normal translation reverses, and the rotations about the two
+    other axes (a rotation is a pseudo-vector)."""
+    node = np.ones(3)
+    node[axis] = -1.0
+    rotation = -np.ones(3)
+    rotation[axis] = 1.0
+    return node, np.concatenate([node, rotation])
 
-    None when the grid is not its own mirror image there (the foundation off the centre in
-    y, or an uneven grading), or when the constraints do not map onto themselves. The
-    caller checks that K, M, C and iota are unchanged by it (:class:`MirrorSymmetry`).
+
+def mirror_symmetry(grid: SoilGrid, axis: int, free: np.ndarray, master: int, S: sp.csr_matrix,
+                    representative: np.ndarray, pivot: np.ndarray) -> MirrorSymmetry | None:
+    """The reflection in the plane normal to ``axis`` (0: x, 1: y) through the foundation's centre.
+
+    None when the grid is not its own mirror image there (the foundation off the centre, or an
+    uneven grading), or when the constraints do not map onto themselves. The caller checks that
+    K, M, C and iota are unchanged by it (:class:`MirrorSymmetry`).
     """
-    y = grid.y
-    if not np.allclose(y + y[::-1], 2.0 * pivot_y, rtol=0.0, atol=1e-9 * max(1.0, float(np.ptp(y)))):
+    line = (grid.x, grid.y)[axis]
+    if not np.allclose(line + line[::-1], 2.0 * pivot[axis], rtol=0.0, atol=1e-9 * max(1.0, float(np.ptp(line)))):
         return None
     nxp, nyp = len(grid.x), len(grid.y)
     node = np.arange(grid.n_nodes)
     i, j, k = node % nxp, (node // nxp) % nyp, node // (nxp * nyp)
-    mirrored = i + nxp * ((nyp - 1 - j) + nyp * k)
+    if axis == 0:
+        i = nxp - 1 - i
+    else:
+        j = nyp - 1 - j
+    mirrored = i + nxp * (j + nyp * k)
     if not np.array_equal(free[mirrored], free):
         return None
     position = np.full(grid.n_nodes, -1)
     position[free] = np.arange(np.count_nonzero(free))
     free_nodes = np.flatnonzero(free)
+    node_sign, master_sign = _reflection_signs(axis)
     # on the DOFs before the constraints (3 per free node, then the 6 masters)
     t_perm = np.concatenate([(3 * position[mirrored[free_nodes]][:, None] + np.arange(3)).ravel(),
                              master + np.arange(6)])
-    t_sign = np.concatenate([np.tile(_NODE_SIGN, free_nodes.size), _MASTER_SIGN])
+    t_sign = np.concatenate([np.tile(node_sign, free_nodes.size), master_sign])
     # through the constraints: each kept DOF to the DOF its mirror follows
     rows = S.tocsr()
     counts = np.diff(rows.indptr)
@@ -257,9 +258,26 @@ def mirror_symmetry(grid: SoilGrid, free: np.ndarray, master: int, S: sp.csr_mat
     if np.any(perm < 0):
         return None
     try:
-        return MirrorSymmetry(perm=perm, sign=t_sign[representative], order=order)
+        return MirrorSymmetry(perm=perm, sign=t_sign[representative], parity=_PARITY[axis])
     except ModelError:
         return None
+
+
+def _quarter_node_order(grid: SoilGrid, axes) -> np.ndarray:
+    """The nodes with the nested dissection of the grid's part on one side of each mirror plane first.
+
+    Taken through the mirrors (:func:`rtdsst.models.soil_model.symmetric_part`), it orders the
+    kept fields as the dissection of that part of the grid: for both planes a grid a quarter the
+    size, about a sixteenth of the flops of the whole.
+    """
+    nxp, nyp, nzp = len(grid.x), len(grid.y), len(grid.z)
+    nxq = (nxp + 1) // 2 if 0 in axes else nxp
+    nyq = (nyp + 1) // 2 if 1 in axes else nyp
+    q = grid_nested_dissection(nxq, nyq, nzp)
+    i, j, k = q % nxq, (q // nxq) % nyq, q // (nxq * nyq)
+    first = i + nxp * (j + nyp * k)
+    rest = np.setdiff1d(np.arange(grid.n_nodes), first)
+    return np.concatenate([first, rest])
 
 
 def build_soil_model(soil, foundation, *, progress: Progress | None = None, lumped_mass: bool = False,
@@ -399,15 +417,20 @@ def build_soil_model(soil, foundation, *, progress: Progress | None = None, lump
                                     * foundation.height),
         "build_time_s": None,
     }
-    half_order = _dof_order(grid, fixed, rigid, master, _half_node_order(grid))
-    if constrained:
-        half_order = _constrained_order(half_order, S, representative, tied, n_master)
-    mirror = mirror_symmetry(grid, ~fixed & ~rigid, master, S, representative, pivot[1], half_order)
-    if mirror is not None and not (mirror.is_symmetric(iota) and all(mirror.leaves_unchanged(A) for A in (K, M, C))):
-        mirror = None  # a grid that looks symmetric but whose matrices are not (materials, boundaries)
-    metadata["mirror"] = ("the x-z plane through the foundation centre" if mirror is not None else "none")
-    model = SoilModel(K=K, M=M, C=C, iota=iota, dof_h=dof_h, dof_phi=dof_phi,
-                      metadata=metadata, fill_order=order, mirror=mirror)
+    mirrors = []
+    for axis in (0, 1):
+        mirror = mirror_symmetry(grid, axis, ~fixed & ~rigid, master, S, representative, pivot)
+        # a grid that looks symmetric but whose matrices are not (materials, boundaries) keeps none
+        if mirror is not None and mirror.keeps(iota) and all(mirror.leaves_unchanged(A) for A in (K, M, C)):
+            mirrors.append((axis, mirror))
+    symmetric_order = None
+    if mirrors:
+        symmetric_order = _dof_order(grid, fixed, rigid, master, _quarter_node_order(grid, [a for a, _m in mirrors]))
+        if constrained:
+            symmetric_order = _constrained_order(symmetric_order, S, representative, tied, n_master)
+    metadata["mirrors"] = [f"the {'yx'[axis]}-z plane through the foundation centre" for axis, _m in mirrors]
+    model = SoilModel(K=K, M=M, C=C, iota=iota, dof_h=dof_h, dof_phi=dof_phi, metadata=metadata,
+                      fill_order=order, mirrors=tuple(m for _a, m in mirrors), symmetric_order=symmetric_order)
     model.metadata["build_time_s"] = time.perf_counter() - t0
     report("done", 1.0)
     return model

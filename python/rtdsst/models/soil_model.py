@@ -60,19 +60,19 @@ def _frozen_csr(name: str, matrix: Any, n: int | None) -> sp.csr_matrix:
 class MirrorSymmetry:
     """A reflection of the model onto itself: DOF d moves to ``perm[d]`` with the factor ``sign[d]`` (+1 or -1).
 
-    The soil box built from the test description is its own mirror image in the x-z
-    plane through the foundation's centre: x and z displacements keep their sign, y
-    displacements and the rotations about x and z change it. K, M, C, the influence
-    vector and both interface DOFs are unchanged by the reflection (checked when the
-    model is built), so the response to the x ground motion and to the interface
-    loads is symmetric: it lies in the subspace :meth:`symmetric_basis` spans, of
-    about half the DOFs.
+    The soil box built from the test description is its own mirror image in the x-z plane
+    and in the y-z plane through the foundation's centre. A reflection reverses the
+    displacements normal to its plane and the rotations about the two axes in it (a
+    rotation is a pseudo-vector). K, M and C are unchanged by it, and the x ground motion
+    and both interface loads are each its own mirror image times ``parity``: +1 for the x-z
+    plane, -1 for the y-z plane (checked when the model is built). So is the whole
+    response to them, which therefore lies in the subspace :func:`symmetric_part` spans.
     """
 
     perm: np.ndarray
     sign: np.ndarray
-    #: A DOF order whose first DOF of each pair is a fill-reducing order of the symmetric half, or None.
-    order: np.ndarray | None = None
+    #: The factor the loads of a test take in this mirror: +1 symmetric, -1 antisymmetric.
+    parity: float = 1.0
 
     def __post_init__(self) -> None:
         perm = np.array(self.perm, dtype=np.int64, copy=True).reshape(-1)
@@ -80,17 +80,13 @@ class MirrorSymmetry:
         n = perm.size
         if (sign.shape != (n,) or not np.array_equal(np.sort(perm), np.arange(n))
                 or not np.array_equal(perm[perm], np.arange(n)) or not np.all(np.abs(sign) == 1.0)
-                or not np.array_equal(sign[perm], sign)):
-            raise ModelError("soil model: the mirror must be a signed permutation that is its own inverse")
-        arrays = [("perm", perm), ("sign", sign)]
-        if self.order is not None:
-            order = np.array(self.order, dtype=np.int64, copy=True).reshape(-1)
-            if not np.array_equal(np.sort(order), np.arange(n)):
-                raise ModelError(f"soil model: the mirror's order must be a permutation of 0..{n - 1}")
-            arrays.append(("order", order))
-        for name, a in arrays:
+                or not np.array_equal(sign[perm], sign) or self.parity not in (1.0, -1.0)):
+            raise ModelError("soil model: a mirror must be a signed permutation that is its own inverse, "
+                             "with parity +1 or -1")
+        for name, a in (("perm", perm), ("sign", sign)):
             a.flags.writeable = False
             object.__setattr__(self, name, a)
+        object.__setattr__(self, "parity", float(self.parity))
 
     def reflect(self, x: np.ndarray) -> np.ndarray:
         """The mirror image of the field(s) ``x`` (n,) or (n, k)."""
@@ -99,31 +95,35 @@ class MirrorSymmetry:
         out[self.perm] = s * x
         return out
 
-    def is_symmetric(self, x: np.ndarray, rtol: float = 1e-12) -> bool:
-        """Whether the field(s) ``x`` equal their mirror image (to ``rtol`` of the largest entry)."""
+    def keeps(self, x: np.ndarray, rtol: float = 1e-12) -> bool:
+        """Whether the field(s) ``x`` equal their mirror image times :attr:`parity` (to ``rtol`` of the largest)."""
         scale = float(np.max(np.abs(x))) if x.size else 0.0
-        return bool(np.max(np.abs(self.reflect(x) - x), initial=0.0) <= rtol * scale)
+        return bool(np.max(np.abs(self.reflect(x) - self.parity * x), initial=0.0) <= rtol * scale)
 
     def leaves_unchanged(self, matrix: sp.csr_matrix, rtol: float = SYMMETRY_TOL) -> bool:
         """Whether the reflection maps ``matrix`` onto itself (to ``rtol`` of its largest entry)."""
-        S = sp.csr_matrix((self.sign, (self.perm, np.arange(self.perm.size))), shape=matrix.shape)
-        diff = abs(S.T @ matrix @ S - matrix)
+        R = self.matrix()
+        diff = abs(R.T @ matrix @ R - matrix)
         scale = float(np.max(np.abs(matrix.data))) if matrix.nnz else 0.0
         return not diff.nnz or float(diff.max()) <= rtol * max(scale, 1e-300)
 
-    def symmetric_basis(self, order: np.ndarray | None = None) -> sp.csc_matrix:
-        """Orthonormal P (n, n_s) spanning the symmetric fields: one column per pair of mirrored DOFs
-        ((e_d + sign e_perm[d]) / sqrt 2) and per DOF on the mirror plane that keeps its sign (e_d).
+    def matrix(self) -> sp.csr_matrix:
+        """The reflection R as a sparse matrix: ``R x`` = :meth:`reflect` (x)."""
+        n = self.perm.size
+        return sp.csr_matrix((self.sign, (self.perm, np.arange(n))), shape=(n, n))
 
-        The columns follow ``order`` (default 0..n-1), each at the first DOF of its pair: with
-        :attr:`order`, 0..n_s-1 is then a fill-reducing order of P^T K P.
+    def kept_basis(self, order: np.ndarray | None = None) -> sp.csc_matrix:
+        """Orthonormal P (n, n_s) spanning the fields this mirror keeps (R x = parity x): one column per
+        pair of mirrored DOFs, (e_d + parity sign_d e_perm[d]) / sqrt 2, and one per DOF on the mirror plane
+        with sign = parity (e_d; the others are zero in every kept field).
+
+        The columns follow ``order`` (default 0..n-1), each at the first DOF of its pair.
         """
         n = self.perm.size
-        if order is None:
-            order = np.arange(n)
+        order = np.arange(n) if order is None else np.asarray(order)
         position = np.empty(n, dtype=np.int64)
-        position[np.asarray(order)] = np.arange(n)
-        first = (position <= position[self.perm]) & ~((self.perm == np.arange(n)) & (self.sign < 0.0))
+        position[order] = np.arange(n)
+        first = (position <= position[self.perm]) & ~((self.perm == np.arange(n)) & (self.sign != self.parity))
         first_dofs = np.flatnonzero(first)
         first_dofs = first_dofs[np.argsort(position[first_dofs], kind="stable")]
         partner = self.perm[first_dofs]
@@ -132,8 +132,35 @@ class MirrorSymmetry:
         half = 1.0 / np.sqrt(2.0)
         rows = np.concatenate([first_dofs, partner[paired]])
         cols = np.concatenate([column, column[paired]])
-        vals = np.concatenate([np.where(paired, half, 1.0), half * self.sign[first_dofs[paired]]])
+        vals = np.concatenate([np.where(paired, half, 1.0), half * self.parity * self.sign[first_dofs[paired]]])
         return sp.csc_matrix((vals, (rows, cols)), shape=(n, first_dofs.size))
+
+    def on(self, P: sp.csc_matrix) -> MirrorSymmetry:
+        """This reflection on the coordinates of P's columns (P: the kept basis of a mirror it commutes with)."""
+        P = sp.csc_matrix(P)
+        first = P.indices[P.indptr[:-1]]                    # a DOF of each column
+        column_of = np.full(self.perm.size, -1)
+        column_of[P.indices] = np.repeat(np.arange(P.shape[1]), np.diff(P.indptr))
+        image = self.perm[first]
+        perm = column_of[image]
+        if np.any(perm < 0):
+            raise ModelError("soil model: the mirrors do not commute")
+        coefficient = P[image, perm].A1                      # P[image, c'] against P[first, c]
+        sign = self.sign[first] * np.sign(coefficient) * np.sign(P[first, np.arange(P.shape[1])].A1)
+        return MirrorSymmetry(perm=perm, sign=sign, parity=self.parity)
+
+
+def symmetric_part(mirrors, order: np.ndarray | None = None) -> sp.csc_matrix:
+    """Orthonormal P (n, n_s) spanning the fields every mirror in ``mirrors`` keeps (their kept bases, composed).
+
+    The columns follow ``order`` (each at the first DOF of its orbit): with
+    :attr:`SoilModel.symmetric_order`, 0..n_s-1 is a fill-reducing order of P^T K P.
+    """
+    mirrors = tuple(mirrors)
+    P = mirrors[0].kept_basis(order)
+    for mirror in mirrors[1:]:
+        P = (P @ mirror.on(P).kept_basis()).tocsc()
+    return P
 
 
 @dataclass(frozen=True)
@@ -161,9 +188,12 @@ class SoilModel:
     fill_order : numpy.ndarray or None
         Optional fill-reducing permutation of the DOFs for sparse factorisations of K
         (the builder gives a nested-dissection order of its grid); None: the solver's own.
-    mirror : MirrorSymmetry or None
-        A reflection that leaves the model unchanged (the builder finds the soil box's), or
-        None. The Ritz reduction then works on the symmetric half of the DOFs.
+    mirrors : tuple of MirrorSymmetry
+        Reflections that leave the model unchanged (the builder finds the soil box's two), or
+        none. The Ritz reduction then works on the fields they keep: a quarter of the DOFs.
+    symmetric_order : numpy.ndarray or None
+        With ``mirrors``: a DOF order whose first DOF of each orbit orders the kept fields for
+        factorisation (the nested dissection of the grid's quarter); None: ``fill_order``.
     """
 
     K: sp.csr_matrix
@@ -174,7 +204,8 @@ class SoilModel:
     dof_phi: int
     metadata: dict = field(default_factory=dict)
     fill_order: np.ndarray | None = None
-    mirror: MirrorSymmetry | None = None
+    mirrors: tuple = ()
+    symmetric_order: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         K = _frozen_csr("K", self.K, None)
@@ -221,15 +252,27 @@ class SoilModel:
                 raise ModelError(f"soil model: fill_order must be a permutation of 0..{n - 1}")
             order.flags.writeable = False
             object.__setattr__(self, "fill_order", order)
-        mirror = self.mirror
-        if mirror is not None:
-            if mirror.perm.size != n:
-                raise ModelError(f"soil model: the mirror has {mirror.perm.size} DOFs, expected {n}")
+        mirrors = tuple(self.mirrors)
+        for mirror in mirrors:
+            if not isinstance(mirror, MirrorSymmetry) or mirror.perm.size != n:
+                raise ModelError(f"soil model: each mirror must be a MirrorSymmetry of the model's {n} DOFs")
             for d in (dof_h, dof_phi):
-                if mirror.perm[d] != d or mirror.sign[d] != 1.0:
-                    raise ModelError(f"soil model: the mirror moves interface DOF {d}; it must keep dof_h and dof_phi")
-            if not mirror.is_symmetric(iota) or not all(mirror.leaves_unchanged(A) for A in (K, M, C)):
-                raise ModelError("soil model: the mirror does not leave K, M, C and iota unchanged")
+                if mirror.perm[d] != d or mirror.sign[d] != mirror.parity:
+                    raise ModelError(f"soil model: a mirror moves interface DOF {d}, or does not give it its parity")
+            if not mirror.keeps(iota) or not all(mirror.leaves_unchanged(A) for A in (K, M, C)):
+                raise ModelError("soil model: a mirror does not leave K, M, C and iota unchanged")
+        x = np.random.default_rng(0).standard_normal(n)
+        for a, b in zip(mirrors, mirrors[1:]):
+            if not np.allclose(a.reflect(b.reflect(x)), b.reflect(a.reflect(x)), rtol=0.0, atol=1e-12):
+                raise ModelError("soil model: the mirrors do not commute")
+        object.__setattr__(self, "mirrors", mirrors)
+        sym = self.symmetric_order
+        if sym is not None:
+            sym = np.array(sym, dtype=np.int64, copy=True).reshape(-1)
+            if sym.size != n or not np.array_equal(np.sort(sym), np.arange(n)):
+                raise ModelError(f"soil model: symmetric_order must be a permutation of 0..{n - 1}")
+            sym.flags.writeable = False
+            object.__setattr__(self, "symmetric_order", sym)
         meta = dict(self.metadata)
         meta.setdefault("n_dofs", n)
         for name, value in (("K", K), ("M", M), ("C", C), ("iota", iota), ("dof_h", dof_h),
@@ -245,7 +288,8 @@ class SoilModel:
         fields = dict(K=sp.csr_matrix(K), M=sp.csr_matrix(M), C=sp.csr_matrix(C),
                       iota=np.array(iota, dtype=float).reshape(-1), dof_h=int(dof_h), dof_phi=int(dof_phi),
                       metadata=dict(metadata, n_dofs=int(K.shape[0])),
-                      fill_order=None if fill_order is None else np.array(fill_order, dtype=np.int64), mirror=None)
+                      fill_order=None if fill_order is None else np.array(fill_order, dtype=np.int64),
+                      mirrors=(), symmetric_order=None)
         for name in ("K", "M", "C"):
             a = fields[name]
             a.sum_duplicates()  # canonical, as every model's matrices: scipy sorts nothing in place later
