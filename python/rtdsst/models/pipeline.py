@@ -34,6 +34,13 @@ from rtdsst.errors import OutputError
 from rtdsst.models.coupling import SoilBlock, SoilStateSpace
 from rtdsst.models.es import ESModel
 
+__all__ = [
+    "ReducedModel",
+    "build_reduced_model",
+    "cached_soil_model",
+    "default_cache_dir",
+]
+
 #: Bump when the cached arrays change meaning.
 CACHE_FORMAT = 1
 CACHE_ENV = "RTDSST_CACHE_DIR"
@@ -42,7 +49,13 @@ Progress = Callable[[str, float], None]
 
 
 def default_cache_dir() -> Path:
-    """``$RTDSST_CACHE_DIR`` or ``~/.cache/rtdsst``."""
+    """The model cache's folder when no other is given.
+
+    Returns
+    -------
+    pathlib.Path
+        ``$RTDSST_CACHE_DIR``, or ``~/.cache/rtdsst``.
+    """
     env = os.environ.get(CACHE_ENV)
     return Path(env).expanduser() if env else Path.home() / ".cache" / "rtdsst"
 
@@ -94,6 +107,7 @@ class ReducedModel:
     Attributes
     ----------
     es : ESModel
+        The equipment-structure model of ``[structure]``.
     soil_block : SoilBlock
         Ritz-reduced soil matrices (without the ES).
     state_space : SoilStateSpace
@@ -101,11 +115,15 @@ class ReducedModel:
     ritz_frequencies_hz, participation : ndarray (m,)
         Ritz frequencies of the soil alone [Hz] and each vector's x mass participation.
     soil_dofs : int
+        DOFs of the unreduced soil model.
     digest : str
         Cache key of the reduced soil.
     cache_hit : bool
+        Whether the reduced soil came from the cache.
     build_time_s : float
         Seconds spent building (0 on a cache hit apart from loading).
+    metadata : dict
+        How the reduced soil was made (the Ritz backend, shifts and timings, the soil's metadata).
     """
 
     es: ESModel
@@ -158,7 +176,24 @@ def assemble_reduced_model(config, soil_block, ritz_frequencies_hz, participatio
 
 def build_reduced_model(config, *, cache_dir=None, progress: Progress | None = None,
                         use_cache: bool = True) -> ReducedModel:
-    """Build (or load from the cache) the reduced model of ``config`` (a TestConfig)."""
+    """Build (or load from the cache) the reduced model of ``config``.
+
+    Parameters
+    ----------
+    config : rtdsst.config.schema.TestConfig
+        The test description (its soil, foundation, reduction, structure and loop rate).
+    cache_dir : path, optional
+        The model cache (default :func:`default_cache_dir`).
+    progress : callable(stage, fraction), optional
+        Told each stage of a build.
+    use_cache : bool
+        Read and write the cache (False: always build, write nothing).
+
+    Returns
+    -------
+    ReducedModel
+        The ES, the reduced soil and its state space, and where they came from.
+    """
     report = progress or (lambda stage, fraction: None)
     key = reduction_digest(config)
     folder = _cache_dir(cache_dir) if use_cache else None
@@ -196,7 +231,24 @@ def build_reduced_model(config, *, cache_dir=None, progress: Progress | None = N
 
 
 def cached_soil_model(config, *, cache_dir=None, progress: Progress | None = None, use_cache: bool = True):
-    """The unreduced soil model of ``config`` (built once, then read from the cache)."""
+    """The unreduced soil model of ``config`` (built once, then read from the cache).
+
+    Parameters
+    ----------
+    config : rtdsst.config.schema.TestConfig
+        The test description (its ``[soil]`` and ``[foundation]``).
+    cache_dir : path, optional
+        The model cache (default :func:`default_cache_dir`).
+    progress : callable(stage, fraction), optional
+        Told each stage of a build.
+    use_cache : bool
+        Read and write the cache (False: always build, write nothing).
+
+    Returns
+    -------
+    rtdsst.models.soil_model.SoilModel
+        The soil model, with its mirrors when it was built.
+    """
     from rtdsst.models.soil_model import MirrorSymmetry, SoilModel, build_soil_model
 
     path = _cache_dir(cache_dir) / f"soil-{soil_digest(config)}.npz" if use_cache else None

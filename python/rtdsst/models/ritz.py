@@ -52,6 +52,15 @@ from rtdsst.models.sparse_direct import (  # noqa: F401
     single_threaded_blas,
 )
 
+__all__ = [
+    "ExactModes",
+    "RITZ_METHOD_VERSION",
+    "RitzBasis",
+    "exact_modes",
+    "load_dependent_ritz",
+    "ritz_basis_from_spec",
+]
+
 #: Version of the generation algorithm, part of the reduced model's cache key
 #: (2: damped frequency-shifted blocks, ``shifts_hz``; 3: block Gram-Schmidt and the
 #: PARDISO factorisations; 4: on the fields the mirrors of the model keep - 3 and 4
@@ -81,15 +90,28 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 class RitzBasis:
     """M-orthonormal load-dependent Ritz vectors, rotated to the reduced eigenvectors.
 
-    Attributes
+    Parameters
     ----------
-    Phi : (n, m) read-only; ``Phi^T M Phi = I``, ``Phi^T K Phi = diag((2 pi f)^2)``.
-    frequencies_hz : (m,) Ritz frequencies, increasing [Hz].
-    participation : (m,) x mass participation of each vector [-].
-    cumulative_participation : (m,) running sum of ``participation``.
-    generation_time_s : wall time of the generation incl. the factorisation [s].
-    n_dropped : vectors dropped as linearly dependent.
-    stop : "count" or "participation"; target : the participation target.
+    Phi : ndarray (n, m)
+        The vectors (read-only): ``Phi^T M Phi = I``, ``Phi^T K Phi = diag((2 pi f)^2)``.
+    frequencies_hz : ndarray (m,)
+        Ritz frequencies, increasing [Hz].
+    participation : ndarray (m,)
+        x mass participation of each vector [-].
+    cumulative_participation : ndarray (m,)
+        Running sum of ``participation``.
+    generation_time_s : float
+        Wall time of the generation, the factorisations included [s].
+    n_dropped : int
+        Vectors dropped as linearly dependent.
+    stop : str
+        ``"count"`` or ``"participation"``: what ended the generation (:func:`load_dependent_ritz`).
+    target : float
+        The participation target of ``stop = "participation"``.
+    start_loads : tuple of str
+        What the start loads were.
+    info : dict
+        How the vectors were made: the shifts used, the backend, the timings of each part.
     """
 
     Phi: np.ndarray
@@ -310,15 +332,18 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
 
     Parameters
     ----------
-    model : the soil model (K must be nonsingular: fixed base).
+    model : SoilModel
+        The soil model (K must be nonsingular: fixed base).
     n_vectors : the number of vectors (stop="count") or the most vectors (stop="participation").
         The 0 Hz recursion gets at least ``2 len(L)`` of them: the shifts above the
         ``(n_vectors - 2 len(L)) // (2 len(L))`` lowest are left out (``info["omitted_shifts_hz"]``).
     stop : "count": exactly ``n_vectors`` (fewer only if the Krylov space is exhausted);
         "participation": the 0 Hz recursion up to the first vector where the cumulative x
         mass participation reaches ``participation_target``, then the shifted vectors.
-    participation_target : in (0, 1].
-    extra_loads : optional (n, k) further starting load patterns.
+    participation_target : float
+        The cumulative x mass participation that ends ``stop="participation"``, in (0, 1].
+    extra_loads : ndarray (n, k), optional
+        Further starting load patterns.
     damping_vectors : also take ``K^-1 C X_j`` into each block of the 0 Hz recursion
         (second-order Krylov), so the basis can represent the non-proportional boundary
         dashpots (default). False: the classic WYD recursion ``K^-1 M X_j``; its basis
@@ -494,8 +519,24 @@ def _on_the_symmetric_part(model: SoilModel, extra_loads, options: dict) -> Ritz
 
 def ritz_basis_from_spec(model: SoilModel, reduction, *, damping_vectors: bool | None = None,
                          progress: Progress | None = None) -> RitzBasis:
-    """:func:`load_dependent_ritz` with the settings of a :class:`rtdsst.config.schema.ReductionSpec`
-    (``damping_vectors`` given here overrides the spec's)."""
+    """:func:`load_dependent_ritz` with the settings of a ``[reduction]`` section.
+
+    Parameters
+    ----------
+    model : rtdsst.models.soil_model.SoilModel
+        The soil model.
+    reduction : rtdsst.config.schema.ReductionSpec
+        ``n_vectors``, ``shifts_hz`` and ``damping_vectors``.
+    damping_vectors : bool, optional
+        Overrides the spec's ``damping_vectors`` when given.
+    progress : callable(stage, fraction), optional
+        Told each stage of the generation.
+
+    Returns
+    -------
+    RitzBasis
+        The vectors, as :func:`load_dependent_ritz` returns them.
+    """
     dv = getattr(reduction, "damping_vectors", True) if damping_vectors is None else damping_vectors
     return load_dependent_ritz(model, reduction.n_vectors, stop=reduction.stop,
                                participation_target=reduction.mass_participation_target,
@@ -505,7 +546,21 @@ def ritz_basis_from_spec(model: SoilModel, reduction, *, damping_vectors: bool |
 
 @dataclass(frozen=True)
 class ExactModes:
-    """The lowest exact eigenmodes of a model (M-normalised shapes, increasing frequencies)."""
+    """The lowest exact eigenmodes of a model (M-normalised shapes, increasing frequencies).
+
+    Parameters
+    ----------
+    shapes : ndarray (n, k)
+        Mode shapes, ``shapes^T M shapes = I``.
+    frequencies_hz : ndarray (k,)
+        Natural frequencies, increasing [Hz].
+    participation : ndarray (k,)
+        Each mode's x mass participation [-].
+    solve_time_s : float
+        Wall time of the solution [s].
+    solve_cpu_s : float
+        Its CPU time, all threads [s].
+    """
 
     shapes: np.ndarray
     frequencies_hz: np.ndarray
@@ -525,7 +580,23 @@ def exact_modes(model: SoilModel, n_modes: int, *, backend: str | None = None,
 
     The shift-invert operator uses the same sparse factorisation of K as the Ritz
     generation (``backend``: :mod:`rtdsst.models.sparse_direct`), so the two are timed on
-    equal terms.
+    equal terms. It always works on the whole model (the modes the loads do not excite too).
+
+    Parameters
+    ----------
+    model : rtdsst.models.soil_model.SoilModel
+        The soil model (K nonsingular: a fixed base).
+    n_modes : int
+        How many of the lowest modes.
+    backend : str, optional
+        ``"pardiso"``, ``"superlu"`` or None (:func:`rtdsst.models.sparse_direct.default_backend`).
+    progress : callable(stage, fraction), optional
+        Told when the solution starts and ends.
+
+    Returns
+    -------
+    ExactModes
+        The modes, with the solution's wall and CPU time.
     """
     n = model.n_dofs
     if not 1 <= n_modes < n - 1:

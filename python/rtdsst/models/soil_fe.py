@@ -45,6 +45,10 @@ from rtdsst.models.ordering import grid_nested_dissection
 from rtdsst.models.soil_mesh import FOUNDATION_ID, SoilGrid, build_grid, layer_properties
 from rtdsst.models.soil_model import MirrorSymmetry, Progress, SoilModel, rayleigh_coefficients
 
+__all__ = [
+    "build_soil_model",
+]
+
 
 def layer_damping_ratios(soil) -> np.ndarray:
     """Each layer's Rayleigh damping ratio: its own ``damping_ratio``, or the soil's where that is 0."""
@@ -287,11 +291,17 @@ def build_soil_model(soil, foundation, *, progress: Progress | None = None, lump
     Parameters
     ----------
     soil : rtdsst.config.schema.SoilSpec
+        The ``[soil]`` section: size, layers, mesh, damping, boundary, kinematics.
     foundation : rtdsst.config.schema.FoundationSpec
-    progress : optional ``progress(stage, fraction)`` callback.
-    lumped_mass : row-sum lumped instead of consistent element mass.
-    foundation_divisions : minimum number of elements across the foundation in x and y.
-    growth : largest ratio of neighbouring element sizes in the graded parts of the grid.
+        The ``[foundation]`` section: the rigid block's size and density.
+    progress : callable(stage, fraction), optional
+        Told each stage of the build.
+    lumped_mass : bool
+        Row-sum lumped instead of consistent element mass.
+    foundation_divisions : int
+        Minimum number of elements across the foundation in x and y.
+    growth : float
+        Largest ratio of neighbouring element sizes in the graded parts of the grid.
 
     Returns
     -------
@@ -299,6 +309,8 @@ def build_soil_model(soil, foundation, *, progress: Progress | None = None, lump
         DOFs: 3 per free node (x, y, z), then the foundation master
         [U_x, U_y, U_z, theta_x, theta_y, theta_z]; ``dof_h`` = U_x, ``dof_phi`` = theta_y,
         pivot at the top centre of the foundation (x = length_x / 2, y = width_y / 2, z = 0).
+        Its ``mirrors``: the reflections in the x-z and y-z planes through the foundation's
+        centre that leave the model unchanged.
     """
     report = progress or (lambda stage, fraction: None)
     t0 = time.perf_counter()

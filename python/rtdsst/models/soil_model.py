@@ -22,6 +22,16 @@ import scipy.sparse as sp
 
 from rtdsst.errors import ModelError
 
+__all__ = [
+    "MirrorSymmetry",
+    "Progress",
+    "SoilModel",
+    "build_soil_model",
+    "load_soil_model",
+    "rayleigh_coefficients",
+    "symmetric_part",
+]
+
 #: ``progress(stage, fraction)``: optional callback for long builds and reductions.
 Progress = Callable[[str, float], None]
 
@@ -67,6 +77,15 @@ class MirrorSymmetry:
     and both interface loads are each its own mirror image times ``parity``: +1 for the x-z
     plane, -1 for the y-z plane (checked when the model is built). So is the whole
     response to them, which therefore lies in the subspace :func:`symmetric_part` spans.
+
+    Parameters
+    ----------
+    perm : ndarray of int (n,)
+        Where each DOF goes; its own inverse.
+    sign : ndarray (n,)
+        The factor each DOF takes, +1 or -1 (the same for a DOF and its image).
+    parity : float
+        The factor the loads of a test take in this mirror: +1 symmetric, -1 antisymmetric.
     """
 
     perm: np.ndarray
@@ -151,10 +170,20 @@ class MirrorSymmetry:
 
 
 def symmetric_part(mirrors, order: np.ndarray | None = None) -> sp.csc_matrix:
-    """Orthonormal P (n, n_s) spanning the fields every mirror in ``mirrors`` keeps (their kept bases, composed).
+    """The orthonormal basis of the fields every mirror in ``mirrors`` keeps (their kept bases, composed).
 
-    The columns follow ``order`` (each at the first DOF of its orbit): with
-    :attr:`SoilModel.symmetric_order`, 0..n_s-1 is a fill-reducing order of P^T K P.
+    Parameters
+    ----------
+    mirrors : sequence of MirrorSymmetry
+        Reflections of one model that commute.
+    order : ndarray of int (n,), optional
+        The columns follow it, each at the first DOF of its orbit (default 0..n-1): with
+        :attr:`SoilModel.symmetric_order`, 0..n_s-1 is a fill-reducing order of ``P^T K P``.
+
+    Returns
+    -------
+    scipy.sparse.csc_matrix (n, n_s)
+        P, with ``P^T P = I``.
     """
     mirrors = tuple(mirrors)
     P = mirrors[0].kept_basis(order)
@@ -316,21 +345,69 @@ class SoilModel:
 
 
 def build_soil_model(soil, foundation, *, progress: Progress | None = None, **options) -> SoilModel:
-    """Build the layered hexahedral soil model from the config; see :func:`rtdsst.models.soil_fe.build_soil_model`."""
+    """Build the layered hexahedral soil model from the config.
+
+    Parameters
+    ----------
+    soil : rtdsst.config.schema.SoilSpec
+        The ``[soil]`` section.
+    foundation : rtdsst.config.schema.FoundationSpec
+        The ``[foundation]`` section.
+    progress : callable(stage, fraction), optional
+        Told each stage of the build.
+    **options
+        ``lumped_mass``, ``foundation_divisions``, ``growth``: see
+        :func:`rtdsst.models.soil_fe.build_soil_model`.
+
+    Returns
+    -------
+    SoilModel
+        The box with its rigid foundation, and its mirrors.
+    """
     from rtdsst.models.soil_fe import build_soil_model as _build
 
     return _build(soil, foundation, progress=progress, **options)
 
 
 def load_soil_model(matrices, dof_map, **options) -> SoilModel:
-    """Import K, M (C) and a DOF map; see :func:`rtdsst.models.matrix_import.load_soil_model`."""
+    """Import K, M (C) written by another FE code, and a DOF map.
+
+    Parameters
+    ----------
+    matrices : mapping, path or None
+        ``{"K": path, "M": path, "C": path (optional)}``, one ``.npz`` archive holding them, or
+        None to take the files from the DOF map's ``[matrices]`` table.
+    dof_map : path or dict
+        A TOML/JSON DOF map, or its content: which DOFs are the foundation's translation and
+        rocking, and which move with the ground.
+    **options
+        Passed on to :func:`rtdsst.models.matrix_import.load_soil_model`.
+
+    Returns
+    -------
+    SoilModel
+        The imported soil (no mirrors).
+    """
     from rtdsst.models.matrix_import import load_soil_model as _load
 
     return _load(matrices, dof_map, **options)
 
 
 def rayleigh_coefficients(damping_ratio: float, f1: float, f2: float) -> tuple[float, float]:
-    """Rayleigh coefficients (a0 [1/s], a1 [s]) of ``C = a0 M + a1 K`` with ``damping_ratio`` at f1 and f2 [Hz]."""
+    """Rayleigh coefficients of ``C = a0 M + a1 K`` that give ``damping_ratio`` at two frequencies.
+
+    Parameters
+    ----------
+    damping_ratio : float
+        The damping ratio at ``f1`` and ``f2`` [-].
+    f1, f2 : float
+        The two frequencies, 0 < f1 < f2 [Hz].
+
+    Returns
+    -------
+    tuple of float
+        (a0 [1/s], a1 [s]).
+    """
     if not (0.0 < f1 < f2) or not np.isfinite(f2):
         raise ModelError(f"Rayleigh damping: need two increasing positive frequencies, got {f1!r}, {f2!r}")
     w1, w2 = 2.0 * np.pi * f1, 2.0 * np.pi * f2
