@@ -120,16 +120,12 @@ class MirrorSymmetry:
         return bool(np.max(np.abs(self.reflect(x) - self.parity * x), initial=0.0) <= rtol * scale)
 
     def leaves_unchanged(self, matrix: sp.csr_matrix, rtol: float = SYMMETRY_TOL) -> bool:
-        """Whether the reflection maps ``matrix`` onto itself (to ``rtol`` of its largest entry)."""
-        R = self.matrix()
-        diff = abs(R.T @ matrix @ R - matrix)
-        scale = float(np.max(np.abs(matrix.data))) if matrix.nnz else 0.0
-        return not diff.nnz or float(diff.max()) <= rtol * max(scale, 1e-300)
-
-    def matrix(self) -> sp.csr_matrix:
-        """The reflection R as a sparse matrix: ``R x`` = :meth:`reflect` (x)."""
-        n = self.perm.size
-        return sp.csr_matrix((self.sign, (self.perm, np.arange(n))), shape=(n, n))
+        """Whether the reflection maps ``matrix`` onto itself: ``A R x = R A x`` for random fields x,
+        to ``rtol`` of the products' scale (two matrix-vector products instead of forming R^T A R)."""
+        x = np.random.default_rng(0).standard_normal((self.perm.size, 2))
+        scale = float(np.max(abs(matrix) @ np.abs(x), initial=0.0))
+        return bool(np.max(np.abs(matrix @ self.reflect(x) - self.reflect(matrix @ x)), initial=0.0)
+                    <= rtol * max(scale, 1e-300))
 
     def kept_basis(self, order: np.ndarray | None = None) -> sp.csc_matrix:
         """Orthonormal P (n, n_s) spanning the fields this mirror keeps (R x = parity x): one column per
