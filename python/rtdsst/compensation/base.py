@@ -21,6 +21,11 @@ class Compensator(ABC):
 
     Subclasses are built once (validated, immutable parameters); :meth:`step` allocates
     no arrays and raises nothing (a non-finite input is treated as 0).
+
+    Parameters
+    ----------
+    dt : float
+        Control sample time [s], > 0.
     """
 
     #: registry name (``compensator.method``)
@@ -49,7 +54,13 @@ _REGISTRY: dict[str, _Factory] = {}
 
 
 def register_compensator(name: str) -> Callable[[_Factory], _Factory]:
-    """Decorator: register ``factory(spec, table_spec, dt) -> Compensator`` under ``name``."""
+    """Decorator: register ``factory(spec, table_spec, dt) -> Compensator`` under ``name``.
+
+    Parameters
+    ----------
+    name : str
+        The method's name in ``compensator.method``.
+    """
 
     def decorate(factory: _Factory) -> _Factory:
         _REGISTRY[name] = factory
@@ -73,11 +84,11 @@ def make_compensator(spec, table, dt: float) -> Compensator:
 
     Parameters
     ----------
-    spec
+    spec : CompensatorSpec
         :class:`rtdsst.config.schema.CompensatorSpec` (``method``, ``feedback_gain``, ``params``).
-    table
+    table : TableSpec
         :class:`rtdsst.config.schema.TableSpec`: the nominal model the method may use.
-    dt
+    dt : float
         Control sample time [s].
 
     Raises

@@ -35,6 +35,11 @@ def load_config(path: str | Path | None = None) -> TestConfig:
 
     A ``.json`` file is the effective description a launch writes into its run
     directory (``RUN_DIR/config.json``, :func:`write_config_json`); anything else is TOML.
+
+    Parameters
+    ----------
+    path : str or Path or None
+        The test description file (TOML, or the JSON a launch wrote); None: the built-in default.
     """
     path = default_config_path() if path is None else Path(path)
     try:
@@ -53,7 +58,15 @@ def load_config(path: str | Path | None = None) -> TestConfig:
 
 
 def write_config_json(config: TestConfig, path: str | Path) -> Path:
-    """Write the effective test description as JSON (read back by :func:`load_config`)."""
+    """Write the effective test description as JSON (read back by :func:`load_config`).
+
+    Parameters
+    ----------
+    config : TestConfig
+        The validated test description.
+    path : str or Path
+        The file to write (replaced if it exists).
+    """
     from rtdsst.errors import OutputError
 
     path = Path(path)
@@ -65,10 +78,17 @@ def write_config_json(config: TestConfig, path: str | Path) -> Path:
 
 
 def parse_config(text: str, source: str = "<string>", base_dir: str | Path | None = None) -> TestConfig:
-    """Validate TOML text; ``source`` names it in error messages.
+    """Validate TOML text into a :class:`TestConfig`.
 
-    ``base_dir``: the folder relative file names (keys declared ``path``) are taken from
-    (:func:`load_config`: the file's own folder); None: the working directory.
+    Parameters
+    ----------
+    text : str
+        The test description as TOML.
+    source : str
+        What the text came from (a file name), named in error messages.
+    base_dir : str or Path or None
+        The folder relative file names (keys declared ``path``) are taken from
+        (:func:`load_config`: the file's own folder); None: the working directory.
     """
     try:
         data = tomllib.loads(text)
@@ -80,8 +100,15 @@ def parse_config(text: str, source: str = "<string>", base_dir: str | Path | Non
 def config_from_dict(data: dict[str, Any], source: str = "<dict>", base_dir: str | Path | None = None) -> TestConfig:
     """Validate a plain dict (as TOML gives it) into a :class:`TestConfig`.
 
-    A relative file name (a key declared ``path``) is made absolute against ``base_dir``
-    (None: the working directory), so the config names the same file wherever it is used.
+    Parameters
+    ----------
+    data : dict
+        The test description as nested tables.
+    source : str
+        What the data came from, named in error messages.
+    base_dir : str or Path or None
+        A relative file name (a key declared ``path``) is made absolute against this folder
+        (None: the working directory), so the config names the same file wherever it is used.
     """
     data = _absolute_paths(TestConfig, data, Path(base_dir) if base_dir is not None else Path.cwd())
     config = _build(TestConfig, data, "", source)
@@ -89,7 +116,19 @@ def config_from_dict(data: dict[str, Any], source: str = "<dict>", base_dir: str
 
 
 def replace_in(config: TestConfig, dotted: str, value: Any, source: str = "override") -> TestConfig:
-    """A copy of ``config`` with one value (``"loop.rate"``) replaced, validated like the file."""
+    """A copy of ``config`` with one value replaced, validated like the file.
+
+    Parameters
+    ----------
+    config : TestConfig
+        The test description to copy.
+    dotted : str
+        The key to replace, its tables joined by dots (``"loop.rate"``).
+    value : object
+        The new value, as TOML would give it.
+    source : str
+        What the value came from, named in error messages.
+    """
     data = config_to_dict(config)
     node = data
     *parents, last = dotted.split(".")
@@ -100,7 +139,13 @@ def replace_in(config: TestConfig, dotted: str, value: Any, source: str = "overr
 
 
 def config_to_dict(config: Any) -> Any:
-    """The config as plain TOML-like data (lists for tuples), e.g. for MCAP metadata."""
+    """The config as plain TOML-like data (lists for tuples), e.g. for MCAP metadata.
+
+    Parameters
+    ----------
+    config : object
+        A :class:`TestConfig`, one of its sections or values.
+    """
     if dataclasses.is_dataclass(config):
         return {f.name: config_to_dict(getattr(config, f.name)) for f in dataclasses.fields(config)}
     if isinstance(config, tuple):
@@ -111,7 +156,13 @@ def config_to_dict(config: Any) -> Any:
 
 
 def config_digest(config: Any) -> str:
-    """A stable hash of (part of) a config, used to key cached models."""
+    """A stable hash of (part of) a config, used to key cached models.
+
+    Parameters
+    ----------
+    config : object
+        A :class:`TestConfig`, one of its sections or values.
+    """
     blob = json.dumps(config_to_dict(config), sort_keys=True, default=repr).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 

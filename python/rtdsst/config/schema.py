@@ -1055,7 +1055,48 @@ class MetaSpec:
 
 @dataclass(frozen=True)
 class TestConfig:
-    """A whole test description. Load one with :func:`rtdsst.config.load_config`."""
+    """A whole test description. Load one with :func:`rtdsst.config.load_config`.
+
+    Each parameter is one table of the TOML file, of the same name; the keys of each,
+    their units and defaults are in the section's class.
+
+    Parameters
+    ----------
+    meta : MetaSpec
+        The test's name and description.
+    soil : SoilSpec
+        The numerical substructure's soil.
+    site : SiteSpec
+        The bedrock under the soil model and its strain-compatible properties.
+    foundation : FoundationSpec
+        The rigid foundation block embedded in the soil.
+    reduction : ReductionSpec
+        The Ritz-vector reduction of the soil.
+    structure : StructureSpec
+        The equipment-structure specimen on the table.
+    sensors : SensorsSpec
+        The specimen's accelerometers.
+    motion : MotionSpec
+        The ground motion and how it is processed.
+    loop : LoopSpec
+        The control loop.
+    table : TableSpec
+        The nominal table model.
+    emulator : EmulatorSpec
+        The table and specimen that stand in for the lab's hardware.
+    compensator : CompensatorSpec
+        The table compensation.
+    limits : LimitsSpec
+        The table's limits, enforced on the command path.
+    safety : SafetySpec
+        Heartbeats, watchdogs, divergence bounds and ramp-down.
+    zenoh : ZenohSpec
+        How the processes are linked.
+    realtime : RealtimeSpec
+        Placement, scheduling and waiting of the processes.
+    recorder : RecorderSpec
+        The run file's compression and batching.
+    """
 
     __test__ = False  # not a pytest test class, despite the name
 
