@@ -27,11 +27,11 @@ class FittedTransferFunction:
 
     Attributes
     ----------
-    numerator, denominator
+    numerator, denominator : ndarray
         Coefficients in descending powers of s [rad/s], denominator monic.
-    delay
+    delay : float
         The known delay that was part of the fitted model [s] (not part of G).
-    cost
+    cost : float
         Final RMS of the complex log error.
     """
 
@@ -98,16 +98,22 @@ def fit_transfer_function(
 
     Parameters
     ----------
-    response
+    response : FrequencyResponse
         Measured frequency response (e.g. :func:`h1_estimate`).
-    band
-        Frequencies used [Hz].
-    min_coherence
+    n_poles : int
+        Degree of D, >= 1.
+    n_zeros : int
+        Degree of N, <= ``n_poles``.
+    band : tuple of float
+        Frequencies used, (low, high) [Hz].
+    delay : float
+        The known delay of the measurement [s], fitted as exp(-j w ``delay``) beside G.
+    min_coherence : float
         Points with lower coherence are dropped.
-    method
+    method : {'least-squares', 'nelder-mead'}
         ``"least-squares"`` (trust-region reflective) or ``"nelder-mead"``.
-    initial
-        Starting model; default Levy's linear fit.
+    initial : TableModel or None
+        Starting model, of the orders ``n_poles`` and ``n_zeros``; None: Levy's linear fit.
     """
     if n_zeros > n_poles or n_poles < 1:
         raise ModelError(f"transfer-function fit: need 0 <= n_zeros <= n_poles, n_poles >= 1; got {n_zeros}, {n_poles}")
@@ -177,8 +183,23 @@ def fit_transfer_function(
 
 @dataclass(frozen=True)
 class ModelComparison:
-    """Fitted vs reference model: per-pole relative errors [%], DC gain error [%], and the
-    largest magnitude [%] and phase [deg] differences over the band."""
+    """A fitted model against a reference one (:func:`compare_models`).
+
+    Attributes
+    ----------
+    fitted_poles : ndarray
+        The fitted poles [rad/s], each matched to the reference pole in the same place.
+    reference_poles : ndarray
+        The reference poles [rad/s].
+    pole_errors_percent : ndarray
+        Relative error of each matched pole [%].
+    dc_gain_error_percent : float
+        Relative error of the DC gain [%].
+    max_magnitude_error_percent : float
+        Largest relative magnitude difference over the band [%].
+    max_phase_error_deg : float
+        Largest phase difference over the band [deg].
+    """
 
     fitted_poles: np.ndarray
     reference_poles: np.ndarray
@@ -190,7 +211,19 @@ class ModelComparison:
 
 def compare_models(fitted, reference: TableModel, band: tuple[float, float] = (0.5, 40.0),
                    points: int = 400) -> ModelComparison:
-    """Compare poles (matched nearest-first), DC gain, magnitude and phase with a reference G."""
+    """Compare poles (matched nearest-first), DC gain, magnitude and phase with a reference G.
+
+    Parameters
+    ----------
+    fitted : FittedTransferFunction or TableModel
+        The model to judge (anything with ``poles``, ``dc_gain`` and ``frequency_response``).
+    reference : TableModel
+        The model it should be.
+    band : tuple of float
+        Frequencies of the magnitude and phase comparison, (low, high) [Hz].
+    points : int
+        Number of frequencies, evenly spaced over the band.
+    """
     ref = list(reference.poles)
     got = list(fitted.poles)
     if len(ref) != len(got):

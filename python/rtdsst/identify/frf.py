@@ -12,7 +12,17 @@ from rtdsst.errors import ConfigError
 
 @dataclass(frozen=True)
 class FrequencyResponse:
-    """``frequency`` [Hz], complex ``response`` H(f) and ``coherence`` (0-1), read-only."""
+    """A measured frequency response, read-only (:func:`h1_estimate`).
+
+    Attributes
+    ----------
+    frequency : ndarray
+        Frequencies [Hz].
+    response : ndarray
+        Complex H(f) at each frequency.
+    coherence : ndarray
+        Coherence at each frequency (0-1).
+    """
 
     frequency: np.ndarray
     response: np.ndarray
@@ -30,13 +40,15 @@ def h1_estimate(
 
     Parameters
     ----------
-    excitation, response
+    excitation, response : array_like
         Equal-length input x and output y sampled every ``dt`` [s].
-    segment
+    dt : float
+        Sample time [s].
+    segment : float
         Segment length [s] (frequency resolution 1 / segment).
-    overlap
+    overlap : float
         Fraction of overlap between segments.
-    window
+    window : str
         Window name for :func:`scipy.signal.get_window`.
     """
     x = np.asarray(excitation, float).ravel()

@@ -20,7 +20,18 @@ from rtdsst.identify.frf import h1_estimate
 
 @dataclass(frozen=True)
 class SpecimenFrequencies:
-    """``frequencies`` [Hz] of the picked peaks (ascending) and the ``spectrum`` used."""
+    """The natural frequencies picked from a spectrum (:func:`natural_frequencies`).
+
+    Attributes
+    ----------
+    frequencies : ndarray
+        The picked peaks, ascending [Hz].
+    spectrum_frequency : ndarray
+        Frequencies of the spectrum, in the search band [Hz].
+    spectrum : ndarray
+        The amplitude the peaks were picked from: |H1(top / base)|, or the FFT amplitude
+        of the top acceleration.
+    """
 
     frequencies: np.ndarray
     spectrum_frequency: np.ndarray
@@ -39,18 +50,18 @@ def natural_frequencies(
 
     Parameters
     ----------
-    top_acceleration
+    top_acceleration : array_like
         Measured acceleration at the top (e.g. the equipment) [m/s^2].
-    dt
+    dt : float
         Sample time [s].
-    base_acceleration
+    base_acceleration : array_like or None
         Table acceleration [m/s^2]; if given, peaks of |H1(top / base)| are picked,
         otherwise peaks of the FFT amplitude of the top acceleration.
-    n_modes
+    n_modes : int
         Number of peaks (the lowest-frequency among the most prominent ones).
-    band
-        Search band [Hz].
-    segment
+    band : tuple of float
+        Search band, (low, high) [Hz].
+    segment : float or None
         Welch segment [s] for H1; default the whole record (finest resolution).
     """
     top = np.asarray(top_acceleration, float).ravel()

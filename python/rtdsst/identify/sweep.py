@@ -12,8 +12,21 @@ from rtdsst.errors import ConfigError
 
 @dataclass(frozen=True)
 class SineSweep:
-    """A sampled sweep: ``time`` [s], table ``acceleration`` [m/s^2], ``displacement`` [m],
-    instantaneous ``frequency`` [Hz] (read-only arrays)."""
+    """A sampled sweep (:func:`sine_sweep`), as read-only arrays.
+
+    Attributes
+    ----------
+    time : ndarray
+        Sample times [s].
+    acceleration : ndarray
+        Table acceleration [m/s^2].
+    displacement : ndarray
+        Table displacement [m].
+    frequency : ndarray
+        Instantaneous frequency [Hz].
+    dt : float
+        Sample time [s].
+    """
 
     time: np.ndarray
     acceleration: np.ndarray
@@ -40,15 +53,15 @@ def sine_sweep(
 
     Parameters
     ----------
-    duration, dt
+    duration, dt : float
         Length and sample time [s].
-    f_start, f_end
+    f_start, f_end : float
         Sweep band [Hz], 0 <= f_start < f_end < Nyquist.
-    amplitude
+    amplitude : float
         Acceleration amplitude above the corner [m/s^2].
-    corner_frequency
+    corner_frequency : float
         Below it the displacement amplitude is held at amplitude / (2 pi f_c)^2 [Hz].
-    taper
+    taper : float
         Fade-in / fade-out length [s].
     """
     if not (dt > 0 and duration > 2 * taper >= 0):

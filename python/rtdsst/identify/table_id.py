@@ -9,7 +9,15 @@ from rtdsst.identify.frf import FrequencyResponse, h1_estimate
 
 
 def drive_table(table, commands) -> np.ndarray:
-    """Step a table block (``reset()``, ``step(u) -> measured``) through ``commands``; return readings."""
+    """Step a table block through ``commands`` from rest; return its readings.
+
+    Parameters
+    ----------
+    table : object
+        A table block: ``reset()`` and ``step(u) -> measured`` [m/s^2], e.g. :class:`~rtdsst.table.EmulatedTable`.
+    commands : array_like
+        Drive commands, one per sample [m/s^2].
+    """
     table.reset()
     out = np.empty(len(commands))
     for k, u in enumerate(commands):
@@ -33,19 +41,25 @@ def identify_table(
 
     Parameters
     ----------
-    commands, measured
+    commands, measured : array_like
         Drive commands held over each sample and the readings [m/s^2], equal length.
-    dt
+    dt : float
         Sample time [s].
-    measurement_shift
+    measurement_shift : int
         ``measured[k]`` is the reading at t[k + measurement_shift] (1 for the emulated
         table and the loop: the reading at the end of the sample). Together with the
         zero-order hold's half sample this is a known delay (0.5 - shift) dt that the fit
         takes out.
-    n_poles, n_zeros, band, method
+    n_poles, n_zeros : int
+        Degrees of D and N, as :func:`fit_transfer_function`.
+    band : tuple of float
+        Frequencies fitted, (low, high) [Hz].
+    segment : float
+        H1 Welch segment [s].
+    method : {'least-squares', 'nelder-mead'}
         As :func:`fit_transfer_function`.
-    segment, min_coherence
-        H1 Welch segment [s]; points below the coherence are not fitted.
+    min_coherence : float
+        Points below this coherence are not fitted.
     """
     frf = h1_estimate(commands, measured, dt, segment=segment)
     delay = (0.5 - measurement_shift) * dt
