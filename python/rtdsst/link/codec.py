@@ -263,7 +263,7 @@ class SensorDecoder:
     n_dofs : int, optional
         The specimen's DOFs: the measurement row the channels feed (default the paper's 5).
 
-    Attributes (after :meth:`decode`, for a datagram of the right length)
+    Attributes
     ----------
     step, command_step, status : int
         The raw words (``step`` as sent: unwrap it with :meth:`unwrap_step`); -1 when absent.
@@ -271,6 +271,10 @@ class SensorDecoder:
         Each channel's raw value and gain * raw + offset, in layout order (:attr:`channels`).
     bad_channel : int
         Index in :attr:`channels` of the first channel that failed its check (-1: none).
+
+    Notes
+    -----
+    The attributes above are set by :meth:`decode`, for a datagram of the right length.
     """
 
     def __init__(self, fields, bounds: dict | None = None, n_dofs: int = wire.PAPER_DOFS) -> None:

@@ -19,6 +19,17 @@ class LinkFault(Fault):
 
     A :class:`rtdsst.safety.faults.Fault`: the node announces it and goes to its safe
     state; the message starts with ``link`` and names the controller's address.
+
+    Parameters
+    ----------
+    cause : AbortCause
+        Category, sent on the ``abort`` key.
+    message : str
+        Plain text for the lab engineer, starting with ``link``.
+    step : int
+        Control step at which it was seen (-1: unknown).
+    node : str
+        The failed process (default: the one that raises).
     """
 
 

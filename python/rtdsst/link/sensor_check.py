@@ -48,7 +48,15 @@ class ChannelReport:
 
 @dataclass(frozen=True)
 class SensorCheck:
-    """The per-channel reports of one dry run and the decision to arm."""
+    """The per-channel reports of one dry run and the decision to arm.
+
+    Attributes
+    ----------
+    channels : tuple of ChannelReport
+        One report per channel of the sensor layout, in layout order.
+    samples : int
+        Samples the dry run recorded.
+    """
 
     channels: tuple[ChannelReport, ...]
     samples: int
@@ -125,10 +133,18 @@ def check_channels(decoder, raw, physical, present=None) -> SensorCheck:
 
 
 def run_sensor_check(link, n_samples: int | None = None, **drive) -> tuple[SensorCheck, object]:
-    """Drive the link with a zero command for ``n_samples`` steps (default ``sensor_check_samples``),
-    record every channel of every sample (valid or not) and check them.
+    """Drive the link with a zero command, record every channel of every sample and check them.
 
-    ``drive``: passed to :func:`rtdsst.link.driver.drive_link` (``pace``, ``timeout``).
+    Every sample is kept, valid or not.
+
+    Parameters
+    ----------
+    link : UdpLink
+        The open link to the controller.
+    n_samples : int or None
+        Steps of the dry run; None: the link's ``sensor_check_samples``.
+    **drive
+        Passed to :func:`rtdsst.link.driver.drive_link` (``pace``, ``timeout``).
 
     Returns
     -------

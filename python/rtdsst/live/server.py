@@ -50,14 +50,30 @@ VIEWER_BACKLOG = 16384
 
 @dataclass
 class LiveReport:
-    """What one live view served: messages per topic, dropped payloads, why it stopped."""
+    """What one live view served: messages per topic, dropped payloads, why it stopped.
+
+    Attributes
+    ----------
+    port : int
+        The WebSocket port it served on.
+    reason : str
+        Why it stopped.
+    counts : dict
+        Messages served, per topic.
+    dropped : int
+        Malformed payloads dropped.
+    cpu_s : float
+        The process's CPU time (all threads) when it stopped [s].
+    wall_s : float
+        How long it served [s].
+    """
 
     port: int
     reason: str = ""
     counts: dict = field(default_factory=dict)
     dropped: int = 0
-    cpu_s: float = 0.0  # the process's CPU time (all threads) when it stopped
-    wall_s: float = 0.0  # how long it served
+    cpu_s: float = 0.0
+    wall_s: float = 0.0
 
     def closed(self, view, began: float) -> LiveReport:
         """The report once serving ended: ``view``'s counts, the CPU and wall time since ``began``."""
@@ -177,8 +193,16 @@ def follow(config, *, path, host: str = "127.0.0.1", port: int = 8765, linger: f
         Its ``realtime`` section says which core to avoid.
     path : path
         The ``run.mcap`` being written (it may not exist yet).
-    host, port, linger, stop_event, off_critical, on_ready
-        As for :func:`serve`; ``linger`` counts from the file's footer.
+    host, port : str, int
+        Where the WebSocket server listens (port 0: any free port).
+    linger : float
+        Keep serving this long after the file's footer [s].
+    stop_event : threading.Event, optional
+        Set it to stop; SIGINT and SIGTERM stop it in the main thread.
+    off_critical : bool
+        Move the process off the critical core at nice :data:`LIVE_NICE`.
+    on_ready : callable, optional
+        Called with the server's port once it serves.
     poll_s : float
         How often the file is read for new records [s].
     """
@@ -275,7 +299,13 @@ def _restore(previous: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m rtdsst.live --run-id ID --connect ENDPOINT [--port P]`` (or ``--follow RUN_MCAP``); exit code."""
+    """``python -m rtdsst.live --run-id ID --connect ENDPOINT [--port P]`` (or ``--follow RUN_MCAP``); exit code.
+
+    Parameters
+    ----------
+    argv : list of str or None
+        The command's arguments; None: ``sys.argv[1:]``.
+    """
     import argparse
 
     parser = argparse.ArgumentParser(
