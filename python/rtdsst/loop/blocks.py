@@ -457,7 +457,21 @@ class EmulatorBlock:
 
 @dataclass
 class LoopBlocks:
-    """The three blocks of one test, its sampling and its schedule (``loop.schedule``: :mod:`rtdsst.loop.schedule`)."""
+    """The three blocks of one test, its sampling and its schedule.
+
+    Parameters
+    ----------
+    soil : SoilBlock
+        The numerical substructure's block.
+    compensator : CompensatorBlock
+        The table compensation's block.
+    emulator : EmulatorBlock
+        The block of the emulated table and specimen.
+    dt : float
+        Control sample time [s].
+    schedule : str
+        ``loop.schedule``: which steps' messages each block uses (:mod:`rtdsst.loop.schedule`).
+    """
 
     soil: SoilBlock
     compensator: CompensatorBlock

@@ -28,11 +28,18 @@ class LoopStopped(RuntimeError):
 
 
 def run_blocks(blocks: LoopBlocks, n_steps: int | None = None, limiter=None) -> LoopTrace:
-    """Run ``n_steps`` (default: the whole motion) of the loop from rest.
+    """Run the loop from rest.
 
-    ``limiter``: a :class:`rtdsst.safety.kinematics.CommandLimiter` the command goes
-    through, as the compensator process applies it (it counts by kind); with
-    ``limits.on_limit = "abort"`` its first limited step raises :class:`LoopStopped`.
+    Parameters
+    ----------
+    blocks : LoopBlocks
+        The blocks of the test.
+    n_steps : int or None
+        Steps to run, at most the motion's; None: the whole motion.
+    limiter : CommandLimiter or None
+        A :class:`rtdsst.safety.kinematics.CommandLimiter` the command goes through, as the
+        compensator process applies it (it counts by kind); with ``limits.on_limit = "abort"``
+        its first limited step raises :class:`LoopStopped`.
     """
     from rtdsst.safety import Fault
 
@@ -72,7 +79,17 @@ def run_blocks(blocks: LoopBlocks, n_steps: int | None = None, limiter=None) -> 
 
 
 def run_reference_loop(config, n_steps: int | None = None, blocks: LoopBlocks | None = None) -> LoopTrace:
-    """Build the blocks of ``config`` (a TestConfig) and run the loop in process."""
+    """Build the blocks of ``config`` and run the loop in process.
+
+    Parameters
+    ----------
+    config : TestConfig
+        The test description.
+    n_steps : int or None
+        Steps to run, at most the motion's; None: the whole motion.
+    blocks : LoopBlocks or None
+        Blocks already built from ``config``; None: built here.
+    """
     if blocks is None:
         from rtdsst.loop.build import build_blocks
 
