@@ -115,6 +115,13 @@ def normalise_group(value: str | int) -> int:
 def parse_level(text: str, default_intensity: str = "8") -> tuple[str, str]:
     """Read a preset like ``8-frequent``, ``8:design``, ``8.5 rare`` or ``minor``.
 
+    Parameters
+    ----------
+    text : str
+        The preset: an intensity and a level in either order, or a level alone.
+    default_intensity : str
+        The intensity of a preset that names only the level.
+
     Returns
     -------
     (intensity, level)
@@ -140,18 +147,44 @@ def parse_level(text: str, default_intensity: str = "8") -> tuple[str, str]:
 
 
 def preset_pga(intensity: str | float, level: str) -> float:
-    """Peak acceleration for time-history analysis [m/s^2] (Table 5.1.2-2)."""
+    """Peak acceleration for time-history analysis [m/s^2] (Table 5.1.2-2).
+
+    Parameters
+    ----------
+    intensity : str or float
+        Seismic fortification intensity (6, 7, 7.5, 8, 8.5, 9 or roman VI to IX).
+    level : str
+        Earthquake level: frequent, design or rare (or an alias: minor, medium, major).
+    """
     # Divide by 1/GAL (= 100 exactly) so 70 gal reads 0.7, not 0.7000000000000001.
     return _PGA_GAL[normalise_level(level)][normalise_intensity(intensity)] / (1.0 / GAL)
 
 
 def alpha_max(intensity: str | float, level: str) -> float:
-    """Maximum seismic influence coefficient alpha_max [-] (Table 5.1.4-1)."""
+    """Maximum seismic influence coefficient alpha_max [-] (Table 5.1.4-1).
+
+    Parameters
+    ----------
+    intensity : str or float
+        Seismic fortification intensity (6, 7, 7.5, 8, 8.5, 9 or roman VI to IX).
+    level : str
+        Earthquake level: frequent, design or rare (or an alias: minor, medium, major).
+    """
     return _ALPHA_MAX[normalise_level(level)][normalise_intensity(intensity)]
 
 
 def characteristic_period(site: str, group: int | str, level: str = "frequent") -> float:
-    """Tg [s] (Table 5.1.4-2), plus 0.05 s for the rare level."""
+    """Characteristic period Tg [s] (Table 5.1.4-2), plus 0.05 s for the rare level.
+
+    Parameters
+    ----------
+    site : str
+        Site class: I0, I1, II, III or IV (or 0 to 4).
+    group : int or str
+        Design earthquake group: 1, 2 or 3.
+    level : str
+        Earthquake level: frequent, design or rare (or an alias).
+    """
     tg = _TG[normalise_group(group)][SITE_CLASSES.index(normalise_site(site))]
     return tg + (RARE_TG_INCREMENT if normalise_level(level) == "rare" else 0.0)
 
@@ -191,10 +224,23 @@ def design_alpha(period, a_max: float, tg: float, damping: float = 0.05) -> np.n
 
 @dataclass(frozen=True)
 class DesignSpectrum:
-    """A GB 50011 design spectrum (site, group, intensity, level, damping).
+    """A GB 50011 design spectrum.
 
-    Attributes are the normalised inputs and the derived ``alpha_max``, ``tg`` [s] and
-    ``pga`` (the Table 5.1.2-2 time-history peak [m/s^2]).
+    The attributes are the normalised parameters and the derived ``alpha_max``, ``tg`` [s]
+    and ``pga`` (the Table 5.1.2-2 time-history peak [m/s^2]).
+
+    Parameters
+    ----------
+    site : str
+        Site class: I0, I1, II, III or IV (or 0 to 4).
+    group : int
+        Design earthquake group: 1, 2 or 3.
+    intensity : str
+        Seismic fortification intensity (6, 7, 7.5, 8, 8.5, 9 or roman VI to IX).
+    level : str
+        Earthquake level: frequent, design or rare (or an alias: minor, medium, major).
+    damping : float
+        Damping ratio, between 0 and 1.
     """
 
     site: str = "III"

@@ -18,7 +18,15 @@ RESAMPLE_METHODS = ("linear", "cubic", "bandlimited")
 
 
 def integrate(acceleration: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Velocity and displacement [m/s, m] from rest, exact for piecewise-linear a."""
+    """Velocity and displacement [m/s, m] from rest, exact for piecewise-linear a.
+
+    Parameters
+    ----------
+    acceleration : array_like
+        Acceleration samples [m/s^2].
+    dt : float
+        Sample time [s].
+    """
     a = np.asarray(acceleration, dtype=float)
     vel = np.concatenate(([0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) * dt)))
     # d[i+1] = d[i] + v[i] dt + (2 a[i] + a[i+1]) dt^2 / 6
@@ -38,6 +46,7 @@ def baseline_correct(motion: GroundMotion, order: int = 1, displacement_order: i
     Parameters
     ----------
     motion : GroundMotion
+        The record to correct.
     order : int
         Degree of the least-squares polynomial subtracted from the acceleration
         (0 = mean, 1 = linear trend, ... up to MAX_BASELINE_ORDER); -1 skips this part.
@@ -80,6 +89,8 @@ def bandpass(motion: GroundMotion, low: float | None = 0.1, high: float | None =
 
     Parameters
     ----------
+    motion : GroundMotion
+        The record to filter.
     low, high : float or None
         Corner frequencies [Hz]; None drops that side (high-pass or low-pass only).
         ``high`` must be below the Nyquist frequency 1 / (2 dt).
@@ -115,7 +126,17 @@ def bandpass(motion: GroundMotion, low: float | None = 0.1, high: float | None =
 
 
 def scale_to_pga(motion: GroundMotion, pga: float, *, reason: str = "") -> GroundMotion:
-    """Scale the record so its peak |a| equals ``pga`` [m/s^2]."""
+    """Scale the record so its peak |a| equals ``pga``.
+
+    Parameters
+    ----------
+    motion : GroundMotion
+        The record to scale (not all zeros).
+    pga : float
+        The target peak acceleration [m/s^2], > 0.
+    reason : str
+        The preset the target came from (e.g. ``8-frequent``), recorded in the step's history.
+    """
     if not (math.isfinite(pga) and pga > 0):
         raise ConfigError(f"target PGA {pga!r}: expected a finite acceleration > 0 m/s^2")
     if motion.pga == 0.0:
@@ -196,6 +217,8 @@ def resample(motion: GroundMotion, dt: float, method: str = "linear", cutoff_hz:
 
     Parameters
     ----------
+    motion : GroundMotion
+        The record to resample.
     dt : float
         New time step [s]; the new samples are at 0, dt, 2 dt, ... up to the duration.
     method : {"linear", "cubic", "bandlimited"}

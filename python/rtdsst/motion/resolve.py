@@ -112,6 +112,9 @@ def resolve_motion(
 ) -> GroundMotion:
     """Load and process a ground motion.
 
+    Processing order: baseline, band-pass, scaling, resampling; each step is recorded
+    in ``metadata["history"]``.
+
     Parameters
     ----------
     spec : str
@@ -127,8 +130,12 @@ def resolve_motion(
         Resample to this time step [s] (e.g. the 1 kHz control rate, 0.001).
     interpolation : {"linear", "cubic", "bandlimited"}
         Resampling method (see :func:`rtdsst.motion.processing.resample`).
-    units, record_dt, fmt
-        Reader options for files without declared units / time step.
+    units : str, optional
+        Acceleration units of a file that does not declare them (``g``, ``m/s^2``, ``gal`` ...).
+    record_dt : float, optional
+        Time step [s] of a file without a time column or DT header.
+    fmt : str
+        File format (:data:`rtdsst.motion.readers.FORMATS`); ``auto``: from the content.
     baseline : int, optional
         Degree of the polynomial removed from the acceleration (None: no correction).
     baseline_displacement : int, optional
@@ -139,9 +146,6 @@ def resolve_motion(
         Butterworth order.
     progress : callable, optional
         Progress of synthetic-motion matching.
-
-    Processing order: baseline, band-pass, scaling, resampling; each step is recorded
-    in ``metadata["history"]``.
     """
     if interpolation not in RESAMPLE_METHODS:
         raise ConfigError(f"interpolation {interpolation!r} unknown; expected one of {', '.join(RESAMPLE_METHODS)}")
@@ -186,10 +190,19 @@ def resolve_spec(spec, dt: float, *, band_hz: float | None = None,
 
     Parameters
     ----------
+    spec : MotionSpec
+        The test's ``[motion]`` section.
+    dt : float
+        The loop's time step [s].
+    band_hz : float, optional
+        The drive's band [Hz] (``compensator.bandwidth_hz``) the record is low-passed at;
+        None: no low-pass.
     to_base : callable(acc, dt) -> acc, optional
         The record defined at ``spec.defined_at`` -> the acceleration at the soil model's
         fixed base (:func:`rtdsst.models.site_response.base_motion_of` with the test's soil);
         needed unless the record is defined at the bedrock.
+    progress : callable, optional
+        Progress of synthetic-motion matching.
 
     Raises
     ------
@@ -232,7 +245,13 @@ def resolve_spec(spec, dt: float, *, band_hz: float | None = None,
 
 
 def scaling_text(motion: GroundMotion) -> str:
-    """How the record was scaled, from its history ("" when it was not)."""
+    """How the record was scaled, from its history ("" when it was not).
+
+    Parameters
+    ----------
+    motion : GroundMotion
+        A record from :func:`resolve_motion`.
+    """
     for step in motion.metadata.get("history", ()):
         if step.get("step") == "scale":
             target, factor = step["target_pga"], step["factor"]
@@ -254,6 +273,8 @@ def add_motion_arguments(
 
     Parameters
     ----------
+    parser : argparse.ArgumentParser
+        The command's parser.
     positional : bool
         Take the motion as a positional ``MOTION`` argument instead of ``--motion``.
     default : str, optional
@@ -328,10 +349,20 @@ def motion_from_args(
 ) -> GroundMotion:
     """Resolve the motion named by the options of :func:`add_motion_arguments`.
 
-    ``spec`` overrides ``args.motion`` (e.g. the test description's motion when the
-    option is absent); ``dt`` is the time step to resample to; ``pga`` is used when
-    ``--pga`` is absent; ``level_option=False`` ignores ``args.level`` (for a command
-    whose ``--level`` means something else).
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed options.
+    spec : str, optional
+        Overrides ``args.motion`` (e.g. the test description's motion when the option is absent).
+    dt : float, optional
+        The time step to resample to [s]; None: the record's own.
+    progress : callable, optional
+        Progress of synthetic-motion matching.
+    pga : str or float, optional
+        The PGA to scale to when ``--pga`` is absent.
+    level_option : bool
+        False ignores ``args.level`` (for a command whose ``--level`` means something else).
     """
     chosen = spec if spec is not None else getattr(args, "motion", None)
     if chosen is None:

@@ -100,6 +100,7 @@ def response_spectrum(motion: GroundMotion, periods=None, damping: float = 0.05)
     Parameters
     ----------
     motion : GroundMotion
+        The base motion.
     periods : array_like, optional
         Natural periods [s], > 0; default :data:`DEFAULT_PERIODS`.
     damping : float

@@ -73,7 +73,7 @@ class SynthSpec:
 
     Attributes
     ----------
-    site, group, intensity, level, damping
+    site, group, intensity, level, damping : str, int, str, str, float
         The target :class:`~rtdsst.motion.gb50011.DesignSpectrum`.
     seed : int
         Seed of the numpy Generator.
@@ -165,7 +165,26 @@ class SynthSpec:
 class MatchReport:
     """How well a synthetic record matches its target spectrum over the check range.
 
-    ``ratio`` is computed / target pseudo-acceleration at ``periods``.
+    Attributes
+    ----------
+    periods : ndarray
+        The periods of the check [s].
+    ratio : ndarray
+        Computed / target pseudo-acceleration at ``periods``.
+    tolerance : float
+        Allowed relative deviation (0.10 = +-10 %).
+    iterations : int
+        Matching iterations of the record kept.
+    pga : float
+        The record's peak acceleration [m/s^2].
+    target_pga : float
+        The peak acceleration asked for [m/s^2].
+    history : tuple of (float, float)
+        Per iteration of all attempts: the worst |ratio - 1| and the mean ratio.
+    final_velocity, final_displacement : float
+        Velocity [m/s] and displacement [m] at the record's end.
+    peak_velocity, peak_displacement : float
+        Largest |velocity| [m/s] and |displacement| [m] over the record.
     """
 
     periods: np.ndarray
@@ -262,8 +281,11 @@ def target_psd(freq: np.ndarray, spectrum: DesignSpectrum, strong_duration: floa
 def parse_synth_spec(text: str) -> SynthSpec:
     """Read ``synth:site=III,group=1,intensity=8,level=frequent,seed=1,duration=20``.
 
-    Keys: the fields of :class:`SynthSpec` (``period_range`` as ``0.1-3``); ``pga``
-    accepts unit suffixes (``0.3g``).
+    Parameters
+    ----------
+    text : str
+        ``synth:`` then ``key=value`` items joined by commas. Keys: the fields of
+        :class:`SynthSpec` (``period_range`` as ``0.1-3``); ``pga`` accepts unit suffixes (``0.3g``).
     """
     body = text.split(":", 1)[1] if ":" in text else ""
     known = {f.name: f for f in fields(SynthSpec)}
@@ -310,6 +332,7 @@ def synthesize(spec: SynthSpec, progress: ProgressCallback | None = None) -> tup
     Parameters
     ----------
     spec : SynthSpec
+        What to synthesise.
     progress : callable, optional
         Called after each iteration with (iteration, worst |ratio - 1|, mean ratio).
 

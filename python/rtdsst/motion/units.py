@@ -73,9 +73,15 @@ _PGA_RE = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-
 def parse_acceleration(value: str | float, *, what: str = "--pga") -> float:
     """Turn ``value`` into an acceleration [m/s^2].
 
-    A bare number is m/s^2; a string may carry a unit suffix: ``"0.3g"``,
-    ``"70gal"``, ``"70 cm/s^2"``, ``"2.0"``, ``"2.0 m/s^2"``. The result must be
-    finite and > 0.
+    The result must be finite and > 0.
+
+    Parameters
+    ----------
+    value : str or float
+        A bare number is m/s^2; a string may carry a unit suffix: ``"0.3g"``,
+        ``"70gal"``, ``"70 cm/s^2"``, ``"2.0"``, ``"2.0 m/s^2"``.
+    what : str
+        What the value is (an option, a key), named in the error message.
 
     Raises
     ------

@@ -24,6 +24,7 @@ def write_motion(motion: GroundMotion, path: str | Path, fmt: str | None = None,
     Parameters
     ----------
     motion : GroundMotion
+        The record to write.
     path : str or Path
         Output file; its folder must exist.
     fmt : {"csv", "two-column", "single-column"}, optional
