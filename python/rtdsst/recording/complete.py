@@ -108,17 +108,17 @@ def complete_run(run_dir: str | Path, fault: Mapping | None = None, *, path: str
 
     Parameters
     ----------
-    run_dir
+    run_dir : str or Path
         The run directory (``<node>.npz``, ``emulator.json``, ``config.json``).
-    fault
+    fault : Mapping or None
         The fault that stopped the run, as ``summary.json`` records it:
         ``{"process", "cause", "message", "step", "detected_ns"}`` (``cause`` an
         :class:`~rtdsst.bridge.wire.AbortCause` name in lower case, or its code).
         Added as an ``abort`` message if the file holds none, and as an ``error``
         event unless one with the same message is there. None: no fault added.
-    path
+    path : str or Path or None
         The run file; default ``run_dir/run.mcap``.
-    keep_original
+    keep_original : bool
         Keep the original bytes beside it as ``run.mcap.orig``.
 
     Returns

@@ -45,6 +45,11 @@ def resolve_compression(name: str) -> tuple[CompressionType, str]:
     zstd needs the ``zstandard`` package and lz4 the ``lz4`` package (both are
     dependencies of ``mcap``). If the one asked for is missing, fall back to the
     other, then to none, with one warning.
+
+    Parameters
+    ----------
+    name : {'zstd', 'lz4', 'none'}
+        The compression asked for (``recorder.compression``).
     """
     available = {"none": True, "zstd": _importable("zstandard"), "lz4": _importable("lz4.frame")}
     if name not in available:
@@ -87,16 +92,16 @@ class RunWriter:
 
     Parameters
     ----------
-    path
+    path : str or Path
         File to create (overwritten if it exists).
-    compression
+    compression : {'zstd', 'lz4', 'none'}
         ``"zstd"``, ``"lz4"`` or ``"none"`` (:class:`rtdsst.config.schema.RecorderSpec`).
-    chunk_size
+    chunk_size : int
         Uncompressed chunk size [B] at which a chunk is compressed and written.
-    events_topic
+    events_topic : str
         Topic of the text events; a Zenoh key (``rtdsst/<run>/events``) becomes
         ``/events`` like every key (:func:`rtdsst.recording.topics.topic_for_key`).
-    step_ns
+    step_ns : int or None
         The loop's sample time dt [ns], for the log times of heartbeats and events
         (:mod:`rtdsst.recording.clock`); :meth:`write_run_metadata` sets it from the config.
 

@@ -53,22 +53,22 @@ class RecordedTopic:
 
     Attributes
     ----------
-    topic
+    topic : str
         The topic, e.g. ``/table/measurement`` (the Zenoh key without ``rtdsst/<run>``).
-    layout
+    layout : str
         Wire layout name (``reference``, ``command``, ``measurement``, ``status``, ``control``).
-    steps
+    steps : ndarray
         Control step of each message (uint64).
-    sample_time_ns, send_time_ns, receive_time_ns
+    sample_time_ns, send_time_ns, receive_time_ns : ndarray
         Simulated time k*dt, the sender's wall clock at send, the recorder's wall
         clock at receipt [ns] (int64; wall clocks are ``time.time_ns()``; messages
         added from the nodes' files by :func:`~rtdsst.recording.complete_run` were
         never received: their receive time is their send time, or 0 if unknown).
-    fields
+    fields : Mapping of str to ndarray
         Float64 field name -> array (one value per message), read-only.
-    units
+    units : Mapping of str to str
         Field name -> SI unit ('' for counts and flags).
-    slip
+    slip : ndarray or None
         The soil's skipped periods at each message, as sent (uint16, modulo 65536;
         zeros in files of layout version 2, whose header had no slip).
     """
@@ -101,8 +101,20 @@ class RecordedTopic:
 class Event:
     """A text event of the run (see :meth:`RunWriter.log_event`).
 
-    ``time_ns`` is its wall-clock time; ``sample_time_ns`` the sample-clock time it
-    is shown at (None in files written before events had one).
+    Attributes
+    ----------
+    time_ns : int
+        Its wall-clock time [ns] (``time.time_ns()``).
+    level : str
+        debug, info, warning, error or fatal.
+    message : str
+        The text.
+    source : str
+        The process that logged it.
+    step : int
+        The control step it belongs to (-1: none).
+    sample_time_ns : int or None
+        The sample-clock time it is shown at [ns] (None in files written before events had one).
     """
 
     time_ns: int
@@ -119,19 +131,21 @@ class Recording(Mapping):
 
     Attributes
     ----------
-    path
+    path : Path
         The file read.
-    metadata
+    topics : Mapping of str to RecordedTopic
+        The topics read, by name (``/table/measurement``).
+    metadata : Mapping of str to Mapping
         Record name -> {key: value}; see :mod:`rtdsst.recording.metadata`.
-    events
+    events : tuple of Event
         Text events in file order.
-    malformed
+    malformed : Mapping of str to tuple of bytes
         Topic -> payloads that were not valid wire messages.
-    truncated
+    truncated : bool
         True if the recording was not closed by its recorder: the file ends without
         a footer (recorder killed; everything its bytes hold was read), or it was
         rewritten by :func:`~rtdsst.recording.repair_run` from such a file.
-    damaged_chunks
+    damaged_chunks : int
         Chunks skipped because their bytes were damaged (CRC or decompression).
     """
 
@@ -202,9 +216,9 @@ def read_run(path: str | Path, topics: Iterable[str] | None = None) -> Recording
 
     Parameters
     ----------
-    path
+    path : str or Path
         The ``run.mcap`` file.
-    topics
+    topics : iterable of str, optional
         Keep only these topics (``/table/measurement``, or the run's Zenoh keys), to
         save memory on long runs; default: all. Events and metadata are always read.
 
@@ -305,7 +319,11 @@ def _repaired_from_cut(metadata: Mapping[str, Mapping[str, str]]) -> bool:
 def parse_ros2msg(text: str) -> tuple[np.dtype, dict[str, str]]:
     """Numpy dtype of a flat ROS 2 ``.msg`` of primitives, as XCDR1 lays it out, and units.
 
-    A unit is read from a trailing comment ``# [unit] ...`` ('' if none).
+    Parameters
+    ----------
+    text : str
+        The ``.msg`` definition: one ``<primitive type> <name>`` a line; a unit is read
+        from a trailing comment ``# [unit] ...`` ('' if none).
     """
     names, formats, offsets, units = [], [], [], {}
     offset = 0

@@ -104,7 +104,13 @@ class RepairReport:
 
 
 def is_complete(path: str | Path) -> bool:
-    """Whether ``path`` is an MCAP file the standard seeking reader opens (footer and summary)."""
+    """Whether ``path`` is an MCAP file the standard seeking reader opens (footer and summary).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to look at.
+    """
     try:
         with open(path, "rb") as stream:
             return make_reader(stream).get_summary() is not None
@@ -117,9 +123,9 @@ def repair_run(path: str | Path, *, keep_original: bool = False) -> RepairReport
 
     Parameters
     ----------
-    path
+    path : str or Path
         The run file; it must not be open for writing by a live recorder.
-    keep_original
+    keep_original : bool
         Keep the original bytes beside the repaired file as ``<name>.orig``.
 
     Returns

@@ -106,6 +106,7 @@ class RunData:
     Attributes
     ----------
     run_dir : Path
+        The run directory read.
     name : str
         ``meta.name`` of the test and the directory name, for titles.
     config : TestConfig
@@ -156,7 +157,13 @@ class RunData:
 
 
 def load_run(run_dir: str | Path) -> RunData:
-    """Read ``run_dir`` (see the module notes); raise :class:`RunDirError` if unusable."""
+    """Read ``run_dir`` (see the module notes); raise :class:`RunDirError` if unusable.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        The run directory (``run.mcap``, with ``summary.json`` if present).
+    """
     from rtdsst.config import config_from_dict
     from rtdsst.recording import read_run
     from rtdsst.recording.metadata import CONFIG_RECORD, RUN_RECORD
