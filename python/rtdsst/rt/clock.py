@@ -62,7 +62,11 @@ def pacer_wait_for(policy: str) -> str:
     ``hybrid`` under an RT policy (``fifo``/``rr``: the spin tail cannot be
     preempted and the sleep part keeps the core free); ``sleep`` otherwise
     (a spinning SCHED_OTHER task is preempted and overruns more).
-    Pass :attr:`rtdsst.rt.AppliedSettings.policy`, i.e. what was actually applied.
+
+    Parameters
+    ----------
+    policy : str
+        The scheduling policy actually applied: :attr:`rtdsst.rt.AppliedSettings.policy`.
     """
     return "hybrid" if policy in ("fifo", "rr") else "sleep"
 
@@ -73,6 +77,11 @@ def epoch_to_monotonic_ns(t_epoch_ns: int) -> int:
     The offset between the two clocks is read once, now (a few hundred ns of
     uncertainty); pace on the monotonic clock afterwards so that a wall-clock
     step (NTP) does not move the deadlines.
+
+    Parameters
+    ----------
+    t_epoch_ns : int
+        The instant on the wall clock [ns since the Unix epoch].
     """
     offset = time.time_ns() - time.monotonic_ns()
     return int(t_epoch_ns) - offset

@@ -21,7 +21,13 @@ __all__ = ["LatencyHistogram", "N_BINS", "bin_edges", "bin_index"]
 
 
 def bin_index(value_ns: int) -> int:
-    """Index of the bin holding ``value_ns`` (negative values count as 0)."""
+    """Index of the bin holding ``value_ns``.
+
+    Parameters
+    ----------
+    value_ns : int
+        A latency [ns] (negative values count as 0).
+    """
     if value_ns < _SUB:
         return value_ns if value_ns > 0 else 0
     shift = value_ns.bit_length() - _SUB_BITS - 1
@@ -31,7 +37,13 @@ def bin_index(value_ns: int) -> int:
 
 
 def bin_edges(index: int) -> tuple[int, int]:
-    """Lower (inclusive) and upper (exclusive) edge of bin ``index`` [ns]."""
+    """Lower (inclusive) and upper (exclusive) edge of bin ``index`` [ns].
+
+    Parameters
+    ----------
+    index : int
+        A bin index, 0 to ``N_BINS - 1``.
+    """
     if index < _SUB:
         return index, index + 1
     shift = index // _SUB - 1

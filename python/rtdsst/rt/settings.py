@@ -280,7 +280,15 @@ def _set_timer_slack(ns: int, problems: list[str]) -> None:
 
 
 def role_priority(spec: RealtimeSpec, role: str) -> int:
-    """The RT priority of ``role`` under ``spec`` (``priority`` plus its rank with ``chain``)."""
+    """The RT priority of ``role`` under ``spec`` (``priority`` plus its rank with ``chain``).
+
+    Parameters
+    ----------
+    spec : RealtimeSpec
+        The ``[realtime]`` settings (``priority``, ``chain``).
+    role : str
+        The process's role (:data:`CHAIN_RANK`; other roles get ``priority``).
+    """
     return spec.priority + (CHAIN_RANK.get(role, 0) if spec.chain else 0)
 
 
@@ -309,6 +317,11 @@ def critical_core(spec: RealtimeSpec) -> int | None:
 
     ``spec.cpu`` when given (>= 0), else the last core this process may use (the
     same answer in every process started from one shell or from rtdsst-up).
+
+    Parameters
+    ----------
+    spec : RealtimeSpec
+        The ``[realtime]`` settings (``pin``, ``cpu``).
     """
     if not spec.pin:
         return None
@@ -379,6 +392,11 @@ def lab_spec(cpu: int | None = None) -> RealtimeSpec:
     use), SCHED_FIFO priority 10 (above every normal task, below the kernel's IRQ
     threads at 50), memory locked, timer slack 1 us (only matters when FIFO is
     refused) and a blocking ``recv()``.
+
+    Parameters
+    ----------
+    cpu : int or None
+        The critical core; None: the last core this process may use.
     """
     if cpu is None:
         try:
@@ -404,6 +422,8 @@ def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
         Process name for the warning and the record.
     nice : int
         Nice value to add (0..19); higher is kinder to the critical processes.
+    all_threads : bool
+        Also apply affinity and policy to the threads that already exist.
     """
     problems: list[str] = []
     core = critical_core(spec)
@@ -430,7 +450,13 @@ def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
 
 
 def restore_normal(*, all_threads: bool = True) -> None:
-    """Return the calling process to SCHED_OTHER and unlock its memory (used by tests and benches)."""
+    """Return the calling process to SCHED_OTHER and unlock its memory (used by tests and benches).
+
+    Parameters
+    ----------
+    all_threads : bool
+        Also return the threads that already exist, not only the calling one.
+    """
     problems: list[str] = []
     _set_policy("other", 0, all_threads, problems)
     _munlockall()

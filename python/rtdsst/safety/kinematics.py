@@ -12,7 +12,13 @@ from rtdsst.table.limits import LIMIT_KINDS, limit_kind
 
 
 class CommandedState:
-    """(x [m], v [m/s], a [m/s^2]) of the commanded motion, integrated as the table governor does."""
+    """(x [m], v [m/s], a [m/s^2]) of the commanded motion, integrated as the table governor does.
+
+    Parameters
+    ----------
+    dt : float
+        Sample time [s] over which each command is held.
+    """
 
     def __init__(self, dt: float):
         self.dt = float(dt)

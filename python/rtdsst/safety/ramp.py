@@ -70,7 +70,17 @@ LIMIT_SLACK = 1.0e-9
 
 @dataclass(frozen=True)
 class MotionLimits:
-    """Limits of the commanded motion: |x| <= stroke [m], |v| <= velocity [m/s], |a| <= acceleration [m/s^2]."""
+    """Limits of the commanded motion (inf: no limit).
+
+    Parameters
+    ----------
+    stroke : float
+        Largest |displacement| [m].
+    velocity : float
+        Largest |velocity| [m/s].
+    acceleration : float
+        Largest |acceleration| [m/s^2].
+    """
 
     stroke: float = math.inf
     velocity: float = math.inf
@@ -84,7 +94,15 @@ class MotionLimits:
 
 @dataclass(frozen=True)
 class RestTolerance:
-    """What "at rest" means: |v| <= velocity [m/s] and |a| <= acceleration [m/s^2]."""
+    """What "at rest" means.
+
+    Parameters
+    ----------
+    velocity : float
+        Largest |velocity| at rest [m/s].
+    acceleration : float
+        Largest |acceleration| at rest [m/s^2].
+    """
 
     velocity: float = REST_VELOCITY
     acceleration: float = REST_ACCELERATION

@@ -25,9 +25,9 @@ class ZohBlock:
 
     Parameters
     ----------
-    a, b, c, d
+    a, b, c, d : array_like
         Continuous state-space matrices of a SISO system.
-    dt
+    dt : float
         Sample time [s].
     state_gains : array_like, optional
         Rows G (shape (m, n)) whose products G x[k+1] with the advanced state are

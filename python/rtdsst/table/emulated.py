@@ -37,18 +37,18 @@ class EmulatedTable:
 
     Parameters
     ----------
-    table
+    table : TableSpec or TableModel
         Nominal :class:`rtdsst.config.schema.TableSpec` (or a :class:`TableModel`).
-    emulator
+    emulator : EmulatorSpec
         :class:`rtdsst.config.schema.EmulatorSpec`: ``denominator_errors``, ``gain_error``,
         ``delay`` [s], ``noise_rms`` [m/s^2], ``quantization`` [m/s^2], ``seed``,
         ``substeps``.
-    limits
+    limits : LimitsSpec or None
         :class:`rtdsst.config.schema.LimitsSpec` (stroke, velocity, acceleration) or None
         for an unlimited table.
-    dt
+    dt : float
         Control sample time [s].
-    substeps
+    substeps : int, optional
         Number of intervals per sample at which the true platen acceleration is also
         reported (``substep_accelerations``, S + 1 values from the sample start to its
         end); default ``emulator.substeps``.

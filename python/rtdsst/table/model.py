@@ -30,7 +30,7 @@ class TableModel:
 
     Parameters
     ----------
-    numerator, denominator
+    numerator, denominator : array_like
         Polynomial coefficients in descending powers of s (s in rad/s). Stored normalised
         so that the leading denominator coefficient is 1, as read-only arrays.
 

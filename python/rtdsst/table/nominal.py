@@ -16,9 +16,9 @@ class NominalTable:
 
     Parameters
     ----------
-    spec
+    spec : TableSpec or TableModel
         A :class:`rtdsst.config.schema.TableSpec` or a :class:`TableModel`.
-    dt
+    dt : float
         Control sample time [s].
     state_gains : array_like, optional
         Rows G whose products with the model's advanced state are wanted after every
