@@ -405,6 +405,34 @@ Newton with the consistent tangent, springs of one law: ``"linear"``, ``"bilinea
 False if a substep's Newton did not converge in ``max_iter`` iterations (the state is
 then that of the last converged substep; ``last_correction`` says by how much). It
 allocates nothing and raises nothing once ``out`` is valid.
+
+Parameters
+----------
+M, C, K_lin : array_like, shape (n, n)
+    Mass [kg], damping [N s/m] and linear stiffness [N/m] matrices.
+T : array_like, shape (n_springs, n)
+    Maps the DOFs' displacements to the springs' deformations.
+masses : array_like, shape (n,)
+    The masses the base acceleration loads (``-masses a_g``) [kg].
+law : {'linear', 'bilinear', 'bouc-wen'}
+    The springs' law.
+k0 : array_like, shape (n_springs,)
+    Initial (elastic) stiffness of each spring [N/m].
+d_y : array_like, shape (n_springs,), or None
+    Yield deformation of each spring [m] (None: the linear law).
+alpha : float
+    Post-yield stiffness / k0.
+bw_n, bw_beta, bw_gamma : float
+    Bouc-Wen shape parameters (:class:`rtdsst.models.hysteresis.HystereticSprings`).
+dt : float
+    Sample time [s], > 0.
+n_substeps : int
+    Newmark substeps per sample, >= 1.
+tol : float
+    Newton converges when its correction is below ``tol`` times the larger of the
+    smallest yield deformation and the largest current displacement.
+max_iter : int
+    Newton iterations per substep before ``step_into`` returns False.
 )doc";
 
 const char* const kGovernorDoc = R"doc(
