@@ -11,6 +11,8 @@ validator (``numpydoc.validate``) does the checking, for the codes below:
 - PR04  a parameter without a type: the caller guesses what kind of value to pass.
 - PR07  a parameter without a description: a name and a type do not say what it does or its unit.
 - PR10  ``name: type`` without the space before the colon: numpydoc reads it as one unknown name.
+- RT01  a function that returns a value has no Returns section: the caller guesses what comes back.
+- RT03  a returned value without a description: a type alone does not say what the value means.
 
 Three readings of the signature, where numpydoc's plain ``inspect.signature`` misleads:
 
@@ -38,7 +40,7 @@ from numpydoc.validate import Validator, validate
 import rtdsst
 
 #: The numpydoc error codes the public API must be free of (why each: the module docstring).
-CHECKED_CODES = ("GL08", "SS01", "PR01", "PR02", "PR04", "PR07", "PR10")
+CHECKED_CODES = ("GL08", "SS01", "PR01", "PR02", "PR04", "PR07", "PR10", "RT01", "RT03")
 
 
 def _public_api() -> dict[str, object]:

@@ -60,6 +60,11 @@ def register_compensator(name: str) -> Callable[[_Factory], _Factory]:
     ----------
     name : str
         The method's name in ``compensator.method``.
+
+    Returns
+    -------
+    callable
+        The decorator; it returns the factory unchanged.
     """
 
     def decorate(factory: _Factory) -> _Factory:
@@ -74,7 +79,13 @@ def _load_builtin() -> None:
 
 
 def available_methods() -> tuple[str, ...]:
-    """Names accepted by ``compensator.method``."""
+    """Names accepted by ``compensator.method``.
+
+    Returns
+    -------
+    tuple of str
+        The registered method names, sorted.
+    """
     _load_builtin()
     return tuple(sorted(_REGISTRY))
 
@@ -90,6 +101,11 @@ def make_compensator(spec, table, dt: float) -> Compensator:
         :class:`rtdsst.config.schema.TableSpec`: the nominal model the method may use.
     dt : float
         Control sample time [s].
+
+    Returns
+    -------
+    Compensator
+        The method's compensator.
 
     Raises
     ------

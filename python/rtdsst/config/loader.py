@@ -26,7 +26,13 @@ DEFAULT_CONFIG_NAME = "paper_ess.toml"
 
 
 def default_config_path() -> Path:
-    """Path of the built-in default test description (the paper's system)."""
+    """Path of the built-in default test description (the paper's system).
+
+    Returns
+    -------
+    Path
+        The TOML file shipped in the package.
+    """
     return Path(str(resources.files("rtdsst") / "data" / DEFAULT_CONFIG_NAME))
 
 
@@ -40,6 +46,11 @@ def load_config(path: str | Path | None = None) -> TestConfig:
     ----------
     path : str or Path or None
         The test description file (TOML, or the JSON a launch wrote); None: the built-in default.
+
+    Returns
+    -------
+    TestConfig
+        The validated test description.
     """
     path = default_config_path() if path is None else Path(path)
     try:
@@ -66,6 +77,11 @@ def write_config_json(config: TestConfig, path: str | Path) -> Path:
         The validated test description.
     path : str or Path
         The file to write (replaced if it exists).
+
+    Returns
+    -------
+    Path
+        The file written.
     """
     from rtdsst.errors import OutputError
 
@@ -89,6 +105,11 @@ def parse_config(text: str, source: str = "<string>", base_dir: str | Path | Non
     base_dir : str or Path or None
         The folder relative file names (keys declared ``path``) are taken from
         (:func:`load_config`: the file's own folder); None: the working directory.
+
+    Returns
+    -------
+    TestConfig
+        The validated test description.
     """
     try:
         data = tomllib.loads(text)
@@ -109,6 +130,11 @@ def config_from_dict(data: dict[str, Any], source: str = "<dict>", base_dir: str
     base_dir : str or Path or None
         A relative file name (a key declared ``path``) is made absolute against this folder
         (None: the working directory), so the config names the same file wherever it is used.
+
+    Returns
+    -------
+    TestConfig
+        The validated test description.
     """
     data = _absolute_paths(TestConfig, data, Path(base_dir) if base_dir is not None else Path.cwd())
     config = _build(TestConfig, data, "", source)
@@ -128,6 +154,11 @@ def replace_in(config: TestConfig, dotted: str, value: Any, source: str = "overr
         The new value, as TOML would give it.
     source : str
         What the value came from, named in error messages.
+
+    Returns
+    -------
+    TestConfig
+        The validated copy; ``config`` is unchanged.
     """
     data = config_to_dict(config)
     node = data
@@ -145,6 +176,11 @@ def config_to_dict(config: Any) -> Any:
     ----------
     config : object
         A :class:`TestConfig`, one of its sections or values.
+
+    Returns
+    -------
+    object
+        Dicts, lists and scalars only.
     """
     if dataclasses.is_dataclass(config):
         return {f.name: config_to_dict(getattr(config, f.name)) for f in dataclasses.fields(config)}
@@ -162,6 +198,11 @@ def config_digest(config: Any) -> str:
     ----------
     config : object
         A :class:`TestConfig`, one of its sections or values.
+
+    Returns
+    -------
+    str
+        16 hexadecimal digits of the SHA-256 of the config's JSON.
     """
     blob = json.dumps(config_to_dict(config), sort_keys=True, default=repr).encode()
     return hashlib.sha256(blob).hexdigest()[:16]

@@ -114,6 +114,11 @@ def fit_transfer_function(
         ``"least-squares"`` (trust-region reflective) or ``"nelder-mead"``.
     initial : TableModel or None
         Starting model, of the orders ``n_poles`` and ``n_zeros``; None: Levy's linear fit.
+
+    Returns
+    -------
+    FittedTransferFunction
+        The fitted G, with the delay it was fitted with.
     """
     if n_zeros > n_poles or n_poles < 1:
         raise ModelError(f"transfer-function fit: need 0 <= n_zeros <= n_poles, n_poles >= 1; got {n_zeros}, {n_poles}")
@@ -223,6 +228,11 @@ def compare_models(fitted, reference: TableModel, band: tuple[float, float] = (0
         Frequencies of the magnitude and phase comparison, (low, high) [Hz].
     points : int
         Number of frequencies, evenly spaced over the band.
+
+    Returns
+    -------
+    ModelComparison
+        The pole, gain, magnitude and phase errors.
     """
     ref = list(reference.poles)
     got = list(fitted.poles)

@@ -50,6 +50,11 @@ def h1_estimate(
         Fraction of overlap between segments.
     window : str
         Window name for :func:`scipy.signal.get_window`.
+
+    Returns
+    -------
+    FrequencyResponse
+        H1 and the coherence from 0 Hz to Nyquist, read-only.
     """
     x = np.asarray(excitation, float).ravel()
     y = np.asarray(response, float).ravel()

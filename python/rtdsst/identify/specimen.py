@@ -63,6 +63,11 @@ def natural_frequencies(
         Search band, (low, high) [Hz].
     segment : float or None
         Welch segment [s] for H1; default the whole record (finest resolution).
+
+    Returns
+    -------
+    SpecimenFrequencies
+        The picked frequencies and the spectrum they were picked from.
     """
     top = np.asarray(top_acceleration, float).ravel()
     if top.size < 64 or not np.all(np.isfinite(top)):

@@ -63,6 +63,11 @@ def sine_sweep(
         Below it the displacement amplitude is held at amplitude / (2 pi f_c)^2 [Hz].
     taper : float
         Fade-in / fade-out length [s].
+
+    Returns
+    -------
+    SineSweep
+        The sampled sweep.
     """
     if not (dt > 0 and duration > 2 * taper >= 0):
         raise ConfigError(f"sine sweep: need dt > 0 and duration > 2 * taper, "

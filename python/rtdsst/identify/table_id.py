@@ -17,6 +17,11 @@ def drive_table(table, commands) -> np.ndarray:
         A table block: ``reset()`` and ``step(u) -> measured`` [m/s^2], e.g. :class:`~rtdsst.table.EmulatedTable`.
     commands : array_like
         Drive commands, one per sample [m/s^2].
+
+    Returns
+    -------
+    ndarray
+        The table's reading after each command [m/s^2].
     """
     table.reset()
     out = np.empty(len(commands))
@@ -60,6 +65,13 @@ def identify_table(
         As :func:`fit_transfer_function`.
     min_coherence : float
         Points below this coherence are not fitted.
+
+    Returns
+    -------
+    FittedTransferFunction
+        The fitted G.
+    FrequencyResponse
+        The H1 estimate it was fitted to.
     """
     frf = h1_estimate(commands, measured, dt, segment=segment)
     delay = (0.5 - measurement_shift) * dt

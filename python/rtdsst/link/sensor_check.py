@@ -98,6 +98,11 @@ def check_channels(decoder, raw, physical, present=None) -> SensorCheck:
         Raw readings and gain * raw + offset.
     present : array_like of bool (n,), optional
         Which rows hold a sample (default all).
+
+    Returns
+    -------
+    SensorCheck
+        One report per channel and the decision to arm.
     """
     from rtdsst.link.codec import integer_range
 

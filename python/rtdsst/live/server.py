@@ -131,6 +131,7 @@ def serve(config, *, run_id: str, connect=None, listen=None, profile: str = "wat
     Returns
     -------
     LiveReport
+        What was served and why serving stopped.
     """
     import foxglove
     import zenoh
@@ -205,6 +206,11 @@ def follow(config, *, path, host: str = "127.0.0.1", port: int = 8765, linger: f
         Called with the server's port once it serves.
     poll_s : float
         How often the file is read for new records [s].
+
+    Returns
+    -------
+    LiveReport
+        What was served and why serving stopped.
     """
     import foxglove
     from mcap.records import Message
@@ -305,6 +311,12 @@ def main(argv: list[str] | None = None) -> int:
     ----------
     argv : list of str or None
         The command's arguments; None: ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        Exit code: 0 once serving stopped; 2 for bad input, a missing ``foxglove-sdk``
+        or an address it cannot serve on.
     """
     import argparse
 

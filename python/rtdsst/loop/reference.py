@@ -40,6 +40,11 @@ def run_blocks(blocks: LoopBlocks, n_steps: int | None = None, limiter=None) -> 
         A :class:`rtdsst.safety.kinematics.CommandLimiter` the command goes through, as the
         compensator process applies it (it counts by kind); with ``limits.on_limit = "abort"``
         its first limited step raises :class:`LoopStopped`.
+
+    Returns
+    -------
+    LoopTrace
+        Reference, command and measurement of every step run.
     """
     from rtdsst.safety import Fault
 
@@ -89,6 +94,11 @@ def run_reference_loop(config, n_steps: int | None = None, blocks: LoopBlocks | 
         Steps to run, at most the motion's; None: the whole motion.
     blocks : LoopBlocks or None
         Blocks already built from ``config``; None: built here.
+
+    Returns
+    -------
+    LoopTrace
+        Reference, command and measurement of every step run.
     """
     if blocks is None:
         from rtdsst.loop.build import build_blocks

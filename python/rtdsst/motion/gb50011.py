@@ -155,6 +155,11 @@ def preset_pga(intensity: str | float, level: str) -> float:
         Seismic fortification intensity (6, 7, 7.5, 8, 8.5, 9 or roman VI to IX).
     level : str
         Earthquake level: frequent, design or rare (or an alias: minor, medium, major).
+
+    Returns
+    -------
+    float
+        The peak acceleration [m/s^2].
     """
     # Divide by 1/GAL (= 100 exactly) so 70 gal reads 0.7, not 0.7000000000000001.
     return _PGA_GAL[normalise_level(level)][normalise_intensity(intensity)] / (1.0 / GAL)
@@ -169,6 +174,11 @@ def alpha_max(intensity: str | float, level: str) -> float:
         Seismic fortification intensity (6, 7, 7.5, 8, 8.5, 9 or roman VI to IX).
     level : str
         Earthquake level: frequent, design or rare (or an alias: minor, medium, major).
+
+    Returns
+    -------
+    float
+        alpha_max [-].
     """
     return _ALPHA_MAX[normalise_level(level)][normalise_intensity(intensity)]
 
@@ -184,6 +194,11 @@ def characteristic_period(site: str, group: int | str, level: str = "frequent") 
         Design earthquake group: 1, 2 or 3.
     level : str
         Earthquake level: frequent, design or rare (or an alias).
+
+    Returns
+    -------
+    float
+        Tg [s].
     """
     tg = _TG[normalise_group(group)][SITE_CLASSES.index(normalise_site(site))]
     return tg + (RARE_TG_INCREMENT if normalise_level(level) == "rare" else 0.0)

@@ -26,6 +26,13 @@ def integrate(acceleration: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarr
         Acceleration samples [m/s^2].
     dt : float
         Sample time [s].
+
+    Returns
+    -------
+    ndarray
+        Velocity at each sample [m/s], 0 at the first.
+    ndarray
+        Displacement at each sample [m], 0 at the first.
     """
     a = np.asarray(acceleration, dtype=float)
     vel = np.concatenate(([0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) * dt)))
@@ -56,6 +63,11 @@ def baseline_correct(motion: GroundMotion, order: int = 1, displacement_order: i
         which the record's start from rest excludes) and the polynomial's second
         derivative is subtracted from the acceleration, which removes that drift from
         the displacement exactly.
+
+    Returns
+    -------
+    GroundMotion
+        The corrected record, the step added to its history.
     """
     if not -1 <= order <= MAX_BASELINE_ORDER:
         raise ConfigError(
@@ -97,6 +109,11 @@ def bandpass(motion: GroundMotion, low: float | None = 0.1, high: float | None =
     order : int
         Butterworth order of one pass (the forward-backward pass doubles the roll-off
         and squares the gain: -6 dB at the corners).
+
+    Returns
+    -------
+    GroundMotion
+        The filtered record, the step added to its history.
     """
     nyquist = 0.5 / motion.dt
     if low is None and high is None:
@@ -136,6 +153,11 @@ def scale_to_pga(motion: GroundMotion, pga: float, *, reason: str = "") -> Groun
         The target peak acceleration [m/s^2], > 0.
     reason : str
         The preset the target came from (e.g. ``8-frequent``), recorded in the step's history.
+
+    Returns
+    -------
+    GroundMotion
+        The scaled record, the step added to its history.
     """
     if not (math.isfinite(pga) and pga > 0):
         raise ConfigError(f"target PGA {pga!r}: expected a finite acceleration > 0 m/s^2")
@@ -233,6 +255,12 @@ def resample(motion: GroundMotion, dt: float, method: str = "linear", cutoff_hz:
     cutoff_hz : float, optional
         ``bandlimited`` only: a lower band edge [Hz] (e.g. the compensator's bandwidth);
         the record is then low-passed even at its own time step.
+
+    Returns
+    -------
+    GroundMotion
+        The resampled record, the step added to its history (``motion`` itself when
+        there is nothing to do: the same step, and no lower cut-off).
     """
     if not (math.isfinite(dt) and dt > 0):
         raise ConfigError(f"resample time step {dt!r}: expected a number > 0 s")

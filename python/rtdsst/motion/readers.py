@@ -102,6 +102,11 @@ def read_motion(
     name : str, optional
         Label of the motion; default the file name without extension.
 
+    Returns
+    -------
+    GroundMotion
+        The record, acceleration in m/s^2.
+
     Raises
     ------
     MotionFileError

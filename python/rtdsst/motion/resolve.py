@@ -146,6 +146,11 @@ def resolve_motion(
         Butterworth order.
     progress : callable, optional
         Progress of synthetic-motion matching.
+
+    Returns
+    -------
+    GroundMotion
+        The processed record.
     """
     if interpolation not in RESAMPLE_METHODS:
         raise ConfigError(f"interpolation {interpolation!r} unknown; expected one of {', '.join(RESAMPLE_METHODS)}")
@@ -204,6 +209,11 @@ def resolve_spec(spec, dt: float, *, band_hz: float | None = None,
     progress : callable, optional
         Progress of synthetic-motion matching.
 
+    Returns
+    -------
+    GroundMotion
+        The test's base motion at the step ``dt``.
+
     Raises
     ------
     ConfigError
@@ -251,6 +261,11 @@ def scaling_text(motion: GroundMotion) -> str:
     ----------
     motion : GroundMotion
         A record from :func:`resolve_motion`.
+
+    Returns
+    -------
+    str
+        E.g. ``scaled from PGA 3.42 to 0.7 m/s^2 (8-frequent)``.
     """
     for step in motion.metadata.get("history", ()):
         if step.get("step") == "scale":
@@ -363,6 +378,11 @@ def motion_from_args(
         The PGA to scale to when ``--pga`` is absent.
     level_option : bool
         False ignores ``args.level`` (for a command whose ``--level`` means something else).
+
+    Returns
+    -------
+    GroundMotion
+        The processed record.
     """
     chosen = spec if spec is not None else getattr(args, "motion", None)
     if chosen is None:

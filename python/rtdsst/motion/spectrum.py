@@ -109,6 +109,7 @@ def response_spectrum(motion: GroundMotion, periods=None, damping: float = 0.05)
     Returns
     -------
     ResponseSpectrum
+        Sd, PSa and Sa at each period.
     """
     periods = DEFAULT_PERIODS if periods is None else periods
     sd, sa = peak_responses(motion.acceleration, motion.dt, periods, damping)

@@ -286,6 +286,11 @@ def parse_synth_spec(text: str) -> SynthSpec:
     text : str
         ``synth:`` then ``key=value`` items joined by commas. Keys: the fields of
         :class:`SynthSpec` (``period_range`` as ``0.1-3``); ``pga`` accepts unit suffixes (``0.3g``).
+
+    Returns
+    -------
+    SynthSpec
+        The validated spec.
     """
     body = text.split(":", 1)[1] if ":" in text else ""
     known = {f.name: f for f in fields(SynthSpec)}

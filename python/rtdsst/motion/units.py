@@ -83,6 +83,11 @@ def parse_acceleration(value: str | float, *, what: str = "--pga") -> float:
     what : str
         What the value is (an option, a key), named in the error message.
 
+    Returns
+    -------
+    float
+        The acceleration [m/s^2].
+
     Raises
     ------
     ConfigError

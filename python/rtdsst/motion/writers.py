@@ -35,6 +35,11 @@ def write_motion(motion: GroundMotion, path: str | Path, fmt: str | None = None,
         Significant digits of the acceleration (17: the exact float64 values, as a
         run's ``motion.csv`` needs).
 
+    Returns
+    -------
+    Path
+        The file written.
+
     Raises
     ------
     OutputError

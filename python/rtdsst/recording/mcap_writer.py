@@ -50,6 +50,13 @@ def resolve_compression(name: str) -> tuple[CompressionType, str]:
     ----------
     name : {'zstd', 'lz4', 'none'}
         The compression asked for (``recorder.compression``).
+
+    Returns
+    -------
+    CompressionType
+        The mcap compression to write with.
+    str
+        Its name (``name``, or the fallback used).
     """
     available = {"none": True, "zstd": _importable("zstandard"), "lz4": _importable("lz4.frame")}
     if name not in available:

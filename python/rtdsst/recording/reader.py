@@ -222,6 +222,11 @@ def read_run(path: str | Path, topics: Iterable[str] | None = None) -> Recording
         Keep only these topics (``/table/measurement``, or the run's Zenoh keys), to
         save memory on long runs; default: all. Events and metadata are always read.
 
+    Returns
+    -------
+    Recording
+        The topics, metadata and events read.
+
     Raises
     ------
     RecordingError
@@ -324,6 +329,13 @@ def parse_ros2msg(text: str) -> tuple[np.dtype, dict[str, str]]:
     text : str
         The ``.msg`` definition: one ``<primitive type> <name>`` a line; a unit is read
         from a trailing comment ``# [unit] ...`` ('' if none).
+
+    Returns
+    -------
+    numpy.dtype
+        The message's fields at their XCDR1 offsets.
+    dict
+        Field name -> unit.
     """
     names, formats, offsets, units = [], [], [], {}
     offset = 0

@@ -110,6 +110,11 @@ def is_complete(path: str | Path) -> bool:
     ----------
     path : str or Path
         The file to look at.
+
+    Returns
+    -------
+    bool
+        True for a closed MCAP file; False for anything else, including a missing file.
     """
     try:
         with open(path, "rb") as stream:

@@ -163,6 +163,11 @@ def load_run(run_dir: str | Path) -> RunData:
     ----------
     run_dir : str or Path
         The run directory (``run.mcap``, with ``summary.json`` if present).
+
+    Returns
+    -------
+    RunData
+        The run, read once.
     """
     from rtdsst.config import config_from_dict
     from rtdsst.recording import read_run

@@ -106,6 +106,11 @@ def write_run_report(run_dir, out_dir=None, *, full_soil: bool = False, full_soi
         Model cache (see :mod:`rtdsst.models.pipeline`).
     progress : callable(stage, fraction), optional
         Called with the stage's name and the fraction done (0-1) as the report is built.
+
+    Returns
+    -------
+    ReportResult
+        The files written, the tables and the figures of merit.
     """
     from rtdsst.loop.summary import soil_lead
 

@@ -67,6 +67,11 @@ def pacer_wait_for(policy: str) -> str:
     ----------
     policy : str
         The scheduling policy actually applied: :attr:`rtdsst.rt.AppliedSettings.policy`.
+
+    Returns
+    -------
+    str
+        ``hybrid`` or ``sleep``.
     """
     return "hybrid" if policy in ("fifo", "rr") else "sleep"
 
@@ -82,6 +87,11 @@ def epoch_to_monotonic_ns(t_epoch_ns: int) -> int:
     ----------
     t_epoch_ns : int
         The instant on the wall clock [ns since the Unix epoch].
+
+    Returns
+    -------
+    int
+        The same instant on ``time.monotonic_ns()`` [ns].
     """
     offset = time.time_ns() - time.monotonic_ns()
     return int(t_epoch_ns) - offset
@@ -122,6 +132,11 @@ def abs_sleeper() -> Callable[[int], None]:
     Uses ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, ...)`` from libc via
     ctypes (retried on EINTR); falls back to a relative :func:`time.sleep` when
     libc or the call is unavailable.
+
+    Returns
+    -------
+    callable
+        ``sleep_until(deadline_ns)``, the deadline on ``time.monotonic_ns()`` [ns].
     """
     name = ctypes.util.find_library("c") or "libc.so.6"
     try:

@@ -27,6 +27,11 @@ def bin_index(value_ns: int) -> int:
     ----------
     value_ns : int
         A latency [ns] (negative values count as 0).
+
+    Returns
+    -------
+    int
+        The bin, 0 to ``N_BINS - 1`` (the last holds every larger value).
     """
     if value_ns < _SUB:
         return value_ns if value_ns > 0 else 0
@@ -43,6 +48,13 @@ def bin_edges(index: int) -> tuple[int, int]:
     ----------
     index : int
         A bin index, 0 to ``N_BINS - 1``.
+
+    Returns
+    -------
+    int
+        Lower edge, inclusive [ns].
+    int
+        Upper edge, exclusive [ns].
     """
     if index < _SUB:
         return index, index + 1

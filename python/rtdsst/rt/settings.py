@@ -163,7 +163,13 @@ def _thread_ids() -> list[int]:
 
 
 def rt_throttle() -> int | None:
-    """The kernel's RT runtime budget per period [us]; -1 when throttling is off, None if unknown."""
+    """The kernel's RT runtime budget per period [us]; -1 when throttling is off, None if unknown.
+
+    Returns
+    -------
+    int or None
+        ``kernel.sched_rt_runtime_us`` [us]; -1: off; None: not readable.
+    """
     try:
         return int(_RT_THROTTLE_PATH.read_text().strip())
     except (OSError, ValueError):
@@ -288,6 +294,11 @@ def role_priority(spec: RealtimeSpec, role: str) -> int:
         The ``[realtime]`` settings (``priority``, ``chain``).
     role : str
         The process's role (:data:`CHAIN_RANK`; other roles get ``priority``).
+
+    Returns
+    -------
+    int
+        The SCHED_FIFO / SCHED_RR priority.
     """
     return spec.priority + (CHAIN_RANK.get(role, 0) if spec.chain else 0)
 
@@ -322,6 +333,11 @@ def critical_core(spec: RealtimeSpec) -> int | None:
     ----------
     spec : RealtimeSpec
         The ``[realtime]`` settings (``pin``, ``cpu``).
+
+    Returns
+    -------
+    int or None
+        The core's number, or None without pinning.
     """
     if not spec.pin:
         return None
@@ -397,6 +413,11 @@ def lab_spec(cpu: int | None = None) -> RealtimeSpec:
     ----------
     cpu : int or None
         The critical core; None: the last core this process may use.
+
+    Returns
+    -------
+    RealtimeSpec
+        The ``[realtime]`` settings with ``pin`` on and the core ``cpu``.
     """
     if cpu is None:
         try:
@@ -424,6 +445,11 @@ def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
         Nice value to add (0..19); higher is kinder to the critical processes.
     all_threads : bool
         Also apply affinity and policy to the threads that already exist.
+
+    Returns
+    -------
+    AppliedSettings
+        The settings read back from the kernel.
     """
     problems: list[str] = []
     core = critical_core(spec)

@@ -164,6 +164,11 @@ def settle_time(model, limits: MotionLimits, delay: float = 0.0, tolerance: Rest
         Pure delay of the table [s] on top of G.
     tolerance : RestTolerance
         What "at rest" means.
+
+    Returns
+    -------
+    float
+        The settle time [s].
     """
     fraction = min(tolerance.velocity / limits.velocity, tolerance.acceleration / limits.acceleration)
     s, tail = impulse_tail(model, delay)
@@ -492,6 +497,13 @@ def rest_report(x: float, v: float, a: float, elapsed: float, stroke: float,
         What "at rest" means.
     who : str
         What is reported on (the start of the text).
+
+    Returns
+    -------
+    bool
+        Whether the state is at rest within the tolerance and the stroke.
+    str
+        The state and the rule, for the lab engineer.
     """
     values = f"x = {x:.4g} m, v = {v:.3g} m/s, a = {a:.3g} m/s^2"
     rule = f"at rest: |v| <= {tolerance.velocity:g} m/s, |a| <= {tolerance.acceleration:g} m/s^2, |x| <= {stroke:g} m"

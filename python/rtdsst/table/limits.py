@@ -56,6 +56,11 @@ def limit_kind(command: float, applied: float, velocity: float, dt: float, veloc
         Sample time [s].
     velocity_limit, acceleration_limit : float
         The governor's limits [m/s], [m/s^2].
+
+    Returns
+    -------
+    str or None
+        One of :data:`LIMIT_KINDS`, or None when ``applied`` equals ``command``.
     """
     if abs(applied - command) <= CHANGE_TOLERANCE * abs(command):  # nan: changed
         return None
