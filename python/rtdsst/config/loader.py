@@ -197,7 +197,7 @@ def config_digest(config: Any) -> str:
     Parameters
     ----------
     config : object
-        A :class:`TestConfig`, one of its sections or values.
+        What :func:`config_to_dict` takes.
 
     Returns
     -------

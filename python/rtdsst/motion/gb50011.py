@@ -170,10 +170,8 @@ def alpha_max(intensity: str | float, level: str) -> float:
 
     Parameters
     ----------
-    intensity : str or float
-        Seismic fortification intensity (6, 7, 7.5, 8, 8.5, 9 or roman VI to IX).
-    level : str
-        Earthquake level: frequent, design or rare (or an alias: minor, medium, major).
+    intensity, level : str or float, str
+        Seismic fortification intensity and earthquake level, as for :func:`preset_pga`.
 
     Returns
     -------
