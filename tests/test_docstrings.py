@@ -21,6 +21,8 @@ Three readings of the signature, where numpydoc's plain ``inspect.signature`` mi
 - an enumeration or a protocol is not constructed by its users: it has no parameters;
 - a dataclass's fields are its parameters and its attributes: documenting them once, under
   ``Parameters`` or under ``Attributes``, documents both.
+
+A docstring numpydoc parses with a warning (a section heading it cannot read) fails too.
 """
 
 from __future__ import annotations
@@ -146,6 +148,27 @@ def _bare(x):
     pass
 
 
+def _unreturned(x: float) -> float:
+    """Double a value.
+
+    Parameters
+    ----------
+    x : float
+        The value.
+    """
+    return 2 * x
+
+
+def _bad_heading(x: float) -> None:
+    """Use a value.
+
+    Parameters (all of them)
+    ----------
+    x : float
+        The value.
+    """
+
+
 def _misdocumented(dt: float, step: int) -> None:
     """Step once.
 
@@ -177,3 +200,14 @@ def test_the_check_finds_bad_docstrings():
     assert {code for code, _ in _errors(_misdocumented)} == {"PR01", "PR02", "PR07", "PR10"}
     assert _errors(_Fields) == [("PR01", "Parameters {'b'} not documented")]
     assert {code for code, _ in _errors(_bare)} == {"GL08"}
+    assert {code for code, _ in _errors(_unreturned)} == {"RT01"}
+    assert "parse" in {code for code, _ in _errors(_bad_heading)}
+
+
+def test_the_extension_classes_parameters_are_read():
+    """pybind11's signature line gives the C++ constructors' parameters, keyword-only ones included."""
+    from rtdsst._soil_kernel import CommandGovernor, StateSpaceKernel
+
+    assert _pybind_parameters(CommandGovernor) == ("stroke", "velocity", "acceleration", "dt")
+    assert _pybind_parameters(StateSpaceKernel) == ("A", "B", "C", "D", "dt", "method", "on_unstable", "modal",
+                                                    "diagonalize")
