@@ -221,12 +221,16 @@ def _bandlimited(acc: np.ndarray, dt_in: float, t_new: np.ndarray, cutoff_hz: fl
     phase = position - centre
     keys, which = np.unique(np.round(phase * 1e9).astype(np.int64), return_inverse=True)
     which = which.ravel()
-    if keys.size <= _BLOCK:
-        weights = kernel((keys[:, None] * 1e-9 - offsets[None, :]) * dt_in) * dt_in
-        rows = lambda sel: weights[which[sel]]  # noqa: E731
-    else:  # an irrational-looking ratio: every output its own weights
-        rows = lambda sel: kernel((phase[sel, None] - offsets[None, :]) * dt_in) * dt_in  # noqa: E731
     out = np.empty(t_new.size)
+    if keys.size <= _BLOCK:  # a few phases (a whole ratio of the steps): one correlation of the record each
+        weights = kernel((keys[:, None] * 1e-9 - offsets[None, :]) * dt_in) * dt_in
+        for k in range(keys.size):
+            sel = np.flatnonzero(which == k)
+            # correlate(...)[m] = sum_o w[o] padded[m + o]: output j needs m = centre_j (the taps run -reach..reach)
+            out[sel] = np.correlate(padded, weights[k], mode="valid")[centre[sel]]
+        return out
+    # an irrational-looking ratio: every output its own weights
+    rows = lambda sel: kernel((phase[sel, None] - offsets[None, :]) * dt_in) * dt_in  # noqa: E731
     for lo in range(0, t_new.size, _BLOCK):
         sel = slice(lo, lo + _BLOCK)
         index = centre[sel, None] + offsets[None, :] + reach
