@@ -108,7 +108,9 @@ def _steps(messages, topic) -> list[int]:
 
 # ~100 cuts each: the uncompressed file (every message exact) in the quick tier, the compressed ones in make test;
 # a compressed cut file is repaired in make check too (the damaged-chunk, atomic, ros2 and killed-writer tests)
-@pytest.mark.parametrize("compression", ["none", pytest.param("zstd", marks=pytest.mark.slow),
+# every cut offset of a whole file, each repaired and read: make test runs it (make check: the other repairs)
+@pytest.mark.parametrize("compression", [pytest.param("none", marks=pytest.mark.slow),
+                                         pytest.param("zstd", marks=pytest.mark.slow),
                                          pytest.param("lz4", marks=pytest.mark.slow)])
 def test_a_file_cut_at_any_offset_opens_in_the_standard_readers_after_repair(tmp_path, compression):
     good = tmp_path / "good.mcap"
