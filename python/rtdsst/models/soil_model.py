@@ -66,6 +66,17 @@ def _frozen_csr(name: str, matrix: Any, n: int | None) -> sp.csr_matrix:
     return a
 
 
+def _frozen_permutation(name: str, order, n: int) -> np.ndarray | None:
+    """A read-only int64 copy of ``order`` after checking it is a permutation of 0..n-1 (None stays None)."""
+    if order is None:
+        return None
+    order = np.array(order, dtype=np.int64, copy=True).reshape(-1)
+    if order.size != n or not np.array_equal(np.sort(order), np.arange(n)):
+        raise ModelError(f"soil model: {name} must be a permutation of 0..{n - 1}")
+    order.flags.writeable = False
+    return order
+
+
 @dataclass(frozen=True, eq=False)
 class MirrorSymmetry:
     """A reflection of the model onto itself: DOF d moves to ``perm[d]`` with the factor ``sign[d]`` (+1 or -1).
@@ -270,13 +281,7 @@ class SoilModel:
         if iota[dof_phi] != 0.0:
             raise ModelError(f"soil model: iota[dof_phi={dof_phi}] = {iota[dof_phi]:g}, expected 0 (rotation)")
         iota.flags.writeable = False
-        order = self.fill_order
-        if order is not None:
-            order = np.array(order, dtype=np.int64, copy=True).reshape(-1)
-            if order.size != n or not np.array_equal(np.sort(order), np.arange(n)):
-                raise ModelError(f"soil model: fill_order must be a permutation of 0..{n - 1}")
-            order.flags.writeable = False
-            object.__setattr__(self, "fill_order", order)
+        object.__setattr__(self, "fill_order", _frozen_permutation("fill_order", self.fill_order, n))
         mirrors = tuple(self.mirrors)
         for mirror in mirrors:
             if not isinstance(mirror, MirrorSymmetry) or mirror.perm.size != n:
@@ -291,13 +296,7 @@ class SoilModel:
             if not np.allclose(a.reflect(b.reflect(x)), b.reflect(a.reflect(x)), rtol=0.0, atol=1e-12):
                 raise ModelError("soil model: the mirrors do not commute")
         object.__setattr__(self, "mirrors", mirrors)
-        sym = self.symmetric_order
-        if sym is not None:
-            sym = np.array(sym, dtype=np.int64, copy=True).reshape(-1)
-            if sym.size != n or not np.array_equal(np.sort(sym), np.arange(n)):
-                raise ModelError(f"soil model: symmetric_order must be a permutation of 0..{n - 1}")
-            sym.flags.writeable = False
-            object.__setattr__(self, "symmetric_order", sym)
+        object.__setattr__(self, "symmetric_order", _frozen_permutation("symmetric_order", self.symmetric_order, n))
         meta = dict(self.metadata)
         meta.setdefault("n_dofs", n)
         for name, value in (("K", K), ("M", M), ("C", C), ("iota", iota), ("dof_h", dof_h),
