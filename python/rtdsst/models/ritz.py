@@ -386,8 +386,7 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
     Miota = M @ model.iota
     total = float(model.iota @ Miota)
     loads = [Miota, np.eye(1, n, model.dof_h).ravel(), np.eye(1, n, model.dof_phi).ravel()]
-    if extra_loads is not None:
-        extra = np.asarray(extra_loads, dtype=float).reshape(n, -1)
+    if extra is not None:
         loads += list(extra.T)
     start = np.column_stack(loads)
     # the 0 Hz recursion keeps at least one block with its damping vectors (the static
