@@ -108,6 +108,19 @@ def test_what_is_applied_is_requested_from_the_kernel(monkeypatch):
     assert applied.memory_locked is True and applied.not_applied == ()
 
 
+def test_memory_is_locked_before_the_process_takes_its_core_and_priority(monkeypatch):
+    """mlockall faults in every page of the process: done on the critical core at an RT priority, it held
+    off the lower-priority link node's sensor check there for 220 ms (the controller's watchdog ramped)."""
+    order = []
+    monkeypatch.setattr(os, "sched_setaffinity", lambda tid, cpus: order.append("affinity"))
+    monkeypatch.setattr(os, "sched_setscheduler", lambda tid, pol, param: order.append("policy"))
+    monkeypatch.setattr(settings, "_mlockall", lambda flags: order.append("mlock"))
+    monkeypatch.setattr(settings, "_prctl", lambda opt, arg: 0)
+    monkeypatch.setattr(settings, "_thread_ids", lambda: [101])
+    apply_realtime(FULL_SPEC, "soil")
+    assert order == ["mlock", "affinity", "policy"]
+
+
 def _priorities_asked(monkeypatch, spec, roles, **kwargs):
     asked = {}
     monkeypatch.setattr(os, "sched_setaffinity", lambda tid, cpus: None)

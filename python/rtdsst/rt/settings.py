@@ -384,6 +384,10 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
     """
     _check_spec(spec)
     problems: list[str] = []
+    # Locking first, still unplaced and at the normal policy: mlockall faults in every page
+    # of the process (the soil node's: 0.14 s of kernel time), which on the critical
+    # core at an RT priority would hold off the lower-priority node already running there.
+    locked = _lock_memory(problems) if spec.lock_memory else False
     core = critical_core(spec)
     if core is not None:
         _set_affinity({core}, all_threads, problems)
@@ -394,7 +398,6 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
                         "a runaway RT loop can lock this core"], role)
     _set_policy(spec.policy, role_priority(spec, chain_role or role), all_threads, problems,
                 reset_on_fork=not threads_inherit)
-    locked = _lock_memory(problems) if spec.lock_memory else False
     if spec.timer_slack_ns > 0:
         _set_timer_slack(spec.timer_slack_ns, problems)
     _warn_once(problems, role)
