@@ -261,3 +261,18 @@ def test_zenoh_threads_keeps_the_users_setting_and_refuses_an_unknown_mode(monke
     assert os.environ["ZENOH_RUNTIME"] == "(rx: (worker_threads: 3))"
     with pytest.raises(ValueError, match="expected single or default"):
         set_zenoh_threads("many")
+
+
+def test_above_the_chain_runs_the_block_over_the_soil_then_restores_the_role(monkeypatch):
+    """The link's sensor check runs above every starting loop process, then at the link's own rank."""
+    asked = []
+    monkeypatch.setattr(os, "sched_setscheduler", lambda tid, pol, param: asked.append((pol, param.sched_priority)))
+    monkeypatch.setattr(settings, "_thread_ids", lambda: [0])
+    spec = RealtimeSpec(policy="fifo", priority=10)  # chain: compensator 10, link 11, soil 12
+    with settings.above_the_chain(spec, "link") as inside:
+        assert asked == [(os.SCHED_FIFO, 13)] and inside == 13
+    assert asked[-1] == (os.SCHED_FIFO, 11)
+    asked.clear()
+    with settings.above_the_chain(replace(spec, policy="other"), "link") as inside:
+        assert inside == 0
+    assert asked == []  # nothing to raise at the normal policy

@@ -91,18 +91,17 @@ def target_placement(realtime) -> list[str]:
 
     A lab's controller runs on its own machine: rtdsst's load never delays it. On the
     host of the loop the nearest to that is SCHED_FIFO one above every loop process
-    (the soil's :func:`rtdsst.rt.settings.role_priority`, the top of the chain, + 1)
+    (:func:`rtdsst.rt.settings.top_priority`: the soil's, the top of the chain, + 1)
     on the loop's critical core (:func:`rtdsst.rt.settings.critical_core`; any core
     when ``realtime.pin`` is off): a command wakes it at once, ahead of the link node
     that sent it and of any other process there, and its ticks are on time. Its work
     is a few microseconds a sample, so the loop on that core loses nothing to it.
     Where FIFO is not permitted the program warns and runs at the normal policy.
     """
-    from rtdsst.rt.settings import critical_core, role_priority
+    from rtdsst.rt.settings import critical_core, top_priority
 
     core = critical_core(realtime)
-    return ["--cpu", str(-1 if core is None else core),
-            "--priority", str(min(99, role_priority(realtime, "soil") + 1))]
+    return ["--cpu", str(-1 if core is None else core), "--priority", str(top_priority(realtime))]
 
 
 def specimen_arguments(structure) -> list[str]:

@@ -34,11 +34,13 @@ from __future__ import annotations
 
 import sys
 import time
+from contextlib import nullcontext
 
 import numpy as np
 
 from rtdsst.nodes.runner import LoopNode
 from rtdsst.rt.clock import epoch_to_monotonic_ns
+from rtdsst.rt.settings import above_the_chain
 from rtdsst.safety.faults import Fault
 from rtdsst.safety.guard import TableGuard
 
@@ -70,12 +72,16 @@ class LinkNode(LoopNode):
         self.sensor_check = None
         self.sensor_check_restarts = 0
         if self.link.armed:  # the table at rest first: a dead, saturated or NaN channel never arms
-            if self.realtime and self.realtime_settings:
+            placed = self.realtime and self.realtime_settings
+            if placed:
                 # the check is paced at the loop's rate: it runs placed as the test will (no model to
                 # build here, which is why the others apply the settings only when their session opens)
                 self._apply_realtime(config)
             try:
-                self.sensor_check = self._check_sensors(config)
+                # above the chain meanwhile: the other nodes start on the critical core at their
+                # priorities (their sessions open there), which held the check off for 50-220 ms
+                with above_the_chain(config.realtime, self.name) if placed else nullcontext():
+                    self.sensor_check = self._check_sensors(config)
             except BaseException:  # refused to arm: the node never runs, so its socket closes here
                 self.link.close()
                 raise

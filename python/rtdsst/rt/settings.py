@@ -33,6 +33,7 @@ import ctypes.util
 import logging
 import os
 import warnings
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -41,6 +42,7 @@ from rtdsst.errors import ConfigError
 
 __all__ = [
     "AppliedSettings",
+    "above_the_chain",
     "critical_core",
     "lab_spec",
     "RealtimeSettingWarning",
@@ -49,6 +51,7 @@ __all__ = [
     "restore_normal",
     "role_priority",
     "rt_throttle",
+    "top_priority",
 ]
 
 _log = logging.getLogger(__name__)
@@ -301,6 +304,56 @@ def role_priority(spec: RealtimeSpec, role: str) -> int:
         The SCHED_FIFO / SCHED_RR priority.
     """
     return spec.priority + (CHAIN_RANK.get(role, 0) if spec.chain else 0)
+
+
+def top_priority(spec: RealtimeSpec) -> int:
+    """The priority just above every loop process's (the soil's, the top of the chain, + 1; at most 99).
+
+    Parameters
+    ----------
+    spec : RealtimeSpec
+        The ``[realtime]`` settings (``priority``, ``chain``).
+
+    Returns
+    -------
+    int
+        The SCHED_FIFO / SCHED_RR priority.
+    """
+    return min(99, role_priority(spec, "soil") + 1)
+
+
+@contextmanager
+def above_the_chain(spec: RealtimeSpec, role: str):
+    """Run the block at :func:`top_priority`, then at ``role``'s own priority again.
+
+    For work that paces something before the test while the other loop processes
+    start: they take their places on the critical core at the chain's priorities and
+    open their sessions there (tenths of a second of work), which would hold off a
+    process of a lower rank. Nothing is changed at the normal policy; what is not
+    permitted is skipped, as :func:`apply_realtime` does.
+
+    Parameters
+    ----------
+    spec : RealtimeSpec
+        The ``[realtime]`` settings already applied to the process.
+    role : str
+        The process's role, whose priority is restored after the block.
+
+    Yields
+    ------
+    int
+        The priority the block runs at (0 at the normal policy).
+    """
+    if spec.policy not in ("fifo", "rr"):
+        yield 0
+        return
+    problems: list[str] = []
+    _set_policy(spec.policy, top_priority(spec), True, problems)
+    try:
+        yield top_priority(spec)
+    finally:
+        _set_policy(spec.policy, role_priority(spec, role), True, problems)
+        _warn_once(problems, role)
 
 
 def _check_spec(spec: RealtimeSpec) -> None:
