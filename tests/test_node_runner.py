@@ -158,3 +158,22 @@ def test_an_end_before_start_moves_nothing_and_still_writes_the_node_s_files(tmp
     assert got == code and node.stopped_with is None  # nothing moved: no safe state to reach
     assert rt.calls == [("close",)]
     assert _files(tmp_path)[0]["state"] == state
+
+
+@pytest.mark.parametrize("applied", [True, False])
+def test_a_placed_node_leaves_the_rt_policy_before_it_closes_and_writes_its_files(tmp_path, monkeypatch, applied):
+    """The files and the session's close run at the normal policy: at the chain's priority on the critical
+    core that work held off the delivery of the link's FINAL datagram until the controller's watchdog ramped."""
+    from rtdsst.rt import settings
+
+    order = []
+    monkeypatch.setattr(settings, "restore_normal", lambda **kw: order.append("normal"))
+    monkeypatch.setattr(FakeRuntime, "close", lambda self: order.append("close"))
+    node = CountingNode(fail_at=3, error=Fault(wire.AbortCause.DIVERGENCE, "drive diverged", 3))
+    node.safe_stop = lambda fault: order.append("safe stop")
+    FakeRuntime.instances.clear()
+    options = NodeOptions(node.name, TestConfig(), out_dir=tmp_path, blocks="rtdsst.loop.build",
+                          realtime_settings=applied)
+    run_node(node, options, runtime=lambda o, extra_outputs=(): FakeRuntime(o, extra_outputs))
+    assert order == (["safe stop", "normal", "close"] if applied else ["safe stop", "close"])
+    assert (tmp_path / "compensator.json").exists()
