@@ -102,10 +102,15 @@ def host_gaps(realtime, seconds: float = PROBE_S) -> dict:
 
 
 def host_idle_loop(rate: float, seconds: float = IDLE_S) -> dict:
-    """The empty periodic loop of bench/latency_baselines.py on the critical core: the host's own lateness."""
-    from latency_baselines import idle_case
+    """The empty periodic loop of bench/latency_baselines.py on the critical core: the host's own lateness.
 
-    record = idle_case(rate, seconds, "sleep", "core-fifo")
+    It waits as the soil's pacer does under SCHED_FIFO (:func:`rtdsst.rt.clock.pacer_wait_for`):
+    with a plain sleep it read 9-37 % late on a morning the soil itself was late on 0-4 % of its steps.
+    """
+    from latency_baselines import idle_case
+    from rtdsst.rt.clock import pacer_wait_for
+
+    record = idle_case(rate, seconds, pacer_wait_for("fifo"), "core-fifo")
     return {k: v for k, v in record.items() if k not in ("lateness_us", "applied")}
 
 
@@ -270,7 +275,7 @@ def main(argv=None) -> int:
     print(f"host: {gaps['n_gaps']} gaps over {GAP_MS:g} ms in {gaps['seconds']:g} s on core {gaps['cpu']} "
           f"({gaps['policy']}), longest {gaps['longest_ms']} ms", flush=True)
     meta["idle_loop"] = idle = host_idle_loop(args.rate)
-    print(f"host: the idle loop at {args.rate:g} Hz (SCHED_FIFO, its own core) late on "
+    print(f"host: the idle loop at {args.rate:g} Hz (SCHED_FIFO, its own core, the soil's wait) late on "
           f"{100 * idle.get('late_fraction', float('nan')):.2f} % of {idle.get('steps', 0)} periods, overrun on "
           f"{100 * idle.get('overrun_fraction', float('nan')):.2f} % (a quiet host: well under 1 %)", flush=True)
     arms = []
