@@ -27,7 +27,7 @@ def _run(name: str, *args: str, timeout: float = 300.0) -> dict:
 def test_every_example_is_run_by_a_test():
     text = Path(__file__).read_text()
     assert {p.name for p in EXAMPLES.glob("*.py")} == {"soil_from_matrices.py", "soil_files_run.py",
-                                                      "campaign.py", "watch_run.py"}
+                                                      "campaign.py", "watch_run.py", "specimen_run.py"}
     for path in EXAMPLES.glob("*.py"):
         assert f'"{path.name}"' in text, path.name
 
@@ -44,14 +44,16 @@ def test_a_soil_from_exported_matrices_is_reduced_to_its_own_modes(tmp_path):
     assert out["full_hz"][0] < out["bare_column_hz"]
 
 
-@pytest.mark.slow  # a 2 s lockstep run of every process, an integration and the run's report (~50 s)
+@pytest.mark.slow  # a lockstep and a real-time run of every process, the loop, an integration, the report (~80 s)
+@pytest.mark.realtime
 def test_a_test_on_a_soil_from_files_runs_split_simulated_and_reported(tmp_path):
     import scipy.io
     import scipy.linalg
 
     out = _run("soil_files_run.py", "--out", str(tmp_path), "--duration", "2")
     assert out["toml"] == str(tmp_path / "column_test.toml")
-    assert out["steps"] == out["n_steps"] == 2001  # the split run went to its end: 2 s at 1 kHz
+    assert out["steps"] == out["n_steps"] == out["realtime_steps"] == 2001  # both split runs: 2 s at 1 kHz
+    assert out["bit_for_bit"]  # the split lockstep run is the in-process loop
     assert out["report"] and out["simulated"]
     # the soil the run used is the files': its first frequencies are theirs (dense scipy eigensolution)
     K, M = (scipy.io.mmread(tmp_path / f"column_{m}.mtx").toarray() for m in "KM")
@@ -96,3 +98,46 @@ def test_the_watcher_example_sees_every_measurement_of_a_run(tmp_path):
     assert seen["ended"] and seen["measurements"] == len(measured.steps)
     k = int(np.argmax(np.abs(a_table)))
     assert seen["peak_step"] == int(measured.steps[k]) and seen["peak_a_table"] == pytest.approx(a_table[k], abs=0.0)
+
+
+def _rigid_base_lsim(structure, t, ag) -> np.ndarray:
+    """Absolute accelerations of M q'' + C q' + K q = -M 1 ag by scipy.signal.lsim (state space)."""
+    import scipy.signal
+
+    from _specimens import spring_matrices
+
+    M, K, C = spring_matrices(structure.masses, structure.stiffnesses, structure.dampings, structure.attached_to)
+    n = M.shape[0]
+    Minv = np.linalg.inv(M)
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ C]])
+    B = np.concatenate([np.zeros(n), -np.ones(n)])[:, None]
+    Cabs = np.hstack([-Minv @ K, -Minv @ C])  # q'' + ag
+    _t, y, _x = scipy.signal.lsim((A, B, Cabs, np.zeros((n, 1))), ag, t)
+    return y
+
+
+@pytest.mark.slow  # two 2 s runs of every process (lockstep, real time), the loop, two integrations, the report
+@pytest.mark.realtime
+@pytest.mark.parametrize("toml", ["three_storey.toml", "ten_storey_two_equipment.toml"])
+def test_a_specimen_of_its_own_runs_split_in_both_modes_equals_the_loop_and_its_rigid_base_is_lsims(tmp_path, toml):
+    from rtdsst.config import load_config
+
+    path = EXAMPLES / "specimens" / toml
+    structure = load_config(path).structure
+    n = structure.n_dofs
+    out = _run("specimen_run.py", str(path), "--out", str(tmp_path), "--duration", "2", timeout=900)
+    assert out["measurement_fields"][1:1 + n] == [f"a{i}" for i in range(1, n + 1)]
+    assert len(out["measurement_fields"]) == 2 * n + 6
+    assert out["bit_for_bit"]  # the split lockstep run is the in-process loop
+    assert out["steps"] == {"lockstep": 2001, "realtime": 2001} and out["n_steps"] == 2001
+    assert out["report"] and out["report_names_every_dof"]  # its tables have a row per DOF of the specimen
+    # the loop tracks the integrated solution in both modes (a loaded host: real time within a few %)
+    assert out["equipment_nrms_pct"]["lockstep"] < 5.0 and out["equipment_nrms_pct"]["realtime"] < 10.0
+    # the rigid-base response against scipy's lsim of the same model, written out independently
+    rigid = np.load(out["rigid_base"])
+    t, ag = rigid["time"], rigid["ground_acc"]
+    want = _rigid_base_lsim(structure, t, ag)
+    for j in range(n):
+        got = rigid[f"abs_acc_{j + 1}"]
+        nrms = np.sqrt(np.mean((got - want[:, j]) ** 2) / np.mean(want[:, j] ** 2))
+        assert nrms < 1e-3, (j, nrms)

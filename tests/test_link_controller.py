@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from _link_layouts import LOOP_FEEDS, SENSOR_HEAD, channels, layout_toml
+from _udp_socket import dropped
 from rtdsst.config import load_config, parse_config
 from rtdsst.config.loader import replace_in
 from rtdsst.link.codec import SENSOR_RAMPING, Check, DatagramLayout
@@ -94,6 +95,15 @@ def emulator_response(config, commands) -> np.ndarray:
 FIELDS = ("a_table", "a1", "a2", "a3", "a4", "a5", "d1", "d2", "d3", "d4", "d5", "x_table", "v_table")
 
 
+def errors_against_emulator(config, record) -> tuple[np.ndarray, np.ndarray]:
+    """The emulator's response to the commands ``record`` sent, and each field's largest error / its peak."""
+    want = emulator_response(config, record.command)
+    got = np.column_stack([record.column(f) for f in FIELDS])
+    peak = np.max(np.abs(want), axis=0)
+    assert np.all(peak > 0)
+    return want, np.max(np.abs(got - want), axis=0) / peak
+
+
 def test_the_programs_default_layouts_are_the_specifications(binary):
     out = subprocess.run([str(binary), "--print-layouts"], capture_output=True, text=True, check=True).stdout
     link = load_config().table.link
@@ -109,11 +119,7 @@ def test_the_controllers_table_and_specimen_agree_with_the_emulators(binary, rat
     n = int(2.0 * rate)
     record, summary, _ = run(binary, config, sweep(n, 1.0 / rate), pace=False, timeout=2.0)
     assert record.fault == "" and record.counters["ok"] == n and summary["commands"] == n
-    want = emulator_response(config, record.command)
-    got = np.column_stack([record.column(f) for f in FIELDS])
-    peak = np.max(np.abs(want), axis=0)
-    assert np.all(peak > 0)
-    error = np.max(np.abs(got - want), axis=0) / peak
+    _want, error = errors_against_emulator(config, record)
     assert np.all(error < 1e-6), dict(zip(FIELDS, error))
     assert np.array_equal(record.column("command_applied"), record.command)
 
@@ -173,10 +179,14 @@ def test_each_injected_fault_is_classified_counted_and_ridden_through(binary, fl
 def test_a_delay_past_the_hold_limit_ends_the_test_naming_the_link(binary):
     config = udp_config(hold_limit=50, silence_periods=1000)
     record, _, _ = run(binary, config, sweep(N_FAULT, 0.001, 0.2), extra=["--delay", f"{K_FAULT}:200:300000"])
-    assert record.fault.startswith("hold: link: no usable sample from the controller at 127.0.0.1:")
-    assert "hold limit 50" in record.fault
-    assert K_FAULT + 40 <= record.steps <= K_FAULT + 50 and record.counters["held_run_max"] == 51
-    assert not record.received[K_FAULT:].any()
+    # the run of holds trips the hold limit at its 51st step; on a host that also held now and then before
+    # the delay, the frequent-holds rule (a tenth of the last 500 steps) can trip a few steps earlier
+    assert record.fault.startswith("hold: link: "), record.fault
+    assert "no usable sample from the controller at 127.0.0.1:" in record.fault and "hold limit 50" in record.fault
+    assert not record.received[K_FAULT:].any() and record.steps <= K_FAULT + 50
+    assert record.counters["held_run_max"] >= record.steps - K_FAULT
+    # the step that tripped was the 51st hold: of the run, or of the last 500 steps (10 x the limit)
+    assert np.count_nonzero(~record.received[max(0, record.steps - 499):record.steps]) >= 50
 
 
 def test_a_controller_that_stops_ends_the_test_by_the_silence_limit(binary):
@@ -325,13 +335,17 @@ def test_the_links_safe_stop_ramps_the_commanded_motion_to_rest_through_the_cont
             rows = link.ramp_down(n, config.limits.ramp_down)
             assert link.status_word() & CMD_RAMP
             link.close(final_step=n + len(rows))
+        # a stall of the controller longer than its receive buffer lasts drops commands on arrival
+        lost = dropped(ctl.port)
     assert v0 == pytest.approx(3.0 / (4 * np.pi), rel=1e-2)
     assert len(rows) == round(config.limits.ramp_down * 1000)
     assert abs(link.shaper.velocity) < 1e-12 and abs(link.shaper.acceleration) < 1e-12  # commanded: at rest
     v = rows[:, 12]  # v_table of the samples that came
     v = v[np.isfinite(v)]
     assert v.size > 0.5 * len(rows) and abs(v[-1]) < 0.05 * abs(v0)
-    assert ctl.summary["commands"] == n + len(rows) + 1  # and the FINAL datagram
+    assert link.counters.sent == n + len(rows) + 1  # and the FINAL datagram
+    assert ctl.summary["duplicate_commands"] == ctl.summary["bad_commands"] == 0
+    assert ctl.summary["commands"] + lost == link.counters.sent - link.counters.refused  # each one came
     assert ctl.summary["watchdog_ramps"] == 0
 
 
@@ -382,9 +396,10 @@ def test_the_lab_commands_check_the_sensors_and_record_a_sweep(binary, tmp_path,
         path = write_config(tmp_path, ctl.port, hold_limit=5000, silence_periods=5000)
         refused = link_cli(capsys, "sweep", path, "--out", tmp_path / "s", "--duration", 2.5)
         done = link_cli(capsys, "sweep", path, "--out", tmp_path / "s", "--duration", 2.5, "--arm")
+        lost = dropped(ctl.port)
     assert refused.returncode == 2 and "armed = true or pass --arm" in refused.stderr
     assert done.returncode == 0, done.stderr
     record = LinkRecord.load(tmp_path / "s")
     assert record.steps == 2500 and record.info["armed"] and record.info["sweep"]["duration"] == 2.5
     assert np.max(np.abs(record.command)) > 0.1
-    assert ctl.summary["commands"] == 2501  # the sweep and its FINAL datagram
+    assert ctl.summary["commands"] + lost == 2501  # the sweep and its FINAL datagram

@@ -106,7 +106,12 @@ def _steps(messages, topic) -> list[int]:
     return [int.from_bytes(data[4 + 8: 4 + 16], "little") for t, data in messages if t == topic]
 
 
-@pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
+# ~100 cuts each: the uncompressed file (every message exact) in the quick tier, the compressed ones in make test;
+# a compressed cut file is repaired in make check too (the damaged-chunk, atomic, ros2 and killed-writer tests)
+# every cut offset of a whole file, each repaired and read: make test runs it (make check: the other repairs)
+@pytest.mark.parametrize("compression", [pytest.param("none", marks=pytest.mark.slow),
+                                         pytest.param("zstd", marks=pytest.mark.slow),
+                                         pytest.param("lz4", marks=pytest.mark.slow)])
 def test_a_file_cut_at_any_offset_opens_in_the_standard_readers_after_repair(tmp_path, compression):
     good = tmp_path / "good.mcap"
     _write(good, compression)
@@ -260,6 +265,7 @@ def test_repair_is_atomic_the_original_survives_a_failure(tmp_path, monkeypatch)
     assert path.read_bytes() == cut and sorted(p.name for p in tmp_path.iterdir()) == ["good.mcap", "run.mcap"]
 
 
+@pytest.mark.slow  # writes a 60 000-message file, then kills a repair of it
 def test_a_repair_killed_midway_leaves_the_original_or_a_whole_file(tmp_path):
     big = tmp_path / "big.mcap"
     with RunWriter(big, chunk_size=1 << 16) as w:

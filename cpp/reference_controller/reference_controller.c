@@ -7,9 +7,10 @@
  *   - the table: G(s) = num(s) / den(s), commanded acceleration in, platen
  *     acceleration out, with the platen velocity and displacement integrated, held
  *     command over each sample: exact zero-order-hold discretisation;
- *   - the specimen: a shear chain (masses, storey stiffnesses and dampings) on the
- *     platen, driven by the platen acceleration linear over each sample: exact
- *     first-order-hold discretisation.
+ *   - the specimen: a shear chain (masses, storey stiffnesses and dampings), or
+ *     lumped masses with any stiffness and damping matrices (a tree of springs,
+ *     modal damping, a model from files), on the platen, driven by the platen
+ *     acceleration linear over each sample: exact first-order-hold discretisation.
  * Both by the matrix exponential, computed here (scaling and squaring of a Taylor
  * series), once at start.
  *
@@ -24,6 +25,8 @@
  *
  * Faults to inject (each once): --drop, --delay, --duplicate, --reorder, --stop,
  * --malformed, and channel faults --dead, --nan, --saturate. Run with --help.
+ * SIGINT or SIGTERM: the commands already queued are still handled, then one line
+ * "summary steps=... commands=..." on stdout, and exit.
  */
 #define _GNU_SOURCE /* sched_setaffinity, CPU_SET: placement like a real-time target's */
 
@@ -121,13 +124,17 @@ typedef struct {
   double ad[MAXN][MAXN], g0[MAXN], g1[MAXN];
   double xs[MAXN];
   double mass[MAXDOF], k[MAXDOF], c[MAXDOF];
+  int full;                      /* K and C given as matrices (kk, cc), not a chain's springs */
+  double kk[MAXDOF][MAXDOF], cc[MAXDOF][MAXDOF];
   double a_prev;                 /* platen acceleration at the end of the last sample */
   double out_a[MAXDOF], out_q[MAXDOF];
   double a_table, v_table, x_table, base_shear;
 } Plant;
 
+/* kmat, cmat: row-major ne x ne stiffness and damping matrices, or NULL for the chain of stiff, damp. */
 static int plant_init(Plant *p, const double *num, int nnum, const double *den, int nden, const double *mass,
-                      const double *stiff, const double *damp, int ne, double dt) {
+                      const double *stiff, const double *damp, const double *kmat, const double *cmat, int ne,
+                      double dt) {
   memset(p, 0, sizeof *p);
   int n = nden - 1;
   if (n < 1 || nnum > nden || den[0] == 0.0 || ne < 1 || ne > MAXDOF || n + 3 > MAXN || 2 * ne + 2 > MAXN)
@@ -167,7 +174,16 @@ static int plant_init(Plant *p, const double *num, int nnum, const double *den, 
   Mat kk, cc, fe;
   mat_zero(&kk, ne);
   mat_zero(&cc, ne);
-  for (int i = 0; i < ne; ++i) {
+  p->full = kmat != NULL;
+  for (int i = 0; i < ne && p->full; ++i) {
+    p->mass[i] = mass[i];
+    if (!(mass[i] > 0.0)) return -1;
+    for (int j = 0; j < ne; ++j) {
+      AT(&kk, i, j) = p->kk[i][j] = kmat[i * ne + j];
+      AT(&cc, i, j) = p->cc[i][j] = cmat[i * ne + j];
+    }
+  }
+  for (int i = 0; i < ne && !p->full; ++i) {
     p->mass[i] = mass[i];
     p->k[i] = stiff[i];
     p->c[i] = damp[i];
@@ -240,9 +256,14 @@ static void plant_step(Plant *p, double u) {
   double shear = 0.0;
   for (int i = 0; i < ne; ++i) {
     /* absolute acceleration = -(K q + C q_dot)_i / m_i */
-    double f = p->k[i] * p->xs[i] + p->c[i] * p->xs[ne + i];
-    if (i + 1 < ne) f -= p->k[i + 1] * (p->xs[i + 1] - p->xs[i]) + p->c[i + 1] * (p->xs[ne + i + 1] - p->xs[ne + i]);
-    if (i > 0) f -= p->k[i] * p->xs[i - 1] + p->c[i] * p->xs[ne + i - 1];
+    double f = 0.0;
+    if (p->full) {
+      for (int j = 0; j < ne; ++j) f += p->kk[i][j] * p->xs[j] + p->cc[i][j] * p->xs[ne + j];
+    } else {
+      f = p->k[i] * p->xs[i] + p->c[i] * p->xs[ne + i];
+      if (i + 1 < ne) f -= p->k[i + 1] * (p->xs[i + 1] - p->xs[i]) + p->c[i + 1] * (p->xs[ne + i + 1] - p->xs[ne + i]);
+      if (i > 0) f -= p->k[i] * p->xs[i - 1] + p->c[i] * p->xs[ne + i - 1];
+    }
     p->out_a[i] = -f / p->mass[i];
     p->out_q[i] = p->xs[i];
     shear += p->mass[i] * p->out_a[i];
@@ -399,7 +420,8 @@ typedef struct {
   int controller_clock;
   Layout cmd, sen;
   double num[16], den[16], mass[MAXDOF], stiff[MAXDOF], damp[MAXDOF];
-  int nnum, nden, nmass, nstiff, ndamp;
+  double kmat[MAXDOF * MAXDOF], cmat[MAXDOF * MAXDOF];
+  int nnum, nden, nmass, nstiff, ndamp, nkmat, ncmat;
   long watchdog;
   double ramp_time, accel_limit, stroke, velocity_limit, noise, max_seconds;
   int priority, cpu; /* SCHED_FIFO priority (0: the normal policy) and the core to run on (-1: any) */
@@ -426,6 +448,8 @@ static void usage(FILE *out) {
     "  --print-layouts      print the default layouts and exit\n"
     "  --table-num LIST, --table-den LIST    G(s) coefficients, descending powers (default: nominal)\n"
     "  --mass LIST, --stiffness LIST, --damping LIST   specimen, bottom DOF first (default: 5-DOF)\n"
+    "  --stiffness-matrix LIST, --damping-matrix LIST   instead of --stiffness and --damping: K and C,\n"
+    "                       row by row (n x n values for the n masses: a tree, modal damping, files)\n"
     "  --watchdog N         periods without a command before the ramp-down (default 50)\n"
     "  --ramp-time S        ramp-down time (default 0.5)\n"
     "  --accel-limit A      commands clipped to +-A m/s^2 (default 40)\n"
@@ -535,6 +559,8 @@ static void parse_options(int argc, char **argv, Options *o) {
     else if (!strcmp(a, "--mass")) { TAKE(); o->nmass = parse_list(v, o->mass, MAXDOF); }
     else if (!strcmp(a, "--stiffness")) { TAKE(); o->nstiff = parse_list(v, o->stiff, MAXDOF); }
     else if (!strcmp(a, "--damping")) { TAKE(); o->ndamp = parse_list(v, o->damp, MAXDOF); }
+    else if (!strcmp(a, "--stiffness-matrix")) { TAKE(); o->nkmat = parse_list(v, o->kmat, MAXDOF * MAXDOF); }
+    else if (!strcmp(a, "--damping-matrix")) { TAKE(); o->ncmat = parse_list(v, o->cmat, MAXDOF * MAXDOF); }
     else if (!strcmp(a, "--watchdog")) { TAKE(); o->watchdog = atol(v); }
     else if (!strcmp(a, "--ramp-time")) { TAKE(); o->ramp_time = strtod(v, NULL); }
     else if (!strcmp(a, "--accel-limit")) { TAKE(); o->accel_limit = strtod(v, NULL); }
@@ -582,8 +608,11 @@ static void parse_options(int argc, char **argv, Options *o) {
   }
   if (!(o->rate >= 10.0 && o->rate <= 20000.0)) die("--rate: expected 10 to 20000 Hz");
   if (o->port < 0 || o->port > 65535) die("--port: expected 0 (any free port) to 65535");
-  if (o->nnum < 1 || o->nden < 2 || o->nmass < 1 || o->nmass != o->nstiff || o->nmass != o->ndamp)
+  int matrices = o->nkmat || o->ncmat;
+  if (o->nnum < 1 || o->nden < 2 || o->nmass < 1 || (!matrices && (o->nmass != o->nstiff || o->nmass != o->ndamp)))
     die("model: --table-num/--table-den need coefficients, --mass/--stiffness/--damping equal lengths");
+  if (matrices && (o->nkmat != o->nmass * o->nmass || o->ncmat != o->nmass * o->nmass))
+    die("model: --stiffness-matrix and --damping-matrix need n x n values each for the n --mass values");
   if (parse_layout(cmd, &o->cmd, err, sizeof err)) { fprintf(stderr, "reference_controller: --command-layout: %s\n", err); exit(2); }
   if (parse_layout(sen, &o->sen, err, sizeof err)) { fprintf(stderr, "reference_controller: --sensor-layout: %s\n", err); exit(2); }
 }
@@ -903,6 +932,35 @@ static void on_command(Controller *c, long s, const double kin[3], unsigned stat
   else if (c->tripped && c->state == RUN) start_ramp(c, "tripped");
 }
 
+/* One datagram from the link: a command is handled (its sender becomes the peer), anything else counted.
+ * Returns whether it was a command. */
+static int take_datagram(Controller *c, const uint8_t *buf, ssize_t n, const struct sockaddr_in *from) {
+  if (n < 0 || c->stopped) return 0;
+  long s = 0;
+  double kin[3];
+  unsigned status;
+  if (!decode_command(c, buf, (int)n, &s, kin, &status)) {
+    c->bad_commands++;
+    return 0;
+  }
+  c->peer = *from; /* samples go to where the commands come from */
+  c->have_peer = 1;
+  on_command(c, s, kin, status);
+  return 1;
+}
+
+/* After a stop request: the commands already queued at the socket reached the controller, so each is
+ * handled as any other (counted; in rtdsst's clock applied and answered) before the summary line. */
+static void drain(Controller *c, uint8_t *buf, size_t size) {
+  for (;;) {
+    struct sockaddr_in from;
+    socklen_t fl = sizeof from;
+    ssize_t n = recvfrom(c->sock, buf, size, MSG_DONTWAIT, (struct sockaddr *)&from, &fl);
+    if (n < 0) return;
+    take_datagram(c, buf, n, &from);
+  }
+}
+
 static int run(Controller *c) {
   Options *o = c->o;
   int64_t end = now_ns() + (int64_t)(o->max_seconds * 1e9);
@@ -932,23 +990,13 @@ static int run(Controller *c) {
       struct sockaddr_in from;
       socklen_t fl = sizeof from;
       ssize_t n = recvfrom(c->sock, buf, sizeof buf, 0, (struct sockaddr *)&from, &fl);
-      if (n >= 0 && !c->stopped) {
-        long s = 0;
-        double kin[3];
-        unsigned status;
-        if (!decode_command(c, buf, (int)n, &s, kin, &status)) {
-          c->bad_commands++;
-        } else {
-          c->peer = from; /* samples go to where the commands come from */
-          c->have_peer = 1;
-          int was_idle = c->state == IDLE;
-          on_command(c, s, kin, status);
-          if (was_idle && c->state == RUN && o->controller_clock) {
-            t0 = now_ns();
-            next_tick = t0 + c->period_ns;
-          }
-          if (c->state == RAMP && c->ramp_j == 0 && (was_idle || next_tick <= now)) next_tick = now_ns() + c->period_ns;
+      int was_idle = c->state == IDLE;
+      if (take_datagram(c, buf, n, &from)) {
+        if (was_idle && c->state == RUN && o->controller_clock) {
+          t0 = now_ns();
+          next_tick = t0 + c->period_ns;
         }
+        if (c->state == RAMP && c->ramp_j == 0 && (was_idle || next_tick <= now)) next_tick = now_ns() + c->period_ns;
       }
       continue;
     }
@@ -978,6 +1026,7 @@ static int run(Controller *c) {
       next_tick += c->period_ns; /* absolute grid: no drift */
     }
   }
+  if (g_quit) drain(c, buf, sizeof buf);
   printf("summary steps=%ld commands=%ld bad_commands=%ld duplicate_commands=%ld late_commands=%ld sent=%ld "
          "watchdog_ramps=%ld limited=%ld trips=%ld max_target_error=%.17g\n",
          c->samples, c->commands, c->bad_commands, c->duplicate_commands, c->late_commands, c->sent,
@@ -995,7 +1044,8 @@ int main(int argc, char **argv) {
   c.period_ns = (int64_t)(1e9 / o.rate + 0.5);
   c.last_cmd_step = -1;
   c.rng = o.seed;
-  if (plant_init(&c.plant, o.num, o.nnum, o.den, o.nden, o.mass, o.stiff, o.damp, o.nmass, 1.0 / o.rate))
+  if (plant_init(&c.plant, o.num, o.nnum, o.den, o.nden, o.mass, o.stiff, o.damp, o.nkmat ? o.kmat : NULL,
+                 o.nkmat ? o.cmat : NULL, o.nmass, 1.0 / o.rate))
     die("model: G(s) must be proper with a non-zero leading coefficient, masses and stiffnesses > 0");
   c.sock = socket(AF_INET, SOCK_DGRAM, 0);
   if (c.sock < 0) die("cannot open a UDP socket");

@@ -304,43 +304,190 @@ class NonlinearSpec:
 MAX_SPREAD = 1.0e9
 
 
+#: ``structure.source``: a shear model from its storeys' masses and springs, or M, K (C) from matrix files.
+STRUCTURE_SOURCES = ("shear", "files")
+
+#: ``[structure]`` keys of the shear model: with ``structure.source = "files"`` they keep their defaults.
+SHEAR_ONLY_KEYS = ("masses", "stiffnesses", "dampings", "steel_yield_strains")
+
+
+@dataclass(frozen=True)
+class StructureFilesSpec:
+    """The specimen's matrices from files (``structure.source = "files"``): lumped masses at its DOFs.
+
+    Paths relative to the test description's folder; SI units; the formats of the soil's
+    files (:mod:`rtdsst.models.matrix_import`). The DOFs' heights, labels and equipment are
+    ``structure.heights``, ``labels`` and ``equipment``.
+    """
+
+    mass: str = param("", path=True, doc="M [kg]: diagonal (lumped masses at the DOFs)")
+    stiffness: str = param("", path=True, doc="K [N/m]: symmetric positive definite, relative to the table")
+    damping: str = param("", path=True, doc="C [N s/m]; '': classical damping from structure.damping_ratios")
+    format: str = param("auto", choices=SOIL_FILE_FORMATS,
+                        doc="auto: by suffix (.mtx Matrix Market; .rb .hb .rua .rsa .hbmat .hbm Harwell-Boeing; .npz)")
+
+
 @dataclass(frozen=True)
 class StructureSpec:
-    """Equipment-structure shear model: storeys bottom-up, the equipment last (paper §3.2)."""
+    """Equipment-structure: a shear chain or tree of storeys and equipment items, or matrices from files.
 
-    labels: tuple[str, ...] = param(("storey 1", "storey 2", "storey 3", "storey 4", "equipment"))
+    The default is the paper's (§3.2): 4 storeys in a chain, the equipment on the 4th.
+    """
+
+    source: str = param("shear", choices=STRUCTURE_SOURCES,
+                        doc="shear: springs from masses, stiffnesses and dampings (or damping_ratios); files: the "
+                            "matrices of [structure.files]")
+    labels: tuple[str, ...] = param(("storey 1", "storey 2", "storey 3", "storey 4", "equipment"),
+                                    doc="one per DOF; []: DOF 1, DOF 2, ...")
     masses: tuple[float, ...] = param((1700.0, 1700.0, 1700.0, 1540.0, 90.0), unit="kg", gt=0.0)
     stiffnesses: tuple[float, ...] = param(
-        (2423080.0, 3833120.0, 3833120.0, 3833120.0, 93046.0), unit="N/m", gt=0.0
+        (2423080.0, 3833120.0, 3833120.0, 3833120.0, 93046.0), unit="N/m", gt=0.0,
+        doc="of the spring below each DOF (joining it to the DOF it is attached to)"
     )
     dampings: tuple[float, ...] = param(
-        (4463.0, 7061.0, 7061.0, 7061.0, 42.0), unit="N s/m", ge=0.0
+        (4463.0, 7061.0, 7061.0, 7061.0, 42.0), unit="N s/m", ge=0.0, doc="of the dashpot beside each spring"
+    )
+    damping_ratios: tuple[float, ...] = param(
+        (), ge=0.0, lt=1.0, doc="instead of dampings (which then keep their default): the damping ratio of each "
+                                "mode, lowest first, or one for every mode (classical damping)"
     )
     heights: tuple[float, ...] = param(
-        (0.68, 1.31, 1.94, 2.57, 3.07), unit="m", ge=0.0, doc="above the rocking pivot"
+        (0.68, 1.31, 1.94, 2.57, 3.07), unit="m", ge=0.0,
+        doc="above the rocking pivot; each DOF higher than the DOF it is attached to"
     )
+    attached_to: tuple[int, ...] = param(
+        (), ge=0, doc="per DOF, the DOF (1-based) its spring joins, 0: the table; each a DOF listed before it; "
+                      "[]: the chain (DOF i on DOF i-1). With files: the DOF each drift is measured from"
+    )
+    equipment: tuple[int, ...] = param((), ge=1, doc="the DOFs (1-based) that are equipment; []: the last DOF")
     steel_yield_strains: tuple[float, ...] = param(
-        (339.6e6 / 202.0e9,) * 4 + (421.4e6 / 192.0e9,), gt=0.0, doc="fy / E per DOF (paper §3.1)"
+        (339.6e6 / 202.0e9,) * 4 + (421.4e6 / 192.0e9,), gt=0.0,
+        doc="fy / E per DOF (paper §3.1); []: none (linear storeys, or nonlinear.yield_displacements)"
     )
     nonlinear: NonlinearSpec = param(default_factory=NonlinearSpec)
+    files: StructureFilesSpec = param(default_factory=StructureFilesSpec)
+
+    @property
+    def n_dofs(self) -> int:
+        """The specimen's DOFs: what a measurement of the run carries (a1..aN, d1..dN).
+
+        Of the shear model, its masses; with files, its heights (one per DOF of the matrices).
+        """
+        return len(self.masses) if self.source == "shear" else len(self.heights)
 
     def check(self) -> list[tuple[str, str]]:
+        problems = self._check_files() if self.source == "files" else self._check_shear()
+        return problems or self._check_tree(self.n_dofs)
+
+    def _check_shear(self) -> list[tuple[str, str]]:
         n = len(self.masses)
-        problems = []
-        for name in ("labels", "stiffnesses", "dampings", "heights", "steel_yield_strains"):
+        problems = [(f"files.{key}", "no [structure.files] keys with structure.source = 'shear'; "
+                     "structure.source = 'files' to take the specimen from them")
+                    for key in changed_keys(self.files, StructureFilesSpec())[:1]]
+        per_dof = ["stiffnesses", "heights"] + ([] if self.damping_ratios else ["dampings"])
+        for name in per_dof:
             if len(getattr(self, name)) != n:
                 problems.append((name, f"{n} values, one per DOF as in 'masses'"))
+        for name in ("labels", "steel_yield_strains"):
+            if len(getattr(self, name)) not in (0, n):
+                problems.append((name, f"{n} values, one per DOF as in 'masses', or []"))
         for name in ("masses", "stiffnesses"):
             values = getattr(self, name)
             if values and max(values) > MAX_SPREAD * min(values):
                 problems.append((name, f"values within a factor {MAX_SPREAD:g} of each other (a wider spread "
                                  "makes the model ill-conditioned: its frequencies lose all their digits)"))
-        if any(b <= a for a, b in zip(self.heights, self.heights[1:])):
-            problems.append(("heights", "strictly increasing heights, bottom DOF first"))
+        if self.damping_ratios and self.dampings != StructureSpec.dampings:
+            problems.append(("damping_ratios", "[] when dampings are given: the dampings or the damping ratios, "
+                             "not both"))
         ny = len(self.nonlinear.yield_displacements)
         if ny not in (0, n):
             problems.append(("nonlinear.yield_displacements", f"empty or {n} values"))
+        elif self.nonlinear.model != "linear" and not ny and not self.steel_yield_strains:
+            problems.append(("nonlinear.yield_displacements", f"{n} yield drifts, or structure.steel_yield_strains "
+                             "to derive them (the hysteretic storeys need one or the other)"))
         return problems
+
+    def _check_files(self) -> list[tuple[str, str]]:
+        from rtdsst.models.specimen_files import check_specimen_files
+
+        default = StructureSpec()
+        problems = [(key, "its default: structure.source = 'files' takes M, K (C) from [structure.files], and "
+                     "this key describes the shear model") for key in SHEAR_ONLY_KEYS
+                    if getattr(self, key) != getattr(default, key)][:1]
+        if self.nonlinear.model != "linear":
+            problems.append(("nonlinear.model", "'linear' with structure.source = 'files': a specimen from matrix "
+                             "files has no storey springs to yield"))
+        if self.files.damping and self.damping_ratios:
+            problems.append(("damping_ratios", "[] with structure.files.damping: the damping matrix or the damping "
+                             "ratios, not both"))
+        elif not self.files.damping and not self.damping_ratios:
+            problems.append(("files.damping", "a damping matrix file, or structure.damping_ratios (classical "
+                             "damping), with structure.source = 'files'"))
+        if problems:
+            return problems
+        return check_specimen_files(self)
+
+    def _check_tree(self, n: int) -> list[tuple[str, str]]:
+        """attached_to, heights and equipment: the rules of :mod:`rtdsst.models.es`."""
+        from rtdsst.errors import ModelError
+        from rtdsst.models.es import height_problem, parents_of
+
+        if self.source == "files" and len(self.labels) not in (0, n):
+            return [("labels", f"{n} values, one per DOF of the matrices, or []")]
+        if self.damping_ratios and len(self.damping_ratios) not in (1, n):
+            return [("damping_ratios", f"one value for every mode, or {n} (one per mode)")]
+        try:
+            parents = parents_of(self.attached_to, n)
+        except ModelError as exc:
+            return [("attached_to", f"[] (the chain) or {n} values, each 0 (the table) or a DOF listed before its "
+                     f"own ({str(exc).removeprefix('ES model: ')})")]
+        if not self.attached_to and any(b <= a for a, b in zip(self.heights, self.heights[1:])):
+            return [("heights", "strictly increasing heights, bottom DOF first")]
+        problem = height_problem(self.heights, parents)
+        if problem:
+            return [("heights", f"each DOF higher than the DOF it is attached to ({problem})")]
+        bad = [e for e in self.equipment if e > n]
+        if bad or len(set(self.equipment)) != len(self.equipment):
+            return [("equipment", f"distinct DOF numbers 1 to {n}")]
+        if len(self.equipment or (n,)) == n:
+            return [("equipment", f"DOF numbers 1 to {n} that leave at least one DOF to the structure")]
+        return []
+
+
+#: How the interface load treats a DOF without an accelerometer (:class:`SensorsSpec`).
+UNINSTRUMENTED = ("interpolate", "model")
+
+
+@dataclass(frozen=True)
+class SensorsSpec:
+    """The specimen's accelerometers as the lab has them: which DOFs carry one.
+
+    The soil's interface load V = sum m_i a_i, M = sum m_i h_i a_i needs every DOF's
+    absolute acceleration. A DOF without an accelerometer is estimated
+    (docs/model.md, "Sensors"): ``interpolate``, linearly in height between the
+    accelerometers below and above it (the table's at the base, height 0; above the top
+    one, the top one's); ``model``, from the specimen's model (``[structure]``) driven by
+    the measured table acceleration.
+    """
+
+    accelerometers: tuple[int, ...] = param((), doc="the DOFs (1-based, the order of [structure]) that carry an "
+                                                    "accelerometer; empty: every DOF")
+    uninstrumented: str = param("interpolate", choices=UNINSTRUMENTED,
+                                doc="a DOF without an accelerometer in the interface load: interpolate (in "
+                                    "height, between the instrumented ones and the table) or model (the "
+                                    "specimen's model driven by the measured table acceleration)")
+
+    def instrumented(self, n_dofs: int) -> tuple[int, ...]:
+        """The 0-based DOFs with an accelerometer, for a specimen of ``n_dofs`` DOFs."""
+        return tuple(i - 1 for i in self.accelerometers) if self.accelerometers else tuple(range(int(n_dofs)))
+
+    def check(self) -> list[tuple[str, str]]:
+        dofs = self.accelerometers
+        if any(b <= a for a, b in zip(dofs, dofs[1:])):
+            return [("accelerometers", "DOF numbers in increasing order, each once")]
+        if any(i < 1 for i in dofs):
+            return [("accelerometers", "DOF numbers from 1 (the first DOF of [structure])")]
+        return []
 
 
 # ---------------------------------------------------------------------------
@@ -467,10 +614,30 @@ LINK_COMMAND_FIELDS = ("magic", "version", "status", "step", "sample_time", "acc
                        "displacement", "spare")
 #: ... and of the one the controller sends back.
 LINK_SENSOR_FIELDS = ("magic", "version", "status", "step", "command_step", "sample_time", "channel", "spare")
-#: Measurement fields a sensor channel can feed (the rest of the row is rtdsst's: base shear, command).
-LINK_CHANNEL_FEEDS = ("a_table", "a1", "a2", "a3", "a4", "a5", "d1", "d2", "d3", "d4", "d5", "x_table", "v_table")
-#: The channels every sensor layout needs: the compensator's feedback and the soil's interface load.
-LINK_REQUIRED_FEEDS = ("a_table", "a1", "a2", "a3", "a4", "a5")
+#: Measurement fields a sensor channel can feed (the rest of the row is rtdsst's: base shear, command):
+#: these, and a<i> / d<i> of each DOF i = 1..N of the specimen (:func:`link_channel_feeds`).
+LINK_TABLE_FEEDS = ("a_table", "x_table", "v_table")
+
+
+def link_channel_feeds(n_dofs: int) -> tuple[str, ...]:
+    """The measurement fields a sensor channel can feed, for a specimen of ``n_dofs`` DOFs (wire order)."""
+    from rtdsst.bridge import wire
+
+    rtdsst_own = {f.name for f in wire.MEASUREMENT_TAIL} - set(LINK_TABLE_FEEDS)
+    return tuple(f for f in wire.measurement_layout(n_dofs).field_names if f not in rtdsst_own)
+
+
+def link_required_feeds(n_dofs: int, instrumented=None) -> tuple[str, ...]:
+    """The channels every sensor layout needs: the compensator's feedback and the soil's interface load
+    (the accelerometer of each instrumented DOF, 0-based; default every DOF)."""
+    dofs = range(int(n_dofs)) if instrumented is None else instrumented
+    return ("a_table", *(f"a{i + 1}" for i in dofs))
+
+
+def _is_feed(name: str) -> bool:
+    """A measurement field's name a channel may feed, whatever the specimen (a_table, a<i>, d<i>, x/v_table)."""
+    return name in LINK_TABLE_FEEDS or (len(name) > 1 and name[0] in "ad" and name[1:].isdigit()
+                                        and name[1] != "0")
 #: Magic words of the default layouts: the ASCII bytes "RTDC" (command) and "RTDS" (sensors), little-endian.
 LINK_COMMAND_MAGIC = 0x43445452
 LINK_SENSOR_MAGIC = 0x53445452
@@ -491,7 +658,8 @@ class LinkField:
     type: str = param("f64", choices=LINK_TYPES)
     order: str = param("little", choices=("little", "big"), doc="byte order")
     value: int = param(0, ge=0, doc="magic, version: the constant word the datagram carries")
-    feeds: str = param("", doc="channel: the measurement field it feeds (a_table, a1..a5, d1..d5, x_table, v_table)")
+    feeds: str = param("", doc="channel: the measurement field it feeds (a_table, a1..aN, d1..dN of the "
+                       "specimen's N DOFs, x_table, v_table)")
     gain: float = param(1.0, doc="physical = gain * raw + offset (SI units); not zero")
     offset: float = param(0.0, doc="physical value of a raw zero (SI units)")
     full_scale: float = param(0.0, ge=0.0, doc="channel: |physical| at which the sensor saturates; 0: the integer "
@@ -511,9 +679,9 @@ class LinkField:
                 problems.append(("value", f"a {self.name} word that fits in {self.type} (<= {top})"))
         if self.gain == 0.0:
             problems.append(("gain", "a non-zero number (physical = gain * raw + offset)"))
-        if self.name == "channel" and self.feeds not in LINK_CHANNEL_FEEDS:
-            problems.append(("feeds", "the measurement field this channel feeds: one of "
-                             + ", ".join(repr(f) for f in LINK_CHANNEL_FEEDS)))
+        if self.name == "channel" and not _is_feed(self.feeds):
+            problems.append(("feeds", "the measurement field this channel feeds: 'a_table', 'a<i>' or 'd<i>' "
+                             "of a DOF i = 1..N of the specimen, 'x_table' or 'v_table'"))
         if self.name != "channel" and self.feeds:
             problems.append(("feeds", "'' (only a channel feeds a measurement field)"))
         return problems
@@ -619,6 +787,33 @@ class LinkSpec:
                 return layout[int(index[:-1])]
         raise AttributeError(key)
 
+    def check_feeds(self, n_dofs: int, instrumented=None) -> list[tuple[str, str]]:
+        """The sensor channels against a specimen of ``n_dofs`` DOFs (keys from the test's root).
+
+        ``instrumented``: the 0-based DOFs with an accelerometer (``[sensors]``; default all),
+        each of which needs a channel.
+
+        A layout of the test's own always; the built-in one (the paper's specimen's) only
+        with ``kind = "udp"``: the emulator and an outside table do not read it.
+        """
+        if self.kind != "udp" and self.sensors == default_sensor_layout():
+            return []
+        problems = []
+        allowed = link_channel_feeds(n_dofs)
+        for i, f in enumerate(self.sensors):
+            if f.name == "channel" and f.feeds not in allowed:
+                problems.append((f"table.link.sensors[{i}].feeds", f"a field of the measurement of this "
+                                 f"{n_dofs}-DOF specimen ([structure]): a_table, a1..a{n_dofs}, d1..d{n_dofs}, "
+                                 "x_table or v_table"))
+        feeds = {f.feeds for f in self.sensors if f.name == "channel"}
+        required = link_required_feeds(n_dofs, instrumented)
+        missing = [f for f in required if f not in feeds]
+        if missing:
+            problems.append(("table.link.sensors[*].feeds", "a layout with a channel for each of "
+                             + ", ".join(required) + f" (the loop needs them for this {n_dofs}-DOF specimen; "
+                             f"missing: {', '.join(missing)})"))
+        return problems
+
     def check(self) -> list[tuple[str, str]]:
         problems = []
         for direction, allowed in (("command", LINK_COMMAND_FIELDS), ("sensors", LINK_SENSOR_FIELDS)):
@@ -640,11 +835,6 @@ class LinkSpec:
         names = {f.name for f in self.command}
         if not names & {"acceleration", "displacement"}:
             problems.append(("command[*].name", "a layout with an acceleration or a displacement field (the command)"))
-        feeds = {f.feeds for f in self.sensors if f.name == "channel"}
-        missing = [f for f in LINK_REQUIRED_FEEDS if f not in feeds]
-        if missing:
-            problems.append(("sensors[*].feeds", "a layout with a channel for each of " + ", ".join(LINK_REQUIRED_FEEDS)
-                             + f" (the loop needs them; missing: {', '.join(missing)})"))
         if self.kind == "udp" and self.bind_port and self.bind_port == self.port and \
                 self.bind_address == self.address:
             problems.append(("bind_port", f"a local port other than the controller's own ({self.port}) "
@@ -663,7 +853,7 @@ class TableSpec:
     def check(self) -> list[tuple[str, str]]:
         if len(self.numerator) > len(self.denominator):
             return [("numerator", "a proper transfer function: no more coefficients than the denominator")]
-        if self.denominator[0] == 0.0:
+        if not self.denominator or self.denominator[0] == 0.0:
             return [("denominator", "a non-zero leading coefficient")]
         return []
 
@@ -865,7 +1055,48 @@ class MetaSpec:
 
 @dataclass(frozen=True)
 class TestConfig:
-    """A whole test description. Load one with :func:`rtdsst.config.load_config`."""
+    """A whole test description. Load one with :func:`rtdsst.config.load_config`.
+
+    Each parameter is one table of the TOML file, of the same name; the keys of each,
+    their units and defaults are in the section's class.
+
+    Parameters
+    ----------
+    meta : MetaSpec
+        The test's name and description.
+    soil : SoilSpec
+        The numerical substructure's soil.
+    site : SiteSpec
+        The bedrock under the soil model and its strain-compatible properties.
+    foundation : FoundationSpec
+        The rigid foundation block embedded in the soil.
+    reduction : ReductionSpec
+        The Ritz-vector reduction of the soil.
+    structure : StructureSpec
+        The equipment-structure specimen on the table.
+    sensors : SensorsSpec
+        The specimen's accelerometers.
+    motion : MotionSpec
+        The ground motion and how it is processed.
+    loop : LoopSpec
+        The control loop.
+    table : TableSpec
+        The nominal table model.
+    emulator : EmulatorSpec
+        The table and specimen that stand in for the lab's hardware.
+    compensator : CompensatorSpec
+        The table compensation.
+    limits : LimitsSpec
+        The table's limits, enforced on the command path.
+    safety : SafetySpec
+        Heartbeats, watchdogs, divergence bounds and ramp-down.
+    zenoh : ZenohSpec
+        How the processes are linked.
+    realtime : RealtimeSpec
+        Placement, scheduling and waiting of the processes.
+    recorder : RecorderSpec
+        The run file's compression and batching.
+    """
 
     __test__ = False  # not a pytest test class, despite the name
 
@@ -875,6 +1106,7 @@ class TestConfig:
     foundation: FoundationSpec = param(default_factory=FoundationSpec)
     reduction: ReductionSpec = param(default_factory=ReductionSpec)
     structure: StructureSpec = param(default_factory=StructureSpec)
+    sensors: SensorsSpec = param(default_factory=SensorsSpec)
     motion: MotionSpec = param(default_factory=MotionSpec)
     loop: LoopSpec = param(default_factory=LoopSpec)
     table: TableSpec = param(default_factory=TableSpec)
@@ -888,6 +1120,9 @@ class TestConfig:
 
     def check(self) -> list[tuple[str, str]]:
         problems = self._check_soil_source()
+        if self.structure.source == "files" and self.emulator.specimen == "nonlinear":
+            problems.append(("emulator.specimen", "'linear' with structure.source = 'files': a specimen from matrix "
+                             "files has no storey springs for the nonlinear path"))
         if self.foundation.length_x >= self.soil.length_x or self.foundation.width_y >= self.soil.width_y:
             problems.append(("foundation.length_x", "a foundation smaller than the soil box"))
         if self.foundation.height >= self.soil.layers[0].thickness if self.soil.layers else False:
@@ -897,6 +1132,11 @@ class TestConfig:
             if len(getattr(eql, name)) not in (1, len(self.soil.layers)):
                 problems.append((f"site.equivalent_linear.{name}",
                                  f"one value, or one per soil layer ({len(self.soil.layers)})"))
+        n_dofs = self.structure.n_dofs
+        if self.sensors.accelerometers and self.sensors.accelerometers[-1] > n_dofs:
+            problems.append(("sensors.accelerometers", f"DOF numbers of the {n_dofs}-DOF specimen ([structure]): "
+                             f"1 to {n_dofs}"))
+        problems += self.table.link.check_feeds(n_dofs, self.sensors.instrumented(n_dofs))
         if not self.safety.max_acceleration > self.limits.acceleration:
             problems.append(("safety.max_acceleration", f"a divergence bound above limits.acceleration "
                              f"({self.limits.acceleration:g} m/s^2): the table's own motion is no divergence"))

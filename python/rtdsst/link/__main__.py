@@ -26,8 +26,7 @@ def _link(config, armed: bool | None):
     spec = config.table.link
     if spec.kind != "udp":
         raise ConfigError(f"[table.link] kind = {spec.kind!r}: expected 'udp' (a controller over UDP) for this command")
-    return UdpLink(spec, 1.0 / config.loop.rate, config.limits, config.safety, masses=config.structure.masses,
-                   armed=armed).open()
+    return UdpLink.for_test(config, 1.0 / config.loop.rate, armed).open()
 
 
 def run_check(args) -> int:

@@ -247,11 +247,6 @@ class Check(enum.IntEnum):
     SATURATED = 6  # a channel at its full scale (an integer type's limit, or full_scale)
 
 
-#: Measurement fields (index in the wire row) the channels feed.
-_ROW_INDEX = {name: i for i, name in enumerate(wire.MEASUREMENT.field_names)}
-I_BASE_SHEAR = _ROW_INDEX["base_shear"]
-I_COMMAND_APPLIED = _ROW_INDEX["command_applied"]
-I_COMMAND_STEP = _ROW_INDEX["command_step"]
 _LARGEST = 1.7976931348623157e308
 
 
@@ -265,8 +260,10 @@ class SensorDecoder:
     bounds : dict, optional
         Largest |physical value| per measurement field (default: none but finiteness);
         see :func:`channel_bounds`.
+    n_dofs : int, optional
+        The specimen's DOFs: the measurement row the channels feed (default the paper's 5).
 
-    Attributes (after :meth:`decode`, for a datagram of the right length)
+    Attributes
     ----------
     step, command_step, status : int
         The raw words (``step`` as sent: unwrap it with :meth:`unwrap_step`); -1 when absent.
@@ -274,10 +271,17 @@ class SensorDecoder:
         Each channel's raw value and gain * raw + offset, in layout order (:attr:`channels`).
     bad_channel : int
         Index in :attr:`channels` of the first channel that failed its check (-1: none).
+
+    Notes
+    -----
+    The attributes above are set by :meth:`decode`, for a datagram of the right length.
     """
 
-    def __init__(self, fields, bounds: dict | None = None) -> None:
+    def __init__(self, fields, bounds: dict | None = None, n_dofs: int = wire.PAPER_DOFS) -> None:
         self.layout = DatagramLayout(fields)
+        #: where each quantity sits in the measurement row (:func:`rtdsst.bridge.wire.measurement_row`)
+        self.row = wire.measurement_row(n_dofs)
+        row_fields = wire.measurement_layout(n_dofs).field_names
         self.size = self.layout.size
         self.buffer = bytearray(max(self.size, 1) + 1)  # one byte more: a longer datagram is seen as such
         self.channels: tuple[CompiledField, ...] = tuple(cf for cf in self.layout.fields if cf.name == "channel")
@@ -291,9 +295,12 @@ class SensorDecoder:
                             self._saturation[j] is not None or cf.spec.full_scale > 0.0)
                            for j, (i, cf) in enumerate(zip(
                                (i for i, f in enumerate(self.layout.fields) if f.name == "channel"), self.channels)))
-        self._row_index = tuple(_ROW_INDEX[f] for f in self.feeds)
-        floors = [f"a{i}" for i in range(1, wire.N_FLOORS + 1)]
-        self._floor_channels = tuple(self.feeds.index(f) for f in floors) if set(floors) <= set(self.feeds) else None
+        unknown = [f for f in self.feeds if f not in row_fields]
+        if unknown:
+            raise ValueError(f"link channels feed {', '.join(unknown)}: not fields of the measurement of a "
+                             f"{n_dofs}-DOF specimen ({', '.join(row_fields)})")
+        self._row_index = tuple(row_fields.index(f) for f in self.feeds)
+        self._row_fields = row_fields
         self._words = {name: self.layout.index(name) for name in ("magic", "version", "step", "command_step", "status")}
         self._magic = self.layout.fields[self._words["magic"]].spec.value if self._words["magic"] >= 0 else None
         self._version = self.layout.fields[self._words["version"]].spec.value if self._words["version"] >= 0 else None
@@ -359,27 +366,43 @@ class SensorDecoder:
         full = self.channels[j].spec.full_scale
         return full > 0.0 and abs(x) >= full
 
-    def write_row(self, row, masses=None) -> None:
+    def shear_plan(self, weights) -> tuple[tuple[int, float], ...] | None:
+        """(channel, weight) pairs that sum the base shear from the channels, or None if one is missing.
+
+        ``weights``: the base shear per unit of [a_table, a_1..a_N] (m_i on a_i when every DOF has
+        an accelerometer; with the others interpolated, :func:`rtdsst.loop.load_estimate.interpolation`).
+        """
+        plan = []
+        for field_name, w in zip(self._row_fields[: 1 + self.row.n_dofs], weights):
+            if w == 0.0:
+                continue
+            if field_name not in self.feeds:
+                return None
+            plan.append((self.feeds.index(field_name), float(w)))
+        return tuple(plan)
+
+    def write_row(self, row, shear=None) -> None:
         """Write the decoded channels into a measurement row (the fields the channels feed; the base
-        shear sum m_i a_i when ``masses`` are given and the layout has a1..a5)."""
+        shear from the ``shear`` plan of :meth:`shear_plan` when given)."""
         phys = self.physical
         for i, x in zip(self._row_index, phys):
             row[i] = x
-        if masses is not None and self._floor_channels is not None:
-            shear = 0.0
-            for m, j in zip(masses, self._floor_channels):
-                shear += m * phys[j]
-            row[I_BASE_SHEAR] = shear
+        if shear is not None:
+            total = 0.0
+            for j, w in shear:
+                total += w * phys[j]
+            row[self.row.base_shear] = total
 
 
-def channel_bounds(safety) -> dict:
+def channel_bounds(safety, n_dofs: int = wire.PAPER_DOFS) -> dict:
     """Divergence bound of every measurement field from its unit (``safety.max_acceleration`` and
     ``max_displacement``, as :func:`rtdsst.safety.divergence.row_bounds`)."""
     from rtdsst.safety.divergence import row_bounds
 
-    return dict(zip(wire.MEASUREMENT.field_names, row_bounds(wire.MEASUREMENT, safety)))
+    layout = wire.measurement_layout(n_dofs)
+    return dict(zip(layout.field_names, row_bounds(layout, safety)))
 
 
-def empty_row() -> np.ndarray:
-    """A measurement row (wire layout) of zeros."""
-    return np.zeros(len(wire.MEASUREMENT.fields))
+def empty_row(n_dofs: int = wire.PAPER_DOFS) -> np.ndarray:
+    """A measurement row (wire layout of a specimen of ``n_dofs`` DOFs) of zeros."""
+    return np.zeros(wire.measurement_row(n_dofs).size)

@@ -91,18 +91,34 @@ def target_placement(realtime) -> list[str]:
 
     A lab's controller runs on its own machine: rtdsst's load never delays it. On the
     host of the loop the nearest to that is SCHED_FIFO one above every loop process
-    (the soil's :func:`rtdsst.rt.settings.role_priority`, the top of the chain, + 1)
+    (:func:`rtdsst.rt.settings.top_priority`: the soil's, the top of the chain, + 1)
     on the loop's critical core (:func:`rtdsst.rt.settings.critical_core`; any core
     when ``realtime.pin`` is off): a command wakes it at once, ahead of the link node
     that sent it and of any other process there, and its ticks are on time. Its work
     is a few microseconds a sample, so the loop on that core loses nothing to it.
     Where FIFO is not permitted the program warns and runs at the normal policy.
     """
-    from rtdsst.rt.settings import critical_core, role_priority
+    from rtdsst.rt.settings import critical_core, top_priority
 
     core = critical_core(realtime)
-    return ["--cpu", str(-1 if core is None else core),
-            "--priority", str(min(99, role_priority(realtime, "soil") + 1))]
+    return ["--cpu", str(-1 if core is None else core), "--priority", str(top_priority(realtime))]
+
+
+def specimen_arguments(structure) -> list[str]:
+    """The reference controller's specimen options for ``structure`` (a StructureSpec).
+
+    The chain of springs and dashpots as such (``--stiffness``, ``--damping``); any other
+    specimen (a tree, damping ratios, matrices from files) as its lumped masses and its
+    K and C matrices, row by row.
+    """
+    if structure.source == "shear" and not structure.attached_to and not structure.damping_ratios:
+        return ["--mass", _numbers(structure.masses), "--stiffness", _numbers(structure.stiffnesses),
+                "--damping", _numbers(structure.dampings)]
+    from rtdsst.models.es import ESModel
+
+    es = ESModel.from_spec(structure)
+    return ["--mass", _numbers(es.masses), "--stiffness-matrix", _numbers(es.K.ravel()),
+            "--damping-matrix", _numbers(es.C.ravel())]
 
 
 def controller_arguments(config, clock: str | None = None, placed: bool = True) -> list[str]:
@@ -120,7 +136,7 @@ def controller_arguments(config, clock: str | None = None, placed: bool = True) 
     placement = target_placement(config.realtime) if placed else []
     return placement + ["--rate", repr(float(config.loop.rate)), "--clock", clock or link.clock,
             "--table-num", _numbers(config.table.numerator), "--table-den", _numbers(config.table.denominator),
-            "--mass", _numbers(s.masses), "--stiffness", _numbers(s.stiffnesses), "--damping", _numbers(s.dampings),
+            *specimen_arguments(s),
             "--accel-limit", repr(float(lim.acceleration)), "--stroke", repr(float(lim.stroke)),
             "--velocity-limit", repr(float(lim.velocity)),
             "--command-layout", DatagramLayout(link.command).controller_spec(),

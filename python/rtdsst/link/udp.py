@@ -55,8 +55,6 @@ from rtdsst.link.codec import (
     CMD_ARMED,
     CMD_FINAL,
     CMD_RAMP,
-    I_COMMAND_APPLIED,
-    I_COMMAND_STEP,
     SENSOR_HELD,
     SENSOR_LIMITED,
     SENSOR_RAMPING,
@@ -151,7 +149,12 @@ class UdpLink:
     safety : SafetySpec, optional
         Divergence bounds of the channels (default: the schema's).
     masses : sequence of float, optional
-        ES masses [kg]: the row's base shear is sum m_i a_i when no channel feeds it.
+        ES masses [kg], one per DOF of the specimen: the row's base shear is sum m_i a_i when
+        no channel feeds it. The row has the specimen's DOFs (the paper's 5 without ``masses``).
+    heights, instrumented : sequence, optional
+        The DOFs' heights [m] and the 0-based DOFs with an accelerometer (``[sensors]``): the
+        base shear then interpolates the others' accelerations in height
+        (:func:`rtdsst.loop.load_estimate.interpolation`). Default: every DOF instrumented.
     armed : bool, optional
         Overrides ``spec.armed`` (``--dry-run``).
 
@@ -171,7 +174,8 @@ class UdpLink:
         every sample); the silence limit still is.
     """
 
-    def __init__(self, spec, dt: float, limits, safety=None, masses=None, armed: bool | None = None) -> None:
+    def __init__(self, spec, dt: float, limits, safety=None, masses=None, armed: bool | None = None,
+                 heights=None, instrumented=None) -> None:
         from rtdsst.config.schema import SafetySpec
 
         self.spec = spec
@@ -180,11 +184,22 @@ class UdpLink:
         self.armed = spec.armed if armed is None else bool(armed)
         self.controller_clock = spec.clock == "controller"
         self.encoder = CommandEncoder(spec.command, self.dt)
-        self.decoder = SensorDecoder(spec.sensors, channel_bounds(safety or SafetySpec()))
+        n_dofs = wire.PAPER_DOFS if masses is None else len(masses)
+        self.decoder = SensorDecoder(spec.sensors, channel_bounds(safety or SafetySpec(), n_dofs), n_dofs)
+        self._i_step, self._i_applied = self.decoder.row.command_step, self.decoder.row.command_applied
         self.shaper = CommandShaper(limits, self.dt, self.armed, spec.drift_corner_hz)
-        self.masses = None if masses is None or "base_shear" in self.decoder.feeds else tuple(float(m) for m in masses)
+        self.shear = None  # the base shear's plan over the channels (None: fed by a channel, or not known)
+        if masses is not None and "base_shear" not in self.decoder.feeds:
+            m = np.asarray(masses, dtype=float)
+            if instrumented is None:
+                weights = np.concatenate([[0.0], m])
+            else:
+                from rtdsst.loop.load_estimate import interpolation
+
+                weights = m @ interpolation(heights, instrumented)
+            self.shear = self.decoder.shear_plan(weights)
         self.counters = LinkCounters()
-        self.row = empty_row()
+        self.row = empty_row(n_dofs)
         self.channels_step = -1
         self.last_arrival: Arrival | None = None  # the class of the last datagram received
         self.held_run = 0
@@ -199,12 +214,25 @@ class UdpLink:
         self._silence_ns = spec.silence_periods * self.period_ns
         self._spin = spec.wait == "spin"
         self._pending_step = -1  # controller clock: a sample that came before its step (its own later steps lost)
-        self._pending_row = empty_row()
+        self._pending_row = empty_row(n_dofs)
         self.sock: socket.socket | None = None
         self.last_heard_ns = 0
         self.asked_ns = 0  # the send of the first command since the controller was last heard (0: none)
         self.last_sent_step = -1
         self.peer = f"{spec.address}:{spec.port}"
+
+    @classmethod
+    def for_test(cls, config, dt: float, armed: bool | None = None) -> UdpLink:
+        """The link of test description ``config`` (``[table.link]``, ``[limits]``, ``[safety]``), not yet open.
+
+        Its rows carry the specimen's DOFs, and its base shear sums the instrumented
+        channels of ``[sensors]`` with the specimen model's masses (a files specimen's too).
+        """
+        from rtdsst.models.es import ESModel
+
+        s = config.structure
+        return cls(config.table.link, dt, config.limits, config.safety, masses=ESModel.from_spec(s).masses,
+                   armed=armed, heights=s.heights, instrumented=config.sensors.instrumented(s.n_dofs))
 
     # --- life cycle -------------------------------------------------------------------
     def open(self) -> UdpLink:
@@ -285,7 +313,7 @@ class UdpLink:
         self.counters = LinkCounters()
         self.shaper.reset()
         self.decoder.step = self.decoder.command_step = self.decoder.status = -1
-        self.row[:] = empty_row()
+        self.row[:] = 0.0
         self.channels_step = -1
         self.last_arrival = None
         self.held_run = 0
@@ -427,22 +455,22 @@ class UdpLink:
             if s < k:  # too late for its step, but the newest sample there is: what a hold holds
                 self.last_arrival = Arrival.LATE
                 c.late += 1
-                dec.write_row(self.row, self.masses)
+                dec.write_row(self.row, self.shear)
                 self._fill_command(self.row, s)
                 continue
             self.last_arrival = Arrival.OK
             if s > k:  # controller clock: samples k..s-1 were lost; this one waits for its step
                 self._pending_step = s
-                dec.write_row(self._pending_row, self.masses)
+                dec.write_row(self._pending_row, self.shear)
                 self._fill_command(self._pending_row, s)
                 return self._held(k)
-            dec.write_row(self.row, self.masses)
+            dec.write_row(self.row, self.shear)
             return self._accept(k)
 
     def _fill_command(self, row, step: int) -> None:
         cs = self.decoder.unwrap_step(self.decoder.command_step, step) if self.decoder.command_step >= 0 else step
-        row[I_COMMAND_STEP] = float(cs)
-        row[I_COMMAND_APPLIED] = self._sent[cs % COMMAND_RING] if 0 <= step - cs < COMMAND_RING else math.nan
+        row[self._i_step] = float(cs)
+        row[self._i_applied] = self._sent[cs % COMMAND_RING] if 0 <= step - cs < COMMAND_RING else math.nan
 
     def _accept(self, k: int, fill: bool = True) -> np.ndarray:
         c = self.counters
@@ -456,7 +484,8 @@ class UdpLink:
             c.controller_held += 1
         if status & SENSOR_LIMITED:
             c.controller_limited += 1
-        lag = k - int(self.row[I_COMMAND_STEP]) if self.row[I_COMMAND_STEP] == self.row[I_COMMAND_STEP] else 0
+        held_step = self.row[self._i_step]
+        lag = k - int(held_step) if held_step == held_step else 0
         if lag > c.command_lag_max and not self.ramping:  # the test's, not its ramp-down's
             c.command_lag_max = lag
         if lag > self.spec.hold_limit and self.enforce_hold and not self.ramping:

@@ -33,7 +33,8 @@ base-velocity input from its low-passed V residual, which makes it follow the me
 specimen at its modes while the noise stays out (docs/fidelity.md §4).
 
 All pieces are linear and time-invariant, so the estimator is one discrete state space
-with inputs [a_table, a_1..a_5] (the first six fields of a measurement) and outputs
+with inputs [a_table, a_1..a_N] (the first N + 1 fields of a measurement), the expected table
+acceleration, and outputs
 (V, M); :class:`rtdsst.loop.blocks.PredictiveSoilBlock` composes it into its one kernel
 call.
 """
@@ -42,14 +43,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from rtdsst.loop.stability import DiscreteSystem
+from rtdsst.loop.stability import DiscreteSystem, parallel
 from rtdsst.lti import butterworth_lowpass, tf2ss
 
-#: Inputs of an estimator: a_table, a_1..a_5 (a measurement's first six fields), then the
-#: table acceleration the soil asked for at that time (its reference of ``lead`` samples before).
-N_INPUTS = 7
-#: Index of that expected table acceleration among the inputs.
-I_EXPECTED = 6
+
+def n_inputs(n_dofs: int) -> int:
+    """Inputs of an estimator for ``n_dofs`` DOFs: a_table, a_1..a_N (a measurement's first N + 1
+    fields), then the table acceleration the soil asked for at that time (its reference of
+    ``lead`` samples before)."""
+    return int(n_dofs) + 2
+
+
+def i_expected_input(n_dofs: int) -> int:
+    """Index of that expected table acceleration among the inputs (the last)."""
+    return int(n_dofs) + 1
+
 #: Low-pass of the model's correction (:func:`corrected_specimen_load`): Butterworth, cut-off [Hz] and order.
 #: Above the structure's and the equipment's modes (2.35, 5.12 Hz for the paper's), so the
 #: correction follows them; 4th order, so the sensors' noise it lets into the model falls
@@ -65,31 +73,92 @@ def load_weights(masses, heights) -> np.ndarray:
     return np.vstack([m, m * np.asarray(heights, dtype=float)])
 
 
+def interpolation(heights, instrumented) -> np.ndarray:
+    """P (N, N + 1): every DOF's absolute acceleration from [a_table, a_1..a_N], the instrumented ones only.
+
+    An instrumented DOF is its own reading; another one is interpolated linearly in height
+    between the nearest instrumented DOFs below and above it, the table's reading standing
+    at height 0 (the ES base), and above the highest one takes its reading. The columns of
+    the uninstrumented DOFs are zero: their readings are never used.
+    """
+    h = np.asarray(heights, dtype=float)
+    n = h.size
+    inst = sorted(int(i) for i in instrumented)
+    knots = sorted([(0.0, 0)] + [(float(h[i]), 1 + i) for i in inst])  # (height, column), the table first
+    knot_h = np.array([k[0] for k in knots])
+    P = np.zeros((n, n + 1))
+    for j in range(n):
+        if j in inst:
+            P[j, 1 + j] = 1.0
+            continue
+        above = int(np.searchsorted(knot_h, h[j]))
+        if above >= len(knots):  # above the highest accelerometer: its reading
+            P[j, knots[-1][1]] = 1.0
+            continue
+        (h0, c0), (h1, c1) = knots[above - 1], knots[above]
+        w = (h[j] - h0) / (h1 - h0)
+        P[j, c0] += 1.0 - w
+        P[j, c1] += w
+    return P
+
+
+def table_measured(n_dofs: int) -> DiscreteSystem:
+    """The measured table acceleration (input 0) as a system of the estimator's inputs."""
+    n_in = n_inputs(n_dofs)
+    D = np.zeros((1, n_in))
+    D[0, 0] = 1.0
+    return DiscreteSystem(np.zeros((0, 0)), np.zeros((0, n_in)), np.zeros((1, 0)), D)
+
+
 def uses_expected(system: DiscreteSystem) -> bool:
-    """Whether ``system`` reads the expected table acceleration (input :data:`I_EXPECTED`)."""
-    return bool(np.any(system.B[:, I_EXPECTED]) or np.any(system.D[:, I_EXPECTED]))
+    """Whether ``system`` reads the expected table acceleration (its last input, :func:`i_expected_input`)."""
+    return bool(np.any(system.B[:, -1]) or np.any(system.D[:, -1]))
 
 
-def measured_load(masses, heights) -> DiscreteSystem:
-    """The load as measured: (V, M) = W a, no state."""
-    D = np.zeros((2, N_INPUTS))
-    D[:, 1:6] = load_weights(masses, heights)
-    return DiscreteSystem(np.zeros((0, 0)), np.zeros((0, N_INPUTS)), np.zeros((2, 0)), D)
+def measured_load(masses, heights, instrumented=None, uninstrumented: str = "interpolate",
+                  stepper=None) -> DiscreteSystem:
+    """The load as measured: (V, M) = W a of the floors' accelerometers.
+
+    ``instrumented``: the 0-based DOFs with an accelerometer (default every DOF: no state).
+    The others (``[sensors]``): ``interpolate`` in height (:func:`interpolation`: still no
+    state), or ``model``, the absolute accelerations of the linear specimen model
+    ``stepper`` (:class:`rtdsst.models.es.ESStepper`) driven by the measured table
+    acceleration.
+    """
+    W = load_weights(masses, heights)
+    n = W.shape[1]
+    n_in = n_inputs(n)
+    inst = tuple(range(n)) if instrumented is None else tuple(int(i) for i in instrumented)
+    D = np.zeros((2, n_in))
+    if uninstrumented == "interpolate" or len(inst) == n:
+        D[:, :n + 1] = W @ interpolation(heights, inst)
+        return DiscreteSystem(np.zeros((0, 0)), np.zeros((0, n_in)), np.zeros((2, 0)), D)
+    if uninstrumented != "model" or stepper is None:
+        raise ValueError(f"uninstrumented DOFs: 'interpolate', or 'model' with the specimen's stepper; "
+                         f"got {uninstrumented!r}")
+    sensed = np.zeros(n)
+    sensed[list(inst)] = 1.0
+    D[:, 1:1 + n] = W * sensed
+    static = DiscreteSystem(np.zeros((0, 0)), np.zeros((0, n_in)), np.zeros((2, 0)), D)
+    modelled = specimen_load(stepper, np.asarray(masses, dtype=float) * (1.0 - sensed), heights, table_measured(n))
+    return parallel(static, modelled)
 
 
-def table_acceleration(filt: DiscreteSystem) -> DiscreteSystem:
+def table_acceleration(filt: DiscreteSystem, n_dofs: int) -> DiscreteSystem:
     """a_hat = a_expected + L (a_measured - a_expected): the table acceleration without its sensor's noise.
 
     Below the cut-off of ``filt`` (L) the measured table acceleration, above it the one
     the soil asked for (the table realises it on time: the soil's lead is the delay the
     compensator leaves), so that what the table does differently in the band (its
-    model error) is kept and the sensor's noise above it is not.
+    model error) is kept and the sensor's noise above it is not. ``n_dofs``: the
+    specimen's (the estimator's inputs, :func:`n_inputs`).
     """
     Af, Bf, Cf, Df = (np.atleast_2d(m) for m in (filt.A, filt.B, filt.C, filt.D))
-    diff = np.zeros((1, N_INPUTS))
-    diff[0, 0], diff[0, I_EXPECTED] = 1.0, -1.0
-    expected = np.zeros((1, N_INPUTS))
-    expected[0, I_EXPECTED] = 1.0
+    n_in, i_exp = n_inputs(n_dofs), i_expected_input(n_dofs)
+    diff = np.zeros((1, n_in))
+    diff[0, 0], diff[0, i_exp] = 1.0, -1.0
+    expected = np.zeros((1, n_in))
+    expected[0, i_exp] = 1.0
     return DiscreteSystem(Af, Bf @ diff, Cf, expected + Df @ diff)
 
 
@@ -107,12 +176,13 @@ def specimen_load(stepper, masses, heights, table: DiscreteSystem, disturbed: bo
     n = stepper.model.n_dofs
     W = load_weights(masses, heights)
     c_abs, d_abs = Cd[2 * n : 3 * n], Dd[2 * n : 3 * n]  # absolute accelerations at the end of the sample
-    n_in = N_INPUTS + int(disturbed)
+    n_est = n_inputs(n)
+    n_in = n_est + int(disturbed)
     At, Ct = table.A, table.C
     Bt, Dt = np.zeros((At.shape[0], n_in)), np.zeros((1, n_in))
-    Bt[:, :N_INPUTS], Dt[:, :N_INPUTS] = table.B, table.D
+    Bt[:, :n_est], Dt[:, :n_est] = table.B, table.D
     if disturbed:
-        Dt[0, N_INPUTS] = 1.0
+        Dt[0, n_est] = 1.0
     nt, ns = At.shape[0], Ad.shape[0]
     # a(t_k) = Ct x_t + Dt v; state [x_t; x_es; a_prev]
     A = np.zeros((nt + ns + 1, nt + ns + 1))
@@ -158,10 +228,11 @@ def corrected_specimen_load(stepper, masses, heights, table: DiscreteSystem, gai
     Bc = np.zeros((nf + 1, 1))
     Bc[-1, 0] = 1.0
     Cc = g * np.hstack([Cf, Df])
-    Bm, Bd_ = model.B[:, :N_INPUTS], model.B[:, N_INPUTS:]
-    Dm, Dd_ = model.D[:, :N_INPUTS], model.D[:, N_INPUTS:]
-    measured_v = np.zeros((1, N_INPUTS))
-    measured_v[0, 1:6] = W[0]
+    n_est = n_inputs(W.shape[1])
+    Bm, Bd_ = model.B[:, :n_est], model.B[:, n_est:]
+    Dm, Dd_ = model.D[:, :n_est], model.D[:, n_est:]
+    measured_v = np.zeros((1, n_est))
+    measured_v[0, 1:1 + W.shape[1]] = W[0]
     # e = V_measured - V_model = measured_v v - (C_m x_m + Dm v + Dd d), d = Cc x_c
     A = np.block([[model.A, Bd_ @ Cc], [-Bc @ model.C[:1], Ac - Bc @ (Dd_[:1] @ Cc)]])
     B = np.vstack([Bm, Bc @ (measured_v - Dm[:1])])
@@ -178,16 +249,22 @@ def low_pass(cutoff_hz: float, order: int, dt: float) -> DiscreteSystem:
 
 
 def complementary(model: DiscreteSystem, measured: DiscreteSystem, filt: DiscreteSystem) -> DiscreteSystem:
-    """w_hat = w_model + L (w_measured - w_model), L ``filt`` on V and on M (see the module docstring)."""
+    """w_hat = w_model + L (w_measured - w_model), L ``filt`` on V and on M (see the module docstring).
+
+    State [x_model; x_measured; x_filter] (``measured`` has a state of its own when the
+    uninstrumented DOFs come from the specimen's model, :func:`measured_load`).
+    """
     pair = np.eye(2)
     Af, Bf, Cf, Df = (np.kron(pair, np.atleast_2d(m)) for m in (filt.A, filt.B, filt.C, filt.D))
-    nm, nf = model.A.shape[0], Af.shape[0]
-    # the filter's input: w_measured - w_model = Dm_meas v - (Cm x_m + Dm v)
-    diff_c = -model.C
+    nm, ns, nf = model.A.shape[0], measured.A.shape[0], Af.shape[0]
+    # the filter's input: w_measured - w_model = (Cs x_s + Ds v) - (Cm x_m + Dm v)
+    diff_c = np.hstack([-model.C, measured.C])
     diff_d = measured.D - model.D
-    A = np.block([[model.A, np.zeros((nm, nf))], [Bf @ diff_c, Af]])
-    B = np.vstack([model.B, Bf @ diff_d])
-    C = np.hstack([model.C + Df @ diff_c, Cf])
+    A = np.block([[model.A, np.zeros((nm, ns + nf))],
+                  [np.zeros((ns, nm)), measured.A, np.zeros((ns, nf))],
+                  [Bf @ diff_c, Af]])
+    B = np.vstack([model.B, measured.B, Bf @ diff_d])
+    C = np.hstack([np.hstack([model.C, np.zeros((2, ns))]) + Df @ diff_c, Cf])
     D = model.D + Df @ diff_d
     return DiscreteSystem(A, B, C, D)
 
@@ -196,4 +273,7 @@ def filtered(measured: DiscreteSystem, filt: DiscreteSystem) -> DiscreteSystem:
     """L w_measured: the measured load through ``filt`` on V and on M (no model)."""
     pair = np.eye(2)
     Af, Bf, Cf, Df = (np.kron(pair, np.atleast_2d(m)) for m in (filt.A, filt.B, filt.C, filt.D))
-    return DiscreteSystem(Af, Bf @ measured.D, Cf, Df @ measured.D)
+    ns, nf = measured.A.shape[0], Af.shape[0]
+    A = np.block([[measured.A, np.zeros((ns, nf))], [Bf @ measured.C, Af]])
+    B = np.vstack([measured.B, Bf @ measured.D])
+    return DiscreteSystem(A, B, np.hstack([Df @ measured.C, Cf]), Df @ measured.D)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from rtdsst.errors import ConfigError
-from rtdsst.loop.blocks import I_REF_A_TABLE, N_COMMAND, N_MEASUREMENT, N_REFERENCE, LoopBlocks
+from rtdsst.loop.blocks import I_REF_A_TABLE, N_COMMAND, N_REFERENCE, LoopBlocks
 from rtdsst.loop.schedule import hop_delays
 from rtdsst.loop.trace import LoopTrace
 
@@ -28,18 +28,30 @@ class LoopStopped(RuntimeError):
 
 
 def run_blocks(blocks: LoopBlocks, n_steps: int | None = None, limiter=None) -> LoopTrace:
-    """Run ``n_steps`` (default: the whole motion) of the loop from rest.
+    """Run the loop from rest.
 
-    ``limiter``: a :class:`rtdsst.safety.kinematics.CommandLimiter` the command goes
-    through, as the compensator process applies it (it counts by kind); with
-    ``limits.on_limit = "abort"`` its first limited step raises :class:`LoopStopped`.
+    Parameters
+    ----------
+    blocks : LoopBlocks
+        The blocks of the test.
+    n_steps : int or None
+        Steps to run, at most the motion's; None: the whole motion.
+    limiter : CommandLimiter or None
+        A :class:`rtdsst.safety.kinematics.CommandLimiter` the command goes through, as the
+        compensator process applies it (it counts by kind); with ``limits.on_limit = "abort"``
+        its first limited step raises :class:`LoopStopped`.
+
+    Returns
+    -------
+    LoopTrace
+        Reference, command and measurement of every step run.
     """
     from rtdsst.safety import Fault
 
     n = blocks.n_steps if n_steps is None else min(int(n_steps), blocks.n_steps)
     ref = np.zeros((n, N_REFERENCE))
     cmd = np.zeros((n, N_COMMAND))
-    meas = np.zeros((n, N_MEASUREMENT))
+    meas = np.zeros((n, blocks.emulator.row.size))
     blocks.reset()
     if limiter is not None:
         limiter.reset()
@@ -72,7 +84,22 @@ def run_blocks(blocks: LoopBlocks, n_steps: int | None = None, limiter=None) -> 
 
 
 def run_reference_loop(config, n_steps: int | None = None, blocks: LoopBlocks | None = None) -> LoopTrace:
-    """Build the blocks of ``config`` (a TestConfig) and run the loop in process."""
+    """Build the blocks of ``config`` and run the loop in process.
+
+    Parameters
+    ----------
+    config : TestConfig
+        The test description.
+    n_steps : int or None
+        Steps to run, at most the motion's; None: the whole motion.
+    blocks : LoopBlocks or None
+        Blocks already built from ``config``; None: built here.
+
+    Returns
+    -------
+    LoopTrace
+        Reference, command and measurement of every step run.
+    """
     if blocks is None:
         from rtdsst.loop.build import build_blocks
 

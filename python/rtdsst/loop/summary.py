@@ -14,11 +14,18 @@ from pathlib import Path
 
 import numpy as np
 
-from rtdsst.bridge import wire
 from rtdsst.loop.trace import LoopTrace
+from rtdsst.models.es import ESModel
 
-#: Response columns compared with the integrated solution: (label, measurement field, ES DOF index).
-COMPARED = (("equipment_top", "a5", 4), ("structure_top", "a4", 3))
+
+def compared(es) -> tuple[tuple[str, str, int], ...]:
+    """Response columns compared with the integrated solution: (label, measurement field, ES DOF index).
+
+    ``es``: the specimen (:class:`rtdsst.models.es.ESModel`); its equipment top is its highest
+    equipment DOF and its structure top its highest storey (the paper's: a5 and a4).
+    """
+    equipment, structure = int(es.top_equipment_dof), int(es.top_storey_dof)
+    return (("equipment_top", f"a{equipment + 1}", equipment), ("structure_top", f"a{structure + 1}", structure))
 
 
 def _read_json(path: Path) -> dict:
@@ -62,7 +69,7 @@ def peaks(trace: LoopTrace) -> dict:
     """Peak |value| of every reference and measurement field (SI units)."""
     out = {}
     for channel in ("reference", "measurement"):
-        layout = wire.CHANNELS[channel].layout
+        layout = trace.layout(channel)
         rows = getattr(trace, channel)
         for i, f in enumerate(layout.fields):
             if f.name in ("command_step",):
@@ -72,8 +79,8 @@ def peaks(trace: LoopTrace) -> dict:
     return out
 
 
-def compare(trace: LoopTrace, solutions: dict) -> dict:
-    """Peak and NRMS errors of the equipment and structure tops against each integrated solution.
+def compare(trace: LoopTrace, solutions: dict, es) -> dict:
+    """Peak and NRMS errors of the equipment and structure tops of specimen ``es`` against each integrated solution.
 
     Measurement row k is compared with integrated sample k + 1
     (:func:`rtdsst.analysis.metrics.align_with_integrated`).
@@ -83,7 +90,7 @@ def compare(trace: LoopTrace, solutions: dict) -> dict:
     out = {}
     for system, sim in solutions.items():
         errs = {"integrated": system}
-        for label, field, dof in COMPARED:
+        for label, field, dof in compared(es):
             loop, ref = align_with_integrated(trace.column("measurement", field), sim.absolute_acceleration[:, dof])
             errs["samples"] = int(loop.size)
             errs[label] = dict(response_errors(loop, ref), unit="m/s^2")
@@ -144,7 +151,7 @@ def drive_figures(trace, config) -> dict:
     from rtdsst.compensation.band import bandwidth_hz
 
     try:
-        return trace_drive_quality(trace, bandwidth_hz(config.compensator, trace.dt)).as_dict()
+        return trace_drive_quality(trace, bandwidth_hz(config.compensator, trace.dt), config.table).as_dict()
     except MetricError as exc:  # e.g. a reference identically zero
         return {"unavailable": str(exc)}
 
@@ -188,7 +195,7 @@ def build_summary(run_dir, config, module, names, n_steps: int, ground=None) -> 
             summary["tracking"] = {"unavailable": str(exc)}
         try:
             solutions = module.integrated_solutions(config, ground=ground)
-            summary["comparison"] = compare(trace, solutions)
+            summary["comparison"] = compare(trace, solutions, ESModel.from_spec(config.structure))
         except Exception as exc:  # the run itself is still reported
             summary["comparison"] = {"unavailable": f"{type(exc).__name__}: {exc}"}
     return summary

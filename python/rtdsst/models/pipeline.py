@@ -34,6 +34,13 @@ from rtdsst.errors import OutputError
 from rtdsst.models.coupling import SoilBlock, SoilStateSpace
 from rtdsst.models.es import ESModel
 
+__all__ = [
+    "ReducedModel",
+    "build_reduced_model",
+    "cached_soil_model",
+    "default_cache_dir",
+]
+
 #: Bump when the cached arrays change meaning.
 CACHE_FORMAT = 1
 CACHE_ENV = "RTDSST_CACHE_DIR"
@@ -42,7 +49,13 @@ Progress = Callable[[str, float], None]
 
 
 def default_cache_dir() -> Path:
-    """``$RTDSST_CACHE_DIR`` or ``~/.cache/rtdsst``."""
+    """The model cache's folder when no other is given.
+
+    Returns
+    -------
+    pathlib.Path
+        ``$RTDSST_CACHE_DIR``, or ``~/.cache/rtdsst``.
+    """
     env = os.environ.get(CACHE_ENV)
     return Path(env).expanduser() if env else Path.home() / ".cache" / "rtdsst"
 
@@ -94,6 +107,7 @@ class ReducedModel:
     Attributes
     ----------
     es : ESModel
+        The equipment-structure model of ``[structure]``.
     soil_block : SoilBlock
         Ritz-reduced soil matrices (without the ES).
     state_space : SoilStateSpace
@@ -101,11 +115,15 @@ class ReducedModel:
     ritz_frequencies_hz, participation : ndarray (m,)
         Ritz frequencies of the soil alone [Hz] and each vector's x mass participation.
     soil_dofs : int
+        DOFs of the unreduced soil model.
     digest : str
         Cache key of the reduced soil.
     cache_hit : bool
+        Whether the reduced soil came from the cache.
     build_time_s : float
         Seconds spent building (0 on a cache hit apart from loading).
+    metadata : dict
+        How the reduced soil was made (the Ritz backend, shifts and timings, the soil's metadata).
     """
 
     es: ESModel
@@ -158,7 +176,24 @@ def assemble_reduced_model(config, soil_block, ritz_frequencies_hz, participatio
 
 def build_reduced_model(config, *, cache_dir=None, progress: Progress | None = None,
                         use_cache: bool = True) -> ReducedModel:
-    """Build (or load from the cache) the reduced model of ``config`` (a TestConfig)."""
+    """Build (or load from the cache) the reduced model of ``config``.
+
+    Parameters
+    ----------
+    config : rtdsst.config.schema.TestConfig
+        The test description (its soil, foundation, reduction, structure and loop rate).
+    cache_dir : path, optional
+        The model cache (default :func:`default_cache_dir`).
+    progress : callable(stage, fraction), optional
+        Told each stage of a build.
+    use_cache : bool
+        Read and write the cache (False: always build, write nothing).
+
+    Returns
+    -------
+    ReducedModel
+        The ES, the reduced soil and its state space, and where they came from.
+    """
     report = progress or (lambda stage, fraction: None)
     key = reduction_digest(config)
     folder = _cache_dir(cache_dir) if use_cache else None
@@ -196,8 +231,25 @@ def build_reduced_model(config, *, cache_dir=None, progress: Progress | None = N
 
 
 def cached_soil_model(config, *, cache_dir=None, progress: Progress | None = None, use_cache: bool = True):
-    """The unreduced soil model of ``config`` (built once, then read from the cache)."""
-    from rtdsst.models.soil_model import SoilModel, build_soil_model
+    """The unreduced soil model of ``config`` (built once, then read from the cache).
+
+    Parameters
+    ----------
+    config : rtdsst.config.schema.TestConfig
+        The test description (its ``[soil]`` and ``[foundation]``).
+    cache_dir : path, optional
+        The model cache (default :func:`default_cache_dir`).
+    progress : callable(stage, fraction), optional
+        Told each stage of a build.
+    use_cache : bool
+        Read and write the cache (False: always build, write nothing).
+
+    Returns
+    -------
+    rtdsst.models.soil_model.SoilModel
+        The soil model, with its mirrors when it was built.
+    """
+    from rtdsst.models.soil_model import MirrorSymmetry, SoilModel, build_soil_model
 
     path = _cache_dir(cache_dir) / f"soil-{soil_digest(config)}.npz" if use_cache else None
     if path is not None and path.exists():
@@ -206,12 +258,19 @@ def cached_soil_model(config, *, cache_dir=None, progress: Progress | None = Non
             with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
                 mats = {name: sp.csr_matrix((z[f"{name}_data"], z[f"{name}_indices"], z[f"{name}_indptr"]),
                                             shape=tuple(z[f"{name}_shape"])) for name in ("K", "M", "C")}
-                # the fill-reducing order makes every factorisation ~10x cheaper: an entry
-                # without it (written before it was stored) is rebuilt
+                # the fill-reducing order makes every factorisation ~10x cheaper, and the mirrors
+                # the reduction's ~4x: an entry without them (written before they were stored) is
+                # rebuilt
                 order = z["fill_order"] if "fill_order" in z.files else None
+                current = order is not None and "n_mirrors" in z.files
+                mirrors = tuple(MirrorSymmetry(perm=z[f"mirror{i}_perm"], sign=z[f"mirror{i}_sign"],
+                                               parity=float(z[f"mirror{i}_parity"]))
+                                for i in range(int(z["n_mirrors"]) if current else 0))
+                symmetric_order = z["symmetric_order"] if "symmetric_order" in z.files else None
                 model = SoilModel(iota=z["iota"], dof_h=int(z["dof_h"]), dof_phi=int(z["dof_phi"]),
-                                  metadata=json.loads(str(z["meta"])), fill_order=order, **mats)
-            if int(model.n_dofs) == mats["K"].shape[0] and order is not None:
+                                  metadata=json.loads(str(z["meta"])), fill_order=order, mirrors=mirrors,
+                                  symmetric_order=symmetric_order, **mats)
+            if int(model.n_dofs) == mats["K"].shape[0] and current:
                 return model
         except Exception as exc:  # noqa: BLE001 - any unreadable entry is rebuilt
             warnings.warn(f"cache entry {path} unreadable ({exc}); rebuilding the soil model", stacklevel=2)
@@ -226,6 +285,12 @@ def cached_soil_model(config, *, cache_dir=None, progress: Progress | None = Non
                   "meta": np.array(json.dumps(_jsonable(model.metadata)))}
         if model.fill_order is not None:
             arrays["fill_order"] = np.asarray(model.fill_order)
+        arrays["n_mirrors"] = np.array(len(model.mirrors))
+        for i, mirror in enumerate(model.mirrors):
+            arrays.update({f"mirror{i}_perm": mirror.perm, f"mirror{i}_sign": mirror.sign,
+                           f"mirror{i}_parity": np.array(mirror.parity)})
+        if model.symmetric_order is not None:
+            arrays["symmetric_order"] = np.asarray(model.symmetric_order)
         for name in ("K", "M", "C"):
             X = getattr(model, name)
             arrays.update({f"{name}_data": X.data, f"{name}_indices": X.indices, f"{name}_indptr": X.indptr,

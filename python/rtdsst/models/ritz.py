@@ -41,7 +41,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from rtdsst.errors import ModelError
-from rtdsst.models.soil_model import Progress, SoilModel
+from rtdsst.models.soil_model import Progress, SoilModel, symmetric_part
 
 # factorize_dynamic is used through this module by the frequency response
 from rtdsst.models.sparse_direct import (  # noqa: F401
@@ -52,11 +52,20 @@ from rtdsst.models.sparse_direct import (  # noqa: F401
     single_threaded_blas,
 )
 
+__all__ = [
+    "ExactModes",
+    "RITZ_METHOD_VERSION",
+    "RitzBasis",
+    "exact_modes",
+    "load_dependent_ritz",
+    "ritz_basis_from_spec",
+]
+
 #: Version of the generation algorithm, part of the reduced model's cache key
 #: (2: damped frequency-shifted blocks, ``shifts_hz``; 3: block Gram-Schmidt and the
-#: PARDISO factorisations - the same space, other rounding). Bump it with any change
-#: that changes the vectors.
-RITZ_METHOD_VERSION = 3
+#: PARDISO factorisations; 4: on the fields the mirrors of the model keep - 3 and 4
+#: span the same space, with other rounding). Bump it with any change that changes the vectors.
+RITZ_METHOD_VERSION = 4
 
 #: Without PARDISO's flop counts: one SuperLU factorisation of the real equivalent of
 #: K - w^2 M + i w C costs about this many of K (measured on the default soil: 96 s vs 31 s).
@@ -81,15 +90,28 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 class RitzBasis:
     """M-orthonormal load-dependent Ritz vectors, rotated to the reduced eigenvectors.
 
-    Attributes
+    Parameters
     ----------
-    Phi : (n, m) read-only; ``Phi^T M Phi = I``, ``Phi^T K Phi = diag((2 pi f)^2)``.
-    frequencies_hz : (m,) Ritz frequencies, increasing [Hz].
-    participation : (m,) x mass participation of each vector [-].
-    cumulative_participation : (m,) running sum of ``participation``.
-    generation_time_s : wall time of the generation incl. the factorisation [s].
-    n_dropped : vectors dropped as linearly dependent.
-    stop : "count" or "participation"; target : the participation target.
+    Phi : ndarray (n, m)
+        The vectors (read-only): ``Phi^T M Phi = I``, ``Phi^T K Phi = diag((2 pi f)^2)``.
+    frequencies_hz : ndarray (m,)
+        Ritz frequencies, increasing [Hz].
+    participation : ndarray (m,)
+        x mass participation of each vector [-].
+    cumulative_participation : ndarray (m,)
+        Running sum of ``participation``.
+    generation_time_s : float
+        Wall time of the generation, the factorisations included [s].
+    n_dropped : int
+        Vectors dropped as linearly dependent.
+    stop : str
+        ``"count"`` or ``"participation"``: what ended the generation (:func:`load_dependent_ritz`).
+    target : float
+        The participation target of ``stop = "participation"``.
+    start_loads : tuple of str
+        What the start loads were.
+    info : dict
+        How the vectors were made: the shifts used, the backend, the timings of each part.
     """
 
     Phi: np.ndarray
@@ -304,17 +326,24 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
     and converges from the lowest frequency up - missing the foundation's 5-15 Hz response
     of the default soil with 60 vectors.
 
+    A model with mirrors (:attr:`SoilModel.mirrors`, the built soil box's two) is reduced on
+    the fields they keep when every start load is kept by them: the same space, from a
+    quarter of the DOFs (``info["symmetric_dofs"]``; docs/reduction.md).
+
     Parameters
     ----------
-    model : the soil model (K must be nonsingular: fixed base).
+    model : SoilModel
+        The soil model (K must be nonsingular: fixed base).
     n_vectors : the number of vectors (stop="count") or the most vectors (stop="participation").
         The 0 Hz recursion gets at least ``2 len(L)`` of them: the shifts above the
         ``(n_vectors - 2 len(L)) // (2 len(L))`` lowest are left out (``info["omitted_shifts_hz"]``).
     stop : "count": exactly ``n_vectors`` (fewer only if the Krylov space is exhausted);
         "participation": the 0 Hz recursion up to the first vector where the cumulative x
         mass participation reaches ``participation_target``, then the shifted vectors.
-    participation_target : in (0, 1].
-    extra_loads : optional (n, k) further starting load patterns.
+    participation_target : float
+        The cumulative x mass participation that ends ``stop="participation"``, in (0, 1].
+    extra_loads : ndarray (n, k), optional
+        Further starting load patterns.
     damping_vectors : also take ``K^-1 C X_j`` into each block of the 0 Hz recursion
         (second-order Krylov), so the basis can represent the non-proportional boundary
         dashpots (default). False: the classic WYD recursion ``K^-1 M X_j``; its basis
@@ -336,6 +365,11 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
     """
     if stop not in ("count", "participation"):
         raise ModelError(f"Ritz reduction: stop = {stop!r}, expected 'count' or 'participation'")
+    options = dict(n_vectors=n_vectors, stop=stop, participation_target=participation_target,
+                   damping_vectors=damping_vectors, shifts_hz=shifts_hz, backend=backend, progress=progress)
+    extra = None if extra_loads is None else np.asarray(extra_loads, dtype=float).reshape(model.n_dofs, -1)
+    if model.mirrors and (extra is None or all(m.keeps(extra) for m in model.mirrors)):
+        return _on_the_symmetric_part(model, extra, options)
     n = model.n_dofs
     if not 1 <= int(n_vectors) <= n:
         raise ModelError(f"Ritz reduction: n_vectors = {n_vectors!r}, expected 1..{n} (the model's DOFs)")
@@ -352,8 +386,7 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
     Miota = M @ model.iota
     total = float(model.iota @ Miota)
     loads = [Miota, np.eye(1, n, model.dof_h).ravel(), np.eye(1, n, model.dof_phi).ravel()]
-    if extra_loads is not None:
-        extra = np.asarray(extra_loads, dtype=float).reshape(n, -1)
+    if extra is not None:
         loads += list(extra.T)
     start = np.column_stack(loads)
     # the 0 Hz recursion keeps at least one block with its damping vectors (the static
@@ -450,10 +483,59 @@ def load_dependent_ritz(model: SoilModel, n_vectors: int = 60, *, stop: str = "c
                            "cpu_s": time.process_time() - cpu0})
 
 
+def _on_the_symmetric_part(model: SoilModel, extra_loads, options: dict) -> RitzBasis:
+    """The Ritz vectors of a mirror-symmetric model, generated on the fields its mirrors keep.
+
+    Every start load is kept by each mirror (``R L = parity L``) and K, M and C commute with
+    the reflections, so every vector the generation makes is kept too: with P the orthonormal
+    basis of the kept fields, ``Z(w)^-1 L = P (P^T Z(w) P)^-1 P^T L``, and likewise for K
+    and for the M-inner products. The generation on ``P^T K P``, ``P^T M P``, ``P^T C P``
+    (a quarter of the DOFs with the soil box's two mirrors) therefore spans the same space
+    as on the whole model; the vectors are ``P Phi_s``.
+    """
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    order = model.symmetric_order if model.symmetric_order is not None else model.fill_order
+    P = symmetric_part(model.mirrors, order)
+    Pt = P.T.tocsr()
+    column = np.full(model.n_dofs, -1)
+    column[P.indices[P.indptr[:-1]]] = np.arange(P.shape[1])  # a DOF of each column (the interface DOFs: theirs)
+    part = SoilModel.derived(K=Pt @ model.K @ P, M=Pt @ model.M @ P, C=Pt @ model.C @ P, iota=Pt @ model.iota,
+                             dof_h=int(column[model.dof_h]), dof_phi=int(column[model.dof_phi]),
+                             metadata={"source": "the fields the model's mirrors keep"},
+                             fill_order=None if order is None else np.arange(P.shape[1]))
+    projection_s, projection_cpu_s = time.perf_counter() - t0, time.process_time() - cpu0
+    basis = load_dependent_ritz(part, extra_loads=None if extra_loads is None else Pt @ extra_loads, **options)
+    info = dict(basis.info, n_dofs=model.n_dofs, symmetric_dofs=part.n_dofs,
+                mirrors=list(model.metadata.get("mirrors", [])))
+    info["timings_s"] = {"symmetric part": projection_s, **info["timings_s"]}
+    info["cpu_timings_s"] = {"symmetric part": projection_cpu_s, **info["cpu_timings_s"]}
+    info["cpu_s"] = time.process_time() - cpu0
+    return RitzBasis(Phi=np.asarray(P @ basis.Phi), frequencies_hz=basis.frequencies_hz,
+                     participation=basis.participation, cumulative_participation=basis.cumulative_participation,
+                     generation_time_s=time.perf_counter() - t0, n_dropped=basis.n_dropped, stop=basis.stop,
+                     target=basis.target, info=info)
+
+
 def ritz_basis_from_spec(model: SoilModel, reduction, *, damping_vectors: bool | None = None,
                          progress: Progress | None = None) -> RitzBasis:
-    """:func:`load_dependent_ritz` with the settings of a :class:`rtdsst.config.schema.ReductionSpec`
-    (``damping_vectors`` given here overrides the spec's)."""
+    """:func:`load_dependent_ritz` with the settings of a ``[reduction]`` section.
+
+    Parameters
+    ----------
+    model : rtdsst.models.soil_model.SoilModel
+        The soil model.
+    reduction : rtdsst.config.schema.ReductionSpec
+        ``n_vectors``, ``shifts_hz`` and ``damping_vectors``.
+    damping_vectors : bool, optional
+        Overrides the spec's ``damping_vectors`` when given.
+    progress : callable(stage, fraction), optional
+        Told each stage of the generation.
+
+    Returns
+    -------
+    RitzBasis
+        The vectors, as :func:`load_dependent_ritz` returns them.
+    """
     dv = getattr(reduction, "damping_vectors", True) if damping_vectors is None else damping_vectors
     return load_dependent_ritz(model, reduction.n_vectors, stop=reduction.stop,
                                participation_target=reduction.mass_participation_target,
@@ -463,7 +545,21 @@ def ritz_basis_from_spec(model: SoilModel, reduction, *, damping_vectors: bool |
 
 @dataclass(frozen=True)
 class ExactModes:
-    """The lowest exact eigenmodes of a model (M-normalised shapes, increasing frequencies)."""
+    """The lowest exact eigenmodes of a model (M-normalised shapes, increasing frequencies).
+
+    Parameters
+    ----------
+    shapes : ndarray (n, k)
+        Mode shapes, ``shapes^T M shapes = I``.
+    frequencies_hz : ndarray (k,)
+        Natural frequencies, increasing [Hz].
+    participation : ndarray (k,)
+        Each mode's x mass participation [-].
+    solve_time_s : float
+        Wall time of the solution [s].
+    solve_cpu_s : float
+        Its CPU time, all threads [s].
+    """
 
     shapes: np.ndarray
     frequencies_hz: np.ndarray
@@ -483,7 +579,23 @@ def exact_modes(model: SoilModel, n_modes: int, *, backend: str | None = None,
 
     The shift-invert operator uses the same sparse factorisation of K as the Ritz
     generation (``backend``: :mod:`rtdsst.models.sparse_direct`), so the two are timed on
-    equal terms.
+    equal terms. It always works on the whole model (the modes the loads do not excite too).
+
+    Parameters
+    ----------
+    model : rtdsst.models.soil_model.SoilModel
+        The soil model (K nonsingular: a fixed base).
+    n_modes : int
+        How many of the lowest modes.
+    backend : str, optional
+        ``"pardiso"``, ``"superlu"`` or None (:func:`rtdsst.models.sparse_direct.default_backend`).
+    progress : callable(stage, fraction), optional
+        Told when the solution starts and ends.
+
+    Returns
+    -------
+    ExactModes
+        The modes, with the solution's wall and CPU time.
     """
     n = model.n_dofs
     if not 1 <= n_modes < n - 1:

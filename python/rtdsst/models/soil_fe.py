@@ -43,7 +43,11 @@ from rtdsst.models.constraints import (
 from rtdsst.models.hexahedra import NODE_XI, element_matrices
 from rtdsst.models.ordering import grid_nested_dissection
 from rtdsst.models.soil_mesh import FOUNDATION_ID, SoilGrid, build_grid, layer_properties
-from rtdsst.models.soil_model import Progress, SoilModel, rayleigh_coefficients
+from rtdsst.models.soil_model import MirrorSymmetry, Progress, SoilModel, rayleigh_coefficients
+
+__all__ = [
+    "build_soil_model",
+]
 
 
 def layer_damping_ratios(soil) -> np.ndarray:
@@ -125,12 +129,18 @@ def _sym(a: sp.spmatrix) -> sp.csr_matrix:
     return (0.5 * (a + a.T)).tocsr()
 
 
-def _dof_order(grid: SoilGrid, fixed: np.ndarray, rigid: np.ndarray, master: int) -> np.ndarray:
-    """Nested-dissection order of the model DOFs (free node DOFs as numbered by T, masters last)."""
+def _dof_order(grid: SoilGrid, fixed: np.ndarray, rigid: np.ndarray, master: int,
+               node_order: np.ndarray | None = None) -> np.ndarray:
+    """Nested-dissection order of the model DOFs (free node DOFs as numbered by T, masters last).
+
+    ``node_order``: the grid's nodes in another order (default: the nested dissection of the grid).
+    """
     free = ~fixed & ~rigid
     reduced = np.full(grid.n_nodes, -1)
     reduced[free] = np.arange(np.count_nonzero(free))
-    nodes = reduced[grid_nested_dissection(len(grid.x), len(grid.y), len(grid.z))]
+    if node_order is None:
+        node_order = grid_nested_dissection(len(grid.x), len(grid.y), len(grid.z))
+    nodes = reduced[node_order]
     nodes = nodes[nodes >= 0]
     return np.concatenate([(3 * nodes[:, None] + np.arange(3)).ravel(), master + np.arange(6)])
 
@@ -198,6 +208,82 @@ def kinematic_constraints(soil, grid: SoilGrid, fixed: np.ndarray, rigid: np.nda
     return S, representative, tied, n_master
 
 
+#: The loads' parity in the mirror normal to x and to y: the x ground motion, the x force and the
+#: moment about y are reversed by the first and kept by the second.
+_PARITY = {0: -1.0, 1: 1.0}
+
+
+def _reflection_signs(axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """Signs of a node's (u_x, u_y, u_z) and of the masters (U_x, U_y, U_z, theta_x, theta_y, theta_z) in
+    the reflection normal to ``axis``: the normal translation reverses, and the rotations about the two
+    other axes (a rotation is a pseudo-vector)."""
+    node = np.ones(3)
+    node[axis] = -1.0
+    rotation = -np.ones(3)
+    rotation[axis] = 1.0
+    return node, np.concatenate([node, rotation])
+
+
+def mirror_symmetry(grid: SoilGrid, axis: int, free: np.ndarray, master: int, S: sp.csr_matrix,
+                    representative: np.ndarray, pivot: np.ndarray) -> MirrorSymmetry | None:
+    """The reflection in the plane normal to ``axis`` (0: x, 1: y) through the foundation's centre.
+
+    None when the grid is not its own mirror image there (the foundation off the centre, or an
+    uneven grading), or when the constraints do not map onto themselves. The caller checks that
+    K, M, C and iota are unchanged by it (:class:`MirrorSymmetry`).
+    """
+    line = (grid.x, grid.y)[axis]
+    if not np.allclose(line + line[::-1], 2.0 * pivot[axis], rtol=0.0, atol=1e-9 * max(1.0, float(np.ptp(line)))):
+        return None
+    nxp, nyp = len(grid.x), len(grid.y)
+    node = np.arange(grid.n_nodes)
+    i, j, k = node % nxp, (node // nxp) % nyp, node // (nxp * nyp)
+    if axis == 0:
+        i = nxp - 1 - i
+    else:
+        j = nyp - 1 - j
+    mirrored = i + nxp * (j + nyp * k)
+    if not np.array_equal(free[mirrored], free):
+        return None
+    position = np.full(grid.n_nodes, -1)
+    position[free] = np.arange(np.count_nonzero(free))
+    free_nodes = np.flatnonzero(free)
+    node_sign, master_sign = _reflection_signs(axis)
+    # on the DOFs before the constraints (3 per free node, then the 6 masters)
+    t_perm = np.concatenate([(3 * position[mirrored[free_nodes]][:, None] + np.arange(3)).ravel(),
+                             master + np.arange(6)])
+    t_sign = np.concatenate([np.tile(node_sign, free_nodes.size), master_sign])
+    # through the constraints: each kept DOF to the DOF its mirror follows
+    rows = S.tocsr()
+    counts = np.diff(rows.indptr)
+    follows = np.full(rows.shape[0], -1)
+    follows[counts == 1] = rows.indices[rows.indptr[:-1][counts == 1]]
+    perm = follows[t_perm[representative]]
+    if np.any(perm < 0):
+        return None
+    try:
+        return MirrorSymmetry(perm=perm, sign=t_sign[representative], parity=_PARITY[axis])
+    except ModelError:
+        return None
+
+
+def _quarter_node_order(grid: SoilGrid, axes) -> np.ndarray:
+    """The nodes with the nested dissection of the grid's part on one side of each mirror plane first.
+
+    Taken through the mirrors (:func:`rtdsst.models.soil_model.symmetric_part`), it orders the
+    kept fields as the dissection of that part of the grid: for both planes a grid a quarter the
+    size, about a sixteenth of the flops of the whole.
+    """
+    nxp, nyp, nzp = len(grid.x), len(grid.y), len(grid.z)
+    nxq = (nxp + 1) // 2 if 0 in axes else nxp
+    nyq = (nyp + 1) // 2 if 1 in axes else nyp
+    q = grid_nested_dissection(nxq, nyq, nzp)
+    i, j, k = q % nxq, (q // nxq) % nyq, q // (nxq * nyq)
+    first = i + nxp * (j + nyp * k)
+    rest = np.setdiff1d(np.arange(grid.n_nodes), first)
+    return np.concatenate([first, rest])
+
+
 def build_soil_model(soil, foundation, *, progress: Progress | None = None, lumped_mass: bool = False,
                      foundation_divisions: int = 4, growth: float = 1.3) -> SoilModel:
     """Build the layered soil box with its embedded rigid foundation.
@@ -205,11 +291,17 @@ def build_soil_model(soil, foundation, *, progress: Progress | None = None, lump
     Parameters
     ----------
     soil : rtdsst.config.schema.SoilSpec
+        The ``[soil]`` section: size, layers, mesh, damping, boundary, kinematics.
     foundation : rtdsst.config.schema.FoundationSpec
-    progress : optional ``progress(stage, fraction)`` callback.
-    lumped_mass : row-sum lumped instead of consistent element mass.
-    foundation_divisions : minimum number of elements across the foundation in x and y.
-    growth : largest ratio of neighbouring element sizes in the graded parts of the grid.
+        The ``[foundation]`` section: the rigid block's size and density.
+    progress : callable(stage, fraction), optional
+        Told each stage of the build.
+    lumped_mass : bool
+        Row-sum lumped instead of consistent element mass.
+    foundation_divisions : int
+        Minimum number of elements across the foundation in x and y.
+    growth : float
+        Largest ratio of neighbouring element sizes in the graded parts of the grid.
 
     Returns
     -------
@@ -217,6 +309,8 @@ def build_soil_model(soil, foundation, *, progress: Progress | None = None, lump
         DOFs: 3 per free node (x, y, z), then the foundation master
         [U_x, U_y, U_z, theta_x, theta_y, theta_z]; ``dof_h`` = U_x, ``dof_phi`` = theta_y,
         pivot at the top centre of the foundation (x = length_x / 2, y = width_y / 2, z = 0).
+        Its ``mirrors``: the reflections in the x-z and y-z planes through the foundation's
+        centre that leave the model unchanged.
     """
     report = progress or (lambda stage, fraction: None)
     t0 = time.perf_counter()
@@ -335,8 +429,20 @@ def build_soil_model(soil, foundation, *, progress: Progress | None = None, lump
                                     * foundation.height),
         "build_time_s": None,
     }
-    model = SoilModel(K=K, M=M, C=C, iota=iota, dof_h=dof_h, dof_phi=dof_phi,
-                      metadata=metadata, fill_order=order)
+    mirrors = []
+    for axis in (0, 1):
+        mirror = mirror_symmetry(grid, axis, ~fixed & ~rigid, master, S, representative, pivot)
+        # a grid that looks symmetric but whose matrices are not (materials, boundaries) keeps none
+        if mirror is not None and mirror.keeps(iota) and all(mirror.leaves_unchanged(A) for A in (K, M, C)):
+            mirrors.append((axis, mirror))
+    symmetric_order = None
+    if mirrors:
+        symmetric_order = _dof_order(grid, fixed, rigid, master, _quarter_node_order(grid, [a for a, _m in mirrors]))
+        if constrained:
+            symmetric_order = _constrained_order(symmetric_order, S, representative, tied, n_master)
+    metadata["mirrors"] = [f"the {'yx'[axis]}-z plane through the foundation centre" for axis, _m in mirrors]
+    model = SoilModel(K=K, M=M, C=C, iota=iota, dof_h=dof_h, dof_phi=dof_phi, metadata=metadata,
+                      fill_order=order, mirrors=tuple(m for _a, m in mirrors), symmetric_order=symmetric_order)
     model.metadata["build_time_s"] = time.perf_counter() - t0
     report("done", 1.0)
     return model

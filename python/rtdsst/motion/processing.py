@@ -18,7 +18,22 @@ RESAMPLE_METHODS = ("linear", "cubic", "bandlimited")
 
 
 def integrate(acceleration: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Velocity and displacement [m/s, m] from rest, exact for piecewise-linear a."""
+    """Velocity and displacement [m/s, m] from rest, exact for piecewise-linear a.
+
+    Parameters
+    ----------
+    acceleration : array_like
+        Acceleration samples [m/s^2].
+    dt : float
+        Sample time [s].
+
+    Returns
+    -------
+    ndarray
+        Velocity at each sample [m/s], 0 at the first.
+    ndarray
+        Displacement at each sample [m], 0 at the first.
+    """
     a = np.asarray(acceleration, dtype=float)
     vel = np.concatenate(([0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) * dt)))
     # d[i+1] = d[i] + v[i] dt + (2 a[i] + a[i+1]) dt^2 / 6
@@ -38,6 +53,7 @@ def baseline_correct(motion: GroundMotion, order: int = 1, displacement_order: i
     Parameters
     ----------
     motion : GroundMotion
+        The record to correct.
     order : int
         Degree of the least-squares polynomial subtracted from the acceleration
         (0 = mean, 1 = linear trend, ... up to MAX_BASELINE_ORDER); -1 skips this part.
@@ -47,6 +63,11 @@ def baseline_correct(motion: GroundMotion, order: int = 1, displacement_order: i
         which the record's start from rest excludes) and the polynomial's second
         derivative is subtracted from the acceleration, which removes that drift from
         the displacement exactly.
+
+    Returns
+    -------
+    GroundMotion
+        The corrected record, the step added to its history.
     """
     if not -1 <= order <= MAX_BASELINE_ORDER:
         raise ConfigError(
@@ -80,12 +101,19 @@ def bandpass(motion: GroundMotion, low: float | None = 0.1, high: float | None =
 
     Parameters
     ----------
+    motion : GroundMotion
+        The record to filter.
     low, high : float or None
         Corner frequencies [Hz]; None drops that side (high-pass or low-pass only).
         ``high`` must be below the Nyquist frequency 1 / (2 dt).
     order : int
         Butterworth order of one pass (the forward-backward pass doubles the roll-off
         and squares the gain: -6 dB at the corners).
+
+    Returns
+    -------
+    GroundMotion
+        The filtered record, the step added to its history.
     """
     nyquist = 0.5 / motion.dt
     if low is None and high is None:
@@ -115,7 +143,22 @@ def bandpass(motion: GroundMotion, low: float | None = 0.1, high: float | None =
 
 
 def scale_to_pga(motion: GroundMotion, pga: float, *, reason: str = "") -> GroundMotion:
-    """Scale the record so its peak |a| equals ``pga`` [m/s^2]."""
+    """Scale the record so its peak |a| equals ``pga``.
+
+    Parameters
+    ----------
+    motion : GroundMotion
+        The record to scale (not all zeros).
+    pga : float
+        The target peak acceleration [m/s^2], > 0.
+    reason : str
+        The preset the target came from (e.g. ``8-frequent``), recorded in the step's history.
+
+    Returns
+    -------
+    GroundMotion
+        The scaled record, the step added to its history.
+    """
     if not (math.isfinite(pga) and pga > 0):
         raise ConfigError(f"target PGA {pga!r}: expected a finite acceleration > 0 m/s^2")
     if motion.pga == 0.0:
@@ -178,12 +221,16 @@ def _bandlimited(acc: np.ndarray, dt_in: float, t_new: np.ndarray, cutoff_hz: fl
     phase = position - centre
     keys, which = np.unique(np.round(phase * 1e9).astype(np.int64), return_inverse=True)
     which = which.ravel()
-    if keys.size <= _BLOCK:
-        weights = kernel((keys[:, None] * 1e-9 - offsets[None, :]) * dt_in) * dt_in
-        rows = lambda sel: weights[which[sel]]  # noqa: E731
-    else:  # an irrational-looking ratio: every output its own weights
-        rows = lambda sel: kernel((phase[sel, None] - offsets[None, :]) * dt_in) * dt_in  # noqa: E731
     out = np.empty(t_new.size)
+    if keys.size <= _BLOCK:  # a few phases (a whole ratio of the steps): one correlation of the record each
+        weights = kernel((keys[:, None] * 1e-9 - offsets[None, :]) * dt_in) * dt_in
+        for k in range(keys.size):
+            sel = np.flatnonzero(which == k)
+            # correlate(...)[m] = sum_o w[o] padded[m + o]: output j needs m = centre_j (the taps run -reach..reach)
+            out[sel] = np.correlate(padded, weights[k], mode="valid")[centre[sel]]
+        return out
+    # an irrational-looking ratio: every output its own weights
+    rows = lambda sel: kernel((phase[sel, None] - offsets[None, :]) * dt_in) * dt_in  # noqa: E731
     for lo in range(0, t_new.size, _BLOCK):
         sel = slice(lo, lo + _BLOCK)
         index = centre[sel, None] + offsets[None, :] + reach
@@ -196,6 +243,8 @@ def resample(motion: GroundMotion, dt: float, method: str = "linear", cutoff_hz:
 
     Parameters
     ----------
+    motion : GroundMotion
+        The record to resample.
     dt : float
         New time step [s]; the new samples are at 0, dt, 2 dt, ... up to the duration.
     method : {"linear", "cubic", "bandlimited"}
@@ -210,6 +259,12 @@ def resample(motion: GroundMotion, dt: float, method: str = "linear", cutoff_hz:
     cutoff_hz : float, optional
         ``bandlimited`` only: a lower band edge [Hz] (e.g. the compensator's bandwidth);
         the record is then low-passed even at its own time step.
+
+    Returns
+    -------
+    GroundMotion
+        The resampled record, the step added to its history (``motion`` itself when
+        there is nothing to do: the same step, and no lower cut-off).
     """
     if not (math.isfinite(dt) and dt > 0):
         raise ConfigError(f"resample time step {dt!r}: expected a number > 0 s")

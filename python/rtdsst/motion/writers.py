@@ -24,6 +24,7 @@ def write_motion(motion: GroundMotion, path: str | Path, fmt: str | None = None,
     Parameters
     ----------
     motion : GroundMotion
+        The record to write.
     path : str or Path
         Output file; its folder must exist.
     fmt : {"csv", "two-column", "single-column"}, optional
@@ -33,6 +34,11 @@ def write_motion(motion: GroundMotion, path: str | Path, fmt: str | None = None,
     digits : int
         Significant digits of the acceleration (17: the exact float64 values, as a
         run's ``motion.csv`` needs).
+
+    Returns
+    -------
+    Path
+        The file written.
 
     Raises
     ------

@@ -34,12 +34,13 @@ from __future__ import annotations
 
 import sys
 import time
+from contextlib import nullcontext
 
 import numpy as np
 
-from rtdsst.loop.blocks import N_MEASUREMENT
 from rtdsst.nodes.runner import LoopNode
 from rtdsst.rt.clock import epoch_to_monotonic_ns
+from rtdsst.rt.settings import above_the_chain
 from rtdsst.safety.faults import Fault
 from rtdsst.safety.guard import TableGuard
 
@@ -52,31 +53,35 @@ SENSOR_CHECK_ATTEMPTS = 3
 class LinkNode(LoopNode):
     name = "link"
     extra_outputs = ("ramp",)
-    traces = {"measurement": N_MEASUREMENT}
 
     def build(self, config) -> None:
         from rtdsst.link import UdpLink
 
         spec = config.table.link
         self.config = config
-        self.link = UdpLink(spec, self.step_ns * 1e-9, config.limits, safety=config.safety,
-                            masses=config.structure.masses).open()
+        self.link = UdpLink.for_test(config, self.step_ns * 1e-9).open()
         self.realtime = config.loop.mode == "realtime"
         self.lockstep = not self.realtime or spec.paces_loop  # wait for each sample as long as the link allows
         self.guard = TableGuard.for_lab_table(config, self.step_ns * 1e-9, self.link.shaper.governor)
         # lockstep: a sample is waited for up to half the silence limit, then held (a lost datagram never comes)
         self.lockstep_wait_ns = spec.silence_periods * self.step_ns // 2
-        self.ramp_rows = np.zeros((0, N_MEASUREMENT))
+        width = self.link.row.size  # the run's measurement: its specimen's DOFs
+        self.traces = {"measurement": width}
+        self.ramp_rows = np.zeros((0, width))
         self.ramp_info = {}
         self.sensor_check = None
         self.sensor_check_restarts = 0
         if self.link.armed:  # the table at rest first: a dead, saturated or NaN channel never arms
-            if self.realtime and self.realtime_settings:
+            placed = self.realtime and self.realtime_settings
+            if placed:
                 # the check is paced at the loop's rate: it runs placed as the test will (no model to
                 # build here, which is why the others apply the settings only when their session opens)
                 self._apply_realtime(config)
             try:
-                self.sensor_check = self._check_sensors(config)
+                # above the chain meanwhile: the other nodes start on the critical core at their
+                # priorities (their sessions open there), which held the check off for 50-220 ms
+                with above_the_chain(config.realtime, self.name) if placed else nullcontext():
+                    self.sensor_check = self._check_sensors(config)
             except BaseException:  # refused to arm: the node never runs, so its socket closes here
                 self.link.close()
                 raise

@@ -105,6 +105,12 @@ def write_run_report(run_dir, out_dir=None, *, full_soil: bool = False, full_soi
     cache_dir : path, optional
         Model cache (see :mod:`rtdsst.models.pipeline`).
     progress : callable(stage, fraction), optional
+        Called with the stage's name and the fraction done (0-1) as the report is built.
+
+    Returns
+    -------
+    ReportResult
+        The files written, the tables and the figures of merit.
     """
     from rtdsst.loop.summary import soil_lead
 
@@ -232,18 +238,19 @@ class _Report:
 
     def rt_vs_integrated(self) -> None:
         from rtdsst.analysis.metrics import MetricError, align_with_integrated
-        from rtdsst.loop.summary import COMPARED, compare
+        from rtdsst.loop.summary import compare, compared
 
         self.doc.heading("1. RT test against the integrated numerical solution (paper Fig. 10)")
         systems = {k: v for k, v in self.sims.items() if k != "es"}
         try:
-            comparison = compare(self.run.trace, systems)
+            comparison = compare(self.run.trace, systems, self.model.es)
         except MetricError as exc:
             comparison = {}
             self.doc.paragraph(f"Errors not available: {exc}")
         self.merit["comparison"] = comparison
         rows = []
-        for label, _field, _dof in COMPARED:
+        columns = compared(self.model.es)
+        for label, _field, _dof in columns:
             for system in systems:
                 e = comparison.get(system, {}).get(label, {})
                 rows.append([label.replace("_", " "), system, fmt(e.get("peak_loop")), fmt(e.get("peak_integrated")),
@@ -256,7 +263,7 @@ class _Report:
             "signed difference of the peaks in % of the integrated peak; NRMS = 100 sqrt(sum e^2 / sum ref^2). The "
             "paper's test peak was 6.0 % (El Centro), 4.5 % (TianJin) and 3.8 % (PerSon) lower than its numerical "
             "value (minor stage).")
-        for label, field_name, dof in COMPARED:
+        for label, field_name, dof in columns:
             measured = self._meas(field_name)
             meas, ess = align_with_integrated(measured, self.sims["ess"].absolute_acceleration[:, dof])
             _m, ess_eq = align_with_integrated(measured, self.sims["ess-eq"].absolute_acceleration[:, dof])
@@ -455,7 +462,7 @@ class _Report:
         self._table("es_vs_ess_storeys", ["DOF", "ES acc [m/s^2]", "ESS acc [m/s^2]", "RT acc [m/s^2]",
                                           "acc reduction ESS vs ES [%]", "ES disp [mm]", "ESS disp [mm]",
                                           "RT disp [mm]"], rows)
-        q_es, q_ess = quantities_of(p_es), quantities_of(p_ess)
+        q_es, q_ess = quantities_of(p_es, self.model.es), quantities_of(p_ess, self.model.es)
         red_rows = [[QUANTITIES[k][0], QUANTITIES[k][1], fmt(q_es[k], 4), fmt(q_ess[k], 4),
                      fmt(reduction_pct(q_es[k], q_ess[k]), 1, True)] for k in QUANTITIES]
         self.doc.paragraph("Reductions (Tables 3-4 and the text of sections 4.4-4.6); positive = the soil lowers the "
@@ -465,7 +472,7 @@ class _Report:
         # storey hysteresis of the RT test: the measured floors
         acc = np.column_stack([self._meas(f"a{i}") for i in range(1, len(labels) + 1)])
         disp = np.column_stack([self._meas(f"d{i}") for i in range(1, len(labels) + 1)])
-        shear, drift = signals.storey_shear_and_drift(self.model.es.masses, acc, disp)
+        shear, drift = signals.storey_shear_and_drift(self.model.es.masses, acc, disp, self.model.es.parents)
         loops = [(f"{label}: spring {i + 1}", drift[:, i], shear[:, i]) for i, label in enumerate(labels)]
         self._figure(fig.hysteresis(self.fig_dir / "storey_hysteresis.png",
                                     self._title("Storey hysteresis, RT test"), loops),

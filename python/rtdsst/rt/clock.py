@@ -62,7 +62,16 @@ def pacer_wait_for(policy: str) -> str:
     ``hybrid`` under an RT policy (``fifo``/``rr``: the spin tail cannot be
     preempted and the sleep part keeps the core free); ``sleep`` otherwise
     (a spinning SCHED_OTHER task is preempted and overruns more).
-    Pass :attr:`rtdsst.rt.AppliedSettings.policy`, i.e. what was actually applied.
+
+    Parameters
+    ----------
+    policy : str
+        The scheduling policy actually applied: :attr:`rtdsst.rt.AppliedSettings.policy`.
+
+    Returns
+    -------
+    str
+        ``hybrid`` or ``sleep``.
     """
     return "hybrid" if policy in ("fifo", "rr") else "sleep"
 
@@ -73,6 +82,16 @@ def epoch_to_monotonic_ns(t_epoch_ns: int) -> int:
     The offset between the two clocks is read once, now (a few hundred ns of
     uncertainty); pace on the monotonic clock afterwards so that a wall-clock
     step (NTP) does not move the deadlines.
+
+    Parameters
+    ----------
+    t_epoch_ns : int
+        The instant on the wall clock [ns since the Unix epoch].
+
+    Returns
+    -------
+    int
+        The same instant on ``time.monotonic_ns()`` [ns].
     """
     offset = time.time_ns() - time.monotonic_ns()
     return int(t_epoch_ns) - offset
@@ -113,6 +132,11 @@ def abs_sleeper() -> Callable[[int], None]:
     Uses ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, ...)`` from libc via
     ctypes (retried on EINTR); falls back to a relative :func:`time.sleep` when
     libc or the call is unavailable.
+
+    Returns
+    -------
+    callable
+        ``sleep_until(deadline_ns)``, the deadline on ``time.monotonic_ns()`` [ns].
     """
     name = ctypes.util.find_library("c") or "libc.so.6"
     try:

@@ -33,6 +33,7 @@ import ctypes.util
 import logging
 import os
 import warnings
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -41,6 +42,7 @@ from rtdsst.errors import ConfigError
 
 __all__ = [
     "AppliedSettings",
+    "above_the_chain",
     "critical_core",
     "lab_spec",
     "RealtimeSettingWarning",
@@ -49,6 +51,7 @@ __all__ = [
     "restore_normal",
     "role_priority",
     "rt_throttle",
+    "top_priority",
 ]
 
 _log = logging.getLogger(__name__)
@@ -163,7 +166,13 @@ def _thread_ids() -> list[int]:
 
 
 def rt_throttle() -> int | None:
-    """The kernel's RT runtime budget per period [us]; -1 when throttling is off, None if unknown."""
+    """The kernel's RT runtime budget per period [us]; -1 when throttling is off, None if unknown.
+
+    Returns
+    -------
+    int or None
+        ``kernel.sched_rt_runtime_us`` [us]; -1: off; None: not readable.
+    """
     try:
         return int(_RT_THROTTLE_PATH.read_text().strip())
     except (OSError, ValueError):
@@ -280,8 +289,71 @@ def _set_timer_slack(ns: int, problems: list[str]) -> None:
 
 
 def role_priority(spec: RealtimeSpec, role: str) -> int:
-    """The RT priority of ``role`` under ``spec`` (``priority`` plus its rank with ``chain``)."""
+    """The RT priority of ``role`` under ``spec`` (``priority`` plus its rank with ``chain``).
+
+    Parameters
+    ----------
+    spec : RealtimeSpec
+        The ``[realtime]`` settings (``priority``, ``chain``).
+    role : str
+        The process's role (:data:`CHAIN_RANK`; other roles get ``priority``).
+
+    Returns
+    -------
+    int
+        The SCHED_FIFO / SCHED_RR priority.
+    """
     return spec.priority + (CHAIN_RANK.get(role, 0) if spec.chain else 0)
+
+
+def top_priority(spec: RealtimeSpec) -> int:
+    """The priority just above every loop process's (the soil's, the top of the chain, + 1; at most 99).
+
+    Parameters
+    ----------
+    spec : RealtimeSpec
+        The ``[realtime]`` settings (``priority``, ``chain``).
+
+    Returns
+    -------
+    int
+        The SCHED_FIFO / SCHED_RR priority.
+    """
+    return min(99, role_priority(spec, "soil") + 1)
+
+
+@contextmanager
+def above_the_chain(spec: RealtimeSpec, role: str):
+    """Run the block at :func:`top_priority`, then at ``role``'s own priority again.
+
+    For work that paces something before the test while the other loop processes
+    start: they take their places on the critical core at the chain's priorities and
+    open their sessions there (tenths of a second of work), which would hold off a
+    process of a lower rank. Nothing is changed at the normal policy; what is not
+    permitted is skipped, as :func:`apply_realtime` does.
+
+    Parameters
+    ----------
+    spec : RealtimeSpec
+        The ``[realtime]`` settings already applied to the process.
+    role : str
+        The process's role, whose priority is restored after the block.
+
+    Yields
+    ------
+    int
+        The priority the block runs at (0 at the normal policy).
+    """
+    if spec.policy not in ("fifo", "rr"):
+        yield 0
+        return
+    problems: list[str] = []
+    _set_policy(spec.policy, top_priority(spec), True, problems)
+    try:
+        yield top_priority(spec)
+    finally:
+        _set_policy(spec.policy, role_priority(spec, role), True, problems)
+        _warn_once(problems, role)
 
 
 def _check_spec(spec: RealtimeSpec) -> None:
@@ -309,6 +381,16 @@ def critical_core(spec: RealtimeSpec) -> int | None:
 
     ``spec.cpu`` when given (>= 0), else the last core this process may use (the
     same answer in every process started from one shell or from rtdsst-up).
+
+    Parameters
+    ----------
+    spec : RealtimeSpec
+        The ``[realtime]`` settings (``pin``, ``cpu``).
+
+    Returns
+    -------
+    int or None
+        The core's number, or None without pinning.
     """
     if not spec.pin:
         return None
@@ -355,6 +437,10 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
     """
     _check_spec(spec)
     problems: list[str] = []
+    # Locking first, still unplaced and at the normal policy: mlockall faults in every page
+    # of the process (the soil node's: 0.14 s of kernel time), which on the critical
+    # core at an RT priority would hold off the lower-priority node already running there.
+    locked = _lock_memory(problems) if spec.lock_memory else False
     core = critical_core(spec)
     if core is not None:
         _set_affinity({core}, all_threads, problems)
@@ -365,7 +451,6 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
                         "a runaway RT loop can lock this core"], role)
     _set_policy(spec.policy, role_priority(spec, chain_role or role), all_threads, problems,
                 reset_on_fork=not threads_inherit)
-    locked = _lock_memory(problems) if spec.lock_memory else False
     if spec.timer_slack_ns > 0:
         _set_timer_slack(spec.timer_slack_ns, problems)
     _warn_once(problems, role)
@@ -379,6 +464,16 @@ def lab_spec(cpu: int | None = None) -> RealtimeSpec:
     use), SCHED_FIFO priority 10 (above every normal task, below the kernel's IRQ
     threads at 50), memory locked, timer slack 1 us (only matters when FIFO is
     refused) and a blocking ``recv()``.
+
+    Parameters
+    ----------
+    cpu : int or None
+        The critical core; None: the last core this process may use.
+
+    Returns
+    -------
+    RealtimeSpec
+        The ``[realtime]`` settings with ``pin`` on and the core ``cpu``.
     """
     if cpu is None:
         try:
@@ -404,6 +499,13 @@ def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
         Process name for the warning and the record.
     nice : int
         Nice value to add (0..19); higher is kinder to the critical processes.
+    all_threads : bool
+        Also apply affinity and policy to the threads that already exist.
+
+    Returns
+    -------
+    AppliedSettings
+        The settings read back from the kernel.
     """
     problems: list[str] = []
     core = critical_core(spec)
@@ -430,7 +532,13 @@ def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
 
 
 def restore_normal(*, all_threads: bool = True) -> None:
-    """Return the calling process to SCHED_OTHER and unlock its memory (used by tests and benches)."""
+    """Return the calling process to SCHED_OTHER and unlock its memory (used by tests and benches).
+
+    Parameters
+    ----------
+    all_threads : bool
+        Also return the threads that already exist, not only the calling one.
+    """
     problems: list[str] = []
     _set_policy("other", 0, all_threads, problems)
     _munlockall()

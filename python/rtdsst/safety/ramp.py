@@ -70,7 +70,17 @@ LIMIT_SLACK = 1.0e-9
 
 @dataclass(frozen=True)
 class MotionLimits:
-    """Limits of the commanded motion: |x| <= stroke [m], |v| <= velocity [m/s], |a| <= acceleration [m/s^2]."""
+    """Limits of the commanded motion (inf: no limit).
+
+    Parameters
+    ----------
+    stroke : float
+        Largest |displacement| [m].
+    velocity : float
+        Largest |velocity| [m/s].
+    acceleration : float
+        Largest |acceleration| [m/s^2].
+    """
 
     stroke: float = math.inf
     velocity: float = math.inf
@@ -84,7 +94,15 @@ class MotionLimits:
 
 @dataclass(frozen=True)
 class RestTolerance:
-    """What "at rest" means: |v| <= velocity [m/s] and |a| <= acceleration [m/s^2]."""
+    """What "at rest" means.
+
+    Parameters
+    ----------
+    velocity : float
+        Largest |velocity| at rest [m/s].
+    acceleration : float
+        Largest |acceleration| at rest [m/s^2].
+    """
 
     velocity: float = REST_VELOCITY
     acceleration: float = REST_ACCELERATION
@@ -146,6 +164,11 @@ def settle_time(model, limits: MotionLimits, delay: float = 0.0, tolerance: Rest
         Pure delay of the table [s] on top of G.
     tolerance : RestTolerance
         What "at rest" means.
+
+    Returns
+    -------
+    float
+        The settle time [s].
     """
     fraction = min(tolerance.velocity / limits.velocity, tolerance.acceleration / limits.acceleration)
     s, tail = impulse_tail(model, delay)
@@ -474,6 +497,13 @@ def rest_report(x: float, v: float, a: float, elapsed: float, stroke: float,
         What "at rest" means.
     who : str
         What is reported on (the start of the text).
+
+    Returns
+    -------
+    bool
+        Whether the state is at rest within the tolerance and the stroke.
+    str
+        The state and the rule, for the lab engineer.
     """
     values = f"x = {x:.4g} m, v = {v:.3g} m/s, a = {a:.3g} m/s^2"
     rule = f"at rest: |v| <= {tolerance.velocity:g} m/s, |a| <= {tolerance.acceleration:g} m/s^2, |x| <= {stroke:g} m"
