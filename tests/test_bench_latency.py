@@ -6,7 +6,6 @@ The lateness statistics are checked against a count made here by hand.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -16,16 +15,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _bench import load_bench
+
 BENCH = Path(__file__).resolve().parents[1] / "bench" / "latency.py"
 PERCENTILES = ("count", "p50", "p90", "p99", "p99.9", "max")
 
 
 def _bench_module():
-    sys.path.insert(0, str(BENCH.parent))
-    spec = importlib.util.spec_from_file_location("bench_latency", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_bench("latency")
 
 
 def test_lateness_stats_counts_late_and_overrun_steps_by_the_period_rule():

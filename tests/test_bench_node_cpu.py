@@ -2,22 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import os
-import sys
 import threading
 import time
-from pathlib import Path
 
-BENCH = Path(__file__).resolve().parents[1] / "bench" / "node_cpu.py"
+from _bench import load_bench
 
 
 def _bench():
-    sys.path.insert(0, str(BENCH.parent))
-    spec = importlib.util.spec_from_file_location("node_cpu", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_bench("node_cpu")
 
 
 def _spin(seconds: float) -> None:
