@@ -161,13 +161,15 @@ def test_an_end_before_start_moves_nothing_and_still_writes_the_node_s_files(tmp
 
 
 @pytest.mark.parametrize("applied", [True, False])
-def test_a_placed_node_leaves_the_rt_policy_before_it_closes_and_writes_its_files(tmp_path, monkeypatch, applied):
-    """The files and the session's close run at the normal policy: at the chain's priority on the critical
-    core that work held off the delivery of the link's FINAL datagram until the controller's watchdog ramped."""
+def test_a_placed_node_writes_its_files_at_the_normal_policy_after_its_session_closed(tmp_path, monkeypatch, applied):
+    """The session closes at the node's priority (its abort and last status leave before a follower's exit is
+    seen), the files are written at the normal policy: at the chain's priority on the critical core that work
+    held off the delivery of the link's FINAL datagram until the controller's watchdog ramped."""
     from rtdsst.rt import settings
 
     order = []
     monkeypatch.setattr(settings, "restore_normal", lambda **kw: order.append("normal"))
+    monkeypatch.setattr("rtdsst.nodes.runner.write_node_files", lambda *a, **kw: order.append("files"))
     monkeypatch.setattr(FakeRuntime, "close", lambda self: order.append("close"))
     node = CountingNode(fail_at=3, error=Fault(wire.AbortCause.DIVERGENCE, "drive diverged", 3))
     node.safe_stop = lambda fault: order.append("safe stop")
@@ -175,5 +177,4 @@ def test_a_placed_node_leaves_the_rt_policy_before_it_closes_and_writes_its_file
     options = NodeOptions(node.name, TestConfig(), out_dir=tmp_path, blocks="rtdsst.loop.build",
                           realtime_settings=applied)
     run_node(node, options, runtime=lambda o, extra_outputs=(): FakeRuntime(o, extra_outputs))
-    assert order == (["safe stop", "normal", "close"] if applied else ["safe stop", "close"])
-    assert (tmp_path / "compensator.json").exists()
+    assert order == (["safe stop", "close", "normal", "files"] if applied else ["safe stop", "close", "files"])

@@ -590,6 +590,8 @@ class Launcher:
         while not all(self._state(n) >= wire.NodeState.RUNNING for n in self.names):
             self.control.put(start)
             self._read_status(0.05)
+            if any(self.procs[n].poll() == ExitCode.SAFE_STOP for n in self.loop_nodes if n in self.procs):
+                return  # one already stopped, following another's fault at its first steps: the monitor names it
             self._check_processes(allow_exit=self.names)
             if time.monotonic() > end:
                 raise UpFailure("START not acknowledged within 10 s by "

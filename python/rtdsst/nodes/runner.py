@@ -172,16 +172,18 @@ def run_node(node: LoopNode, options: NodeOptions, runtime=NodeRuntime) -> int:
     except Exception as exc:  # before START: it could not join the test
         code = _end_before_start(io, name, exc)
     finally:
+        if io is not None:
+            io.close()
         if options.realtime_settings:
-            # the loop and its safe stop are over: the close and the files at the normal policy. At the
-            # chain's priority on the critical core this work held off the kernel's deferred network work
-            # (its softirq thread runs at the normal policy): the link's FINAL datagram reached the
-            # controller after its 50-period watchdog had ramped the table, in 8 of 12 runs.
+            # the loop, its safe stop and its last messages are over (the session closed at its
+            # priority, so they all left): the files at the normal policy. At the chain's priority on
+            # the critical core this work held off the kernel's deferred network work (its softirq
+            # thread runs at the normal policy): the link's FINAL datagram reached the controller
+            # after its 50-period watchdog had ramped the table, in 8 of 12 runs (0 of 6 written here).
             from rtdsst.rt import settings
 
             settings.restore_normal()
         if io is not None:
-            io.close()
             _write_files(options.out_dir, name, node, io)
     return int(code)
 
