@@ -39,6 +39,20 @@ Progress = Callable[[str, float], None]
 SYMMETRY_TOL = 1e-9
 
 
+def _canonical(a: sp.csr_matrix) -> sp.csr_matrix:
+    """``a`` in canonical form, in place (duplicates summed, indices sorted, stored zeros dropped):
+    every model's matrices are, so scipy sorts nothing in place later."""
+    a.sum_duplicates()
+    a.sort_indices()
+    a.eliminate_zeros()
+    return a
+
+
+def _read_only(*arrays: np.ndarray) -> None:
+    for array in arrays:
+        array.flags.writeable = False
+
+
 def _frozen_csr(name: str, matrix: Any, n: int | None) -> sp.csr_matrix:
     """A canonical CSR copy of ``matrix`` with read-only arrays; checks shape and finiteness."""
     try:
@@ -49,9 +63,7 @@ def _frozen_csr(name: str, matrix: Any, n: int | None) -> sp.csr_matrix:
         raise ModelError(f"soil model: {name} must be square, got shape {a.shape}")
     if n is not None and a.shape != (n, n):
         raise ModelError(f"soil model: {name} has shape {a.shape}, expected ({n}, {n}) like K")
-    a.sum_duplicates()
-    a.sort_indices()
-    a.eliminate_zeros()
+    _canonical(a)
     if not np.all(np.isfinite(a.data)):
         raise ModelError(f"soil model: {name} holds NaN or infinite entries")
     scale = float(np.max(np.abs(a.data))) if a.nnz else 0.0
@@ -61,8 +73,7 @@ def _frozen_csr(name: str, matrix: Any, n: int | None) -> sp.csr_matrix:
             f"soil model: {name} is not symmetric (largest |A - A^T| = {float(asym.max()):.3g}, "
             f"largest |A| = {scale:.3g}); FE stiffness, mass and damping matrices must be symmetric"
         )
-    for arr in (a.data, a.indices, a.indptr):
-        arr.flags.writeable = False
+    _read_only(a.data, a.indices, a.indptr)
     return a
 
 
@@ -315,15 +326,9 @@ class SoilModel:
                       fill_order=None if fill_order is None else np.array(fill_order, dtype=np.int64),
                       mirrors=(), symmetric_order=None)
         for name in ("K", "M", "C"):
-            a = fields[name]
-            a.sum_duplicates()  # canonical, as every model's matrices: scipy sorts nothing in place later
-            a.sort_indices()
-            a.eliminate_zeros()
-            for array in (a.data, a.indices, a.indptr):
-                array.flags.writeable = False
-        for name in ("iota", "fill_order"):
-            if fields[name] is not None:
-                fields[name].flags.writeable = False
+            a = _canonical(fields[name])
+            _read_only(a.data, a.indices, a.indptr)
+        _read_only(*(fields[name] for name in ("iota", "fill_order") if fields[name] is not None))
         for name, value in fields.items():
             object.__setattr__(model, name, value)
         return model
