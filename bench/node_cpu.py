@@ -78,7 +78,7 @@ def one_rate(rate: float, duration: float, workdir: Path) -> dict:
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     pids: dict[str, int] = {}
     while proc.poll() is None:
-        pids = pids or node_pids(out_dir)
+        pids.update(node_pids(out_dir))  # rtdsst-up starts them one by one: the first scan may miss some
         if pids:
             samples.append((time.time_ns(), {node: thread_cpu(pid) for node, pid in pids.items()}))
         time.sleep(SAMPLE_S)
