@@ -10,9 +10,9 @@ the critical core (measured at 2 kHz: measurement transit p50 197 -> 147 us).
 
 On the pipelined schedule in real time it keeps its own deadlines t0 + (k + slip) dt
 (:meth:`rtdsst.nodes.runtime.NodeRuntime.wait_grid`; slip: the soil's skipped periods,
-from the newest reference taken) and takes there the newest reference received,
-never waiting: when that is not k-1 the last one taken is used again, counted *held*
-and *late* (:class:`rtdsst.nodes.runtime.HoldRule`).
+from the reference's header) and takes reference k-1 there; one not there yet is
+waited for, and the step counted late
+(:meth:`rtdsst.nodes.runtime.NodeRuntime.take_input`).
 
 Safety: the command path enforces the table's limits
 (:class:`rtdsst.safety.CommandLimiter`: stroke, velocity and acceleration of the
@@ -28,7 +28,6 @@ from rtdsst.bridge import wire
 from rtdsst.loop.blocks import I_REF_A_TABLE, N_COMMAND
 from rtdsst.loop.schedule import hop_delays
 from rtdsst.nodes.runner import LoopNode
-from rtdsst.nodes.runtime import HOLD_LIMIT, HoldRule
 from rtdsst.safety.divergence import check_values, row_bounds
 from rtdsst.safety.kinematics import CommandLimiter
 
@@ -49,15 +48,14 @@ class CompensatorNode(LoopNode):
         self.lag = hop_delays(config.loop.schedule).reference
         self.grid = config.loop.mode == "realtime" and config.loop.schedule == "pipelined"
         self.clock = "grid" if self.grid else "follows"
-        self.hold = HoldRule(HOLD_LIMIT, "reference")
         self.k = 0
 
     def step(self, k: int) -> None:
         io = self.io
         self.k = k
         if self.grid:
-            io.wait_grid(k)
-            ref = self.hold.take_message(io.latest("reference", k - self.lag), k - self.lag, io.counts)
+            deadline = io.wait_grid(k)
+            ref = io.take_input("reference", k - self.lag, deadline) if k >= self.lag else None
             slip = io.follow_slip(ref)
             reference, a_table = (0.0, 0.0) if ref is None else (ref.values[0], ref.values[I_REF_A_TABLE])
         elif k >= self.lag:

@@ -14,8 +14,9 @@ Clocks (``emulator.clock``):
     soil's grid, which moves on when the soil skips periods: the header's ``slip``
     says by how much (:meth:`rtdsst.rt.Pacer.account`: it counts, never waits).
     On the pipelined schedule in real time it keeps its own deadlines instead,
-    t0 + (k + slip) dt (slip from the newest command taken), and samples there with
-    the newest command received, held as with the wall clock when it is not k-1's.
+    t0 + (k + slip) dt (slip from the command's header), and computes sample k there
+    once command k-1 is in its mailbox (:mod:`rtdsst.bridge.mailbox`): it still never
+    holds, so the result equals lockstep's; a command after the deadline is *late*.
 ``wall``
     advances with real time like hardware: sample k is computed at
     t0 + (k + 1/2) dt whether or not command k has arrived. If it has not, the
@@ -45,16 +46,23 @@ import time
 
 import numpy as np
 
+from rtdsst.bridge import wire
 from rtdsst.loop.schedule import hop_delays
 from rtdsst.nodes.runner import LoopNode
-from rtdsst.nodes.runtime import HOLD_LIMIT, HoldRule
+from rtdsst.nodes.runtime import NodeFailure
 from rtdsst.rt.clock import sleep_until_epoch
 from rtdsst.safety.faults import Fault
 from rtdsst.safety.guard import TableGuard
 from rtdsst.safety.kinematics import table_governor
 
+#: Longest run of consecutive held samples before the wall-clock emulator stops.
+HOLD_LIMIT = 100
 #: Phase of the wall-clock emulator's sample instant within the period.
 WALL_PHASE = 0.5
+
+
+class HoldLimitExceeded(Fault, NodeFailure):
+    """The wall-clock emulator held an old command for more than :data:`HOLD_LIMIT` samples."""
 
 
 def emulator_guard(block, config, dt: float) -> TableGuard:
@@ -79,7 +87,7 @@ class EmulatorNode(LoopNode):
         self.wall = config.emulator.clock == "wall"
         self.clock = "wall" if self.wall else "follows"
         grid = config.loop.mode == "realtime" and config.loop.schedule == "pipelined" and not self.wall
-        if grid:  # pipelined in real time: its own deadlines, the newest command taken there
+        if grid:  # pipelined in real time: its own deadlines
             self.clock = "grid"
         self.step = self._step_wall if self.wall else self._step_grid if grid else self._step_sample
         self.wall_wait = "spin" if config.realtime.wait == "spin" else "sleep"
@@ -118,15 +126,18 @@ class EmulatorNode(LoopNode):
         io.publish("measurement", k, k * self.step_ns, values)
 
     def _step_grid(self, k: int) -> None:
-        """Pipelined in real time: sample k at t0 + (k + slip) dt with the newest command (held if k-1's is late)."""
+        """Pipelined in real time: sample k at t0 + (k + slip) dt, once command k-1 is there (late if after)."""
         io = self.io
-        io.wait_grid(k)
-        cmd = self.hold.take_message(io.latest("command", k - self.lag), k - self.lag, io.counts)
-        slip = io.follow_slip(cmd)
+        deadline = io.wait_grid(k)
+        drive_step = k - self.lag
+        if drive_step >= 0:
+            cmd = io.take_input("command", drive_step, deadline)
+            drive, slip = cmd.values[0], io.follow_slip(cmd)
+        else:  # sample 0: no command yet, the table at rest
+            drive, slip = 0.0, io.follow_slip(None)
         io.mark_input(k)
         row = self.trace["measurement"][k]
-        drive = self.hold.drive
-        self.block.step(k, drive, row, self.hold.drive_step)
+        self.block.step(k, drive, row, drive_step)
         values = row.tolist()
         self.guard.check(k, drive, self._applied(drive), values)
         io.publish("measurement", k, k * self.step_ns, values, slip)
@@ -144,6 +155,32 @@ class EmulatorNode(LoopNode):
 
     def arrays(self) -> dict:
         return {"ramp": self.ramp_rows}
+
+
+class HoldRule:
+    """The wall clock's zero-order hold of the drive, as a DAC's: limited to ``limit`` samples in a row."""
+
+    def __init__(self, limit: int):
+        self.limit = int(limit)
+        self.drive, self.drive_step, self.run = 0.0, -1, 0
+
+    def take(self, msg, k: int, counts: dict) -> tuple[float, int]:
+        """(drive, its step) for the sample that applies command ``k``, from the newest ``msg`` received (or None)."""
+        if msg is not None and msg.step > self.drive_step:  # commands after their sample are never applied
+            self.drive, self.drive_step = msg.values[0], msg.step
+        if self.drive_step != k:
+            counts["held"] += 1
+            counts["late"] += 1
+            self.run += 1
+            if self.run > self.limit:
+                raise HoldLimitExceeded(
+                    wire.AbortCause.HOLD,
+                    f"command {k} missing at its sample for {self.run} consecutive samples (hold limit {self.limit}); "
+                    f"newest command received: step {self.drive_step}", k,
+                )
+        else:
+            self.run = 0
+        return self.drive, self.drive_step
 
 
 def ramp_down(runtime, block, guard: TableGuard, config, fault: Fault, step_ns: int, pace: bool,

@@ -106,10 +106,12 @@ def blocks_module(spec: str):
 
 
 def check_split_schedule(config, node: str = "") -> None:
-    """The schedules the split processes run: the ring always, ``pipelined`` with rtdsst's own table.
+    """The schedules the split processes run: the ring always, ``pipelined`` with rtdsst's own table on one host.
 
-    ``pipelined`` runs in lockstep (:mod:`rtdsst.loop.schedule`; each node's step k
-    takes step k-1 of its input). The lab's table (``table.link.kind = "udp"``, the
+    ``pipelined`` (:mod:`rtdsst.loop.schedule`; each node's step k takes step k-1 of
+    its input) runs in lockstep, and in real time with each node on its own clock and
+    the loop's data in shared memory (:mod:`rtdsst.bridge.mailbox`): one host, so not
+    on the ``multihost`` profile. The lab's table (``table.link.kind = "udp"``, the
     link node) runs the ring only: its controller applies command k over sample k.
 
     Parameters
@@ -131,9 +133,10 @@ def check_split_schedule(config, node: str = "") -> None:
         raise ConfigError(f'loop.schedule: found {schedule!r}, expected "ring" with a lab\'s table '
                           f'(table.link.kind = "udp": its controller applies command k over sample k, the '
                           f"ring's timing; the in-process loop, rtdsst loop, runs {schedule!r})")
-    if config.loop.mode != "lockstep":
-        raise ConfigError(f'loop.mode: found {config.loop.mode!r} with loop.schedule = {schedule!r}, expected '
-                          f'"lockstep" (the split processes run the pipelined schedule in lockstep only)')
+    if config.loop.mode == "realtime" and config.zenoh.profile == "multihost":
+        raise ConfigError(f'zenoh.profile: found "multihost" with loop.schedule = {schedule!r} in real time, '
+                          'expected a profile of one host ("auto", "mesh", "local" or "secure"): the pipelined '
+                          "loop passes its data through shared memory")
 
 
 def run_node(node: LoopNode, options: NodeOptions, runtime=NodeRuntime) -> int:

@@ -66,61 +66,12 @@ LOOP_PATH = ("reference", "command", "measurement")
 TICK_SLACK_NS = 150_000
 
 
-#: Longest run of consecutive held inputs before a node stops (the wall-clock emulator, the pipelined grid).
-HOLD_LIMIT = 100
-
-
 class NodeStopped(Exception):
     """The node was asked to stop (control STOP, SIGINT/SIGTERM) before the end."""
 
 
 class NodeFailure(RuntimeError):
     """The node cannot go on (an input timed out, a limit, a broken contract)."""
-
-
-class HoldLimitExceeded(Fault, NodeFailure):
-    """A node held an old input for more than :data:`HOLD_LIMIT` steps in a row."""
-
-
-class HoldRule:
-    """Zero-order hold of an input a node takes at its own instant, as a DAC's: at most ``limit`` steps in a row.
-
-    The wall-clock emulator's drive, and in real time on the pipelined schedule every
-    node's input (:meth:`NodeRuntime.wait_grid`): the newest message received is used;
-    when it is not the one the step wants, the last one taken is used again, counted
-    ``held`` and ``late``; a message older than the one held is never applied.
-    """
-
-    def __init__(self, limit: int, channel: str = "command"):
-        self.limit = int(limit)
-        self.channel = channel
-        self.msg, self.drive, self.drive_step, self.run = None, 0.0, -1, 0
-
-    def take_message(self, msg, k: int, counts: dict):
-        """The message to use for step ``k`` of the input, from the newest ``msg`` received (or None).
-
-        None before any message (the loop at rest); :attr:`drive_step` is its step (-1 before any).
-        """
-        if msg is not None and msg.step > self.drive_step:  # an input after its step is never applied
-            self.msg, self.drive, self.drive_step = msg, msg.values[0], msg.step
-        if self.drive_step != k:
-            counts["held"] += 1
-            counts["late"] += 1
-            self.run += 1
-            if self.run > self.limit:
-                raise HoldLimitExceeded(
-                    wire.AbortCause.HOLD,
-                    f"{self.channel} {k} missing at its step for {self.run} consecutive steps (hold limit "
-                    f"{self.limit}); newest {self.channel} received: step {self.drive_step}", k,
-                )
-        else:
-            self.run = 0
-        return self.msg
-
-    def take(self, msg, k: int, counts: dict) -> tuple[float, int]:
-        """(drive, its step) for the sample that applies command ``k``, from the newest ``msg`` received (or None)."""
-        self.take_message(msg, k, counts)
-        return self.drive, self.drive_step
 
 
 @dataclass(frozen=True)
@@ -339,6 +290,8 @@ class NodeRuntime:
         self.n_steps = 0
         self.pacer: Pacer | None = None
         self._paced_step = -1  # the last step whose bookkeeping publish_paced did
+        self._late_deadline = -1  # the deadline of the last step counted late (pipelined: once per step)
+        self.deadline_ns = 0  # the clock owner's deadline of its current step (pipelined; monotonic)
         safety = getattr(self.config, "safety", None) or SafetySpec()  # the schema's defaults, not a second set
         period = safety.heartbeat_period
         self._wait_slice_s = min(0.1, period)  # a blocked receive keeps the heartbeat at this pace
@@ -394,7 +347,37 @@ class NodeRuntime:
         self._init_tap(side)
         self.abort_publisher = self.side.declare_publisher(self.keys.abort, **side)
         self.event_publisher = self.side.declare_publisher(self.keys.event(self.name), **side)
+        self._open_mailboxes()
         self.state = wire.NodeState.WAITING
+
+    def _open_mailboxes(self) -> None:
+        """The loop's data through shared memory (:func:`rtdsst.bridge.mailbox.uses_mailboxes`).
+
+        This node's loop outputs are created now, before READY, so that each exists
+        when the test starts; its inputs are attached when first read. Zenoh still
+        carries the handshake's probes on the loop keys, and everything else.
+        """
+        from rtdsst.bridge.mailbox import Mailbox, mailbox_path, uses_mailboxes
+
+        self._mail_out, self._mail_in = {}, {}
+        config = self.config
+        if not uses_mailboxes(config):
+            return
+
+        channels = self.layouts.channels
+        for ch in self.outputs:
+            if ch in LOOP_PATH:
+                self._mail_out[ch] = Mailbox.create(mailbox_path(config.zenoh.run_id, ch), channels[ch].layout.size)
+        self._mail_in = {ch: None for ch in self.inputs if ch in LOOP_PATH}
+
+    def _mailbox_in(self, channel: str):
+        box = self._mail_in[channel]
+        if box is None:
+            from rtdsst.bridge.mailbox import Mailbox, mailbox_path
+
+            box = self._mail_in[channel] = Mailbox.attach(mailbox_path(self.config.zenoh.run_id, channel),
+                                                          self.layouts.channels[channel].layout.size)
+        return box
 
     def _init_tap(self, pub: dict) -> None:
         """The recording tap (``recorder.tap``): this node's data messages, batched for the recorder.
@@ -446,7 +429,7 @@ class NodeRuntime:
 
         with warnings.catch_warnings():  # printed once on stderr by us, not as a Python warning
             warnings.simplefilter("ignore", RealtimeSettingWarning)
-            applied = apply_realtime(spec, self.name)
+            applied = apply_realtime(spec, self.name, schedule=self.config.loop.schedule)
         if applied.not_applied:
             print(f"rtdsst node {self.name}: warning: real-time settings not applied, running without them: "
                   + "; ".join(applied.not_applied), file=sys.stderr, flush=True)
@@ -497,6 +480,9 @@ class NodeRuntime:
             self.publish_status(force=True)
         except Exception:  # closing must not mask the node's own error
             pass
+        for box in list(getattr(self, "_mail_out", {}).values()) + list(getattr(self, "_mail_in", {}).values()):
+            if box is not None:
+                box.close()
         side = getattr(self, "side", None)
         close_session(getattr(self, "session", None), getattr(self, "_subscribers", ()))
         if side is not None and side is not getattr(self, "session", None):
@@ -667,40 +653,71 @@ class NodeRuntime:
     def wait_deadline(self, step: int) -> int:
         """The clock owner on the pipelined schedule: wait for step ``step``'s deadline; returns the slip.
 
-        Its input is then taken at the deadline, never waited for (:class:`HoldRule`),
-        and the output published at once (:meth:`publish`). The skip rule is
+        Its input is then taken (:meth:`take_input`, against :attr:`deadline_ns`) and
+        its output published at once (:meth:`publish`). The late and skip rules are
         :meth:`publish_paced`'s. Without a pacer (lockstep) it returns at once.
         """
         pacer = self.pacer
         if pacer is None:
             return 0
         late, overruns = pacer.late, pacer.overruns
+        self.deadline_ns = pacer.next_deadline_ns
         self.timing["computed_ns"][step] = time.time_ns()
         self.timing["lateness_ns"][step] = pacer.wait_next()
         if step:  # step 0 waits for START's t0; it cannot be late
             self.counts["late"] += pacer.late - late
             self.counts["overruns"] += pacer.overruns - overruns
+            if pacer.late > late:
+                self._late_deadline = self.deadline_ns
         return pacer.skipped
 
-    def wait_grid(self, step: int) -> None:
-        """A follower on the pipelined schedule: wait for its own deadline t0 + (step + slip) dt and count it.
+    def wait_grid(self, step: int) -> int:
+        """A follower on the pipelined schedule: wait for its own deadline t0 + (step + slip) dt.
 
         ``slip`` is the clock owner's skipped periods, from the newest input taken
-        (:meth:`follow_slip`): its grid moves on with the owner's. Without a pacer
-        (lockstep) it returns at once.
+        (:meth:`follow_slip`): its grid moves on with the owner's. Returns the
+        deadline (monotonic ns; 0 without a pacer). The wake-up's
+        lateness goes into the timing trace and the pacer's histogram, and a full
+        period or more is an overrun; the step is counted *late* only when its input
+        was not there (:meth:`take_input`): a follower's step has its whole period to
+        reach the next node, which takes it at its own deadline. Behind its grid it
+        does not sleep but yields: the other follower on its core runs at the same
+        FIFO priority, and a process that never blocks would hold it off until it
+        had caught up. Without a pacer (lockstep) it returns at once.
         """
         pacer = self.pacer
         if pacer is None:
-            return
+            return 0
         deadline = self._grid_t0_ns + (step + self._slip) * self.step_ns
         if time.monotonic_ns() < deadline:
             self._sleep_until(deadline)
-        else:  # behind its grid it never sleeps: let its own Zenoh threads (same FIFO priority) deliver
+        else:
             os.sched_yield()
-        late, overruns = pacer.late, pacer.overruns
+        overruns = pacer.overruns
         self.timing["lateness_ns"][step] = pacer.account(deadline)
-        self.counts["late"] += pacer.late - late
         self.counts["overruns"] += pacer.overruns - overruns
+        return deadline
+
+    def take_input(self, channel: str, step: int, deadline_ns: int) -> wire.Message:
+        """A node's input on the pipelined schedule in real time: message ``step``, taken at its deadline.
+
+        It is normally there: its writer had the whole period before. When it is not,
+        the node waits for it (:meth:`receive`) and never computes with an older one,
+        so the run equals lockstep's bit for bit; the step is then *late* when the
+        message came more than the pacer's threshold (10 % of a period) after the
+        deadline (``deadline_ns``, monotonic; a step the pacer already counted late
+        for its wake-up is not counted twice).
+        """
+        msg = self.latest(channel, step)
+        if msg is not None and msg.step == step:
+            return msg
+        msg = self.receive(channel, step)
+        pacer = self.pacer
+        if pacer is not None and self._late_deadline != deadline_ns \
+                and time.monotonic_ns() - deadline_ns > pacer.late_threshold_ns:
+            self.counts["late"] += 1
+            self._late_deadline = deadline_ns
+        return msg
 
     def follow_slip(self, msg) -> int:
         """The clock owner's skipped periods, from the header of the input ``msg`` taken (None: unchanged)."""
@@ -735,7 +752,11 @@ class NodeRuntime:
         buf = self._buffers[channel]
         now = time.time_ns()
         self._layouts[channel].pack_into(buf, step, sample_time_ns, now, values, slip)
-        self.publishers[channel].put(bytes(buf))
+        box = self._mail_out.get(channel)
+        if box is not None:
+            box.write(step, buf)
+        else:
+            self.publishers[channel].put(bytes(buf))
         if self._t_send is not None and channel == self.outputs[0] and 0 <= step < len(self._t_send):
             self._t_send[step] = now
             self._t_done[step] = time.time_ns()
@@ -753,6 +774,8 @@ class NodeRuntime:
         (:class:`~rtdsst.safety.sequence.SequenceCounter`): a SEQUENCE fault naming the
         key. While it waits it keeps its heartbeat and watches its peers'.
         """
+        if channel in self._mail_in:
+            return self._receive_mailbox(channel, step, timeout)
         layout = self.layouts.channels[channel].layout
         inbox = self.inboxes[channel]
         seq = self.sequence[channel]
@@ -805,6 +828,8 @@ class NodeRuntime:
         takes it). The cost is the messages taken, never the backlog of a node behind
         its input's writer (a full rescan made a node behind fall further behind).
         """
+        if channel in self._mail_in:
+            return self._latest_mailbox(channel, max_step)
         inbox = self.inboxes[channel]
         layout = self.layouts.channels[channel].layout
         best = None
@@ -827,6 +852,55 @@ class NodeRuntime:
             if self.tap_publisher is not None:
                 self._to_tap(data)
         return best
+
+    def _latest_mailbox(self, channel: str, max_step: int):
+        """:meth:`latest` from the channel's mailbox: its newest message <= ``max_step``, if not taken before."""
+        box = self._mailbox_in(channel)
+        data = None if box is None else box.read(max_step)
+        if data is None:
+            return None
+        head = wire.unpack_header(data)
+        seq = self.sequence[channel]
+        if head.step <= seq.newest:
+            if seq.classify(head.step, data) is Arrival.CONFLICT:
+                raise self._second_writer(channel, head.step)
+            return None
+        seq.classify(head.step, data)
+        if self.tap_publisher is not None:
+            self._to_tap(data)
+        return self.layouts.channels[channel].layout.unpack(data)
+
+    def _receive_mailbox(self, channel: str, step: int, timeout: float | None):
+        """:meth:`receive` from a mailbox: poll it until message ``step`` is there.
+
+        The sample-clock emulator on the pipelined schedule (it waits for its command,
+        so its result stays exact) and the soil's last measurement. It polls every
+        eighth of a period and, as :meth:`receive` does while it waits, keeps its
+        heartbeat and watches its peers, STOP and aborts.
+        """
+        limit = self.options.timeout if timeout is None else timeout
+        poll_s = max(self.step_ns / 8e9, 20e-6)
+        end = due = None
+        while True:
+            msg = self._latest_mailbox(channel, step)
+            if msg is not None and msg.step == step:
+                return msg
+            now = time.monotonic()
+            if end is None:
+                end, due = now + limit, now + self._wait_slice_s
+            if now >= due:
+                due = now + self._wait_slice_s
+                self.poll_control()
+                self.publish_status()
+                if time.time_ns() >= self._tap_due_ns:
+                    self.flush_tap()
+                self.check_safety()
+                if self.stop_requested:
+                    raise NodeStopped(self.reason)
+            if now >= end:
+                raise Fault(wire.AbortCause.PEER_LOST, f"{self.name}: no {channel} message {step} within {limit:g} s",
+                            step)
+            time.sleep(poll_s)
 
     def _second_writer(self, channel: str, step: int) -> Fault:
         """The SEQUENCE fault of a loop key with two writers (a step that came twice, different)."""

@@ -15,12 +15,12 @@ back-to-back steps to catch up would hit the table as a jerk). The physics never
 skips a step: the soil always integrates every dt; after an overrun the test runs
 that many periods behind the START clock.
 
-On the pipelined schedule in real time (:mod:`rtdsst.loop.schedule`) it does not wait
-for the measurement: at its deadline (the same grid and skip rule) it takes the newest
-measurement received; when that is not k-1 the last one taken is used again, counted
-*held* and *late* (:class:`rtdsst.nodes.runtime.HoldRule`: more than its limit in a
-row stops the test), then it computes and publishes reference k at once. In lockstep
-it waits for measurement k-1, as in the ring.
+On the pipelined schedule in real time (:mod:`rtdsst.loop.schedule`) it waits for its
+deadline first (the same grid, late and skip rules), then takes measurement k-1, which
+the emulator had the whole period before to publish, computes reference k and
+publishes it at once. A measurement not there yet is waited for, and the step counted
+late (:meth:`rtdsst.nodes.runtime.NodeRuntime.take_input`): it never computes with
+an older one. In lockstep it waits for measurement k-1, as in the ring.
 
 Safety: a non-finite or out-of-bound reference (``safety.max_acceleration``) is a
 divergence: it is never sent. Its safe state is to send nothing more (the table node
@@ -34,7 +34,7 @@ import time
 from rtdsst.bridge import wire
 from rtdsst.loop.blocks import N_REFERENCE
 from rtdsst.nodes.runner import LoopNode
-from rtdsst.nodes.runtime import HOLD_LIMIT, HoldRule, NodeFailure
+from rtdsst.nodes.runtime import NodeFailure
 from rtdsst.safety.divergence import check_values, row_bounds
 
 
@@ -51,9 +51,8 @@ class SoilNode(LoopNode):
         self.bounds = row_bounds(wire.REFERENCE, config.safety)
         self.names = wire.REFERENCE.field_names
         self.previous = None  # measurement k-1's values (none before step 0)
-        # pipelined in real time: its input taken at its deadline, never waited for
+        # pipelined in real time: its input taken at its deadline (waited for only when late)
         self.grid = self.realtime and config.loop.schedule == "pipelined"
-        self.hold = HoldRule(HOLD_LIMIT, "measurement")
         self.elapsed_s = None
 
     def start(self, n_steps: int) -> None:
@@ -65,12 +64,10 @@ class SoilNode(LoopNode):
         io = self.io
         sent, received = self.trace["sent_ns"], self.trace["received_ns"]
         slip = io.wait_deadline(k) if self.grid else 0
-        if self.grid:
-            msg = self.hold.take_message(io.latest("measurement", k - 1), k - 1, io.counts)
-            if msg is not None and self.hold.run == 0:  # measurement k-1 itself, not a held one
-                self.previous = msg.values
-                received[k - 1] = now = time.time_ns()
-                io.note_cycle(now - sent[k - 1])
+        if self.grid and k > 0:
+            self.previous = io.take_input("measurement", k - 1, io.deadline_ns).values
+            received[k - 1] = now = time.time_ns()
+            io.note_cycle(now - sent[k - 1])
         elif k > 0:
             self.previous = io.receive("measurement", k - 1).values
             received[k - 1] = now = time.time_ns()

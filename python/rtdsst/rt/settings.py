@@ -44,6 +44,7 @@ __all__ = [
     "AppliedSettings",
     "above_the_chain",
     "critical_core",
+    "loop_cores",
     "lab_spec",
     "RealtimeSettingWarning",
     "apply_off_critical",
@@ -64,6 +65,9 @@ _POLICY_NAMES = {"other": "SCHED_OTHER", "fifo": "SCHED_FIFO", "rr": "SCHED_RR"}
 _RT_THROTTLE_PATH = Path("/proc/sys/kernel/sched_rt_runtime_us")
 
 _warned: set[str] = set()
+
+#: The loop processes that leave the critical core to the soil on the pipelined schedule.
+PIPELINED_OFF_CRITICAL = ("compensator", "emulator")
 
 
 class RealtimeSettingWarning(UserWarning):
@@ -356,6 +360,49 @@ def above_the_chain(spec: RealtimeSpec, role: str):
         _warn_once(problems, role)
 
 
+def _other_cores(core: int) -> set[int]:
+    """The cores of this machine but ``core``."""
+    try:
+        cores = set(os.sched_getaffinity(0)) | set(range(os.cpu_count() or 1))
+    except (AttributeError, OSError):
+        cores = set(range(os.cpu_count() or 1))
+    cores.discard(core)
+    return cores
+
+
+def loop_cores(spec: RealtimeSpec, role: str, schedule: str = "ring") -> set[int] | None:
+    """The cores of a loop process: the critical core, or off it for a pipelined follower.
+
+    In the ring the three loop processes share the critical core: each hop wakes the
+    next one, and on one core a wake-up costs no cross-core signal. On the pipelined
+    schedule nobody waits on a message and each process wakes on its own clock; what
+    bounds the rate is their CPU per step, and the three do not fit in one core's
+    period at 4096 Hz (``bench/node_cpu.py``). There the soil, the clock owner, keeps
+    the critical core to itself, and the compensator and the table emulator run on
+    the other cores.
+
+    Parameters
+    ----------
+    spec : RealtimeSpec
+        The ``[realtime]`` settings (``pin``, ``cpu``).
+    role : str
+        The process's role.
+    schedule : str
+        ``loop.schedule`` (``ring`` or ``pipelined``).
+
+    Returns
+    -------
+    set of int or None
+        The cores, or None without pinning.
+    """
+    core = critical_core(spec)
+    if core is None:
+        return None
+    if schedule == "pipelined" and role in PIPELINED_OFF_CRITICAL:
+        return _other_cores(core) or {core}
+    return {core}
+
+
 def _check_spec(spec: RealtimeSpec) -> None:
     top = max(CHAIN_RANK.values()) if spec.chain else 0
     if spec.policy in ("fifo", "rr") and not 1 <= spec.priority <= 99 - top:
@@ -403,7 +450,8 @@ def critical_core(spec: RealtimeSpec) -> int | None:
 
 
 def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
-                   threads_inherit: bool = True, chain_role: str | None = None) -> AppliedSettings:
+                   threads_inherit: bool = True, chain_role: str | None = None,
+                   schedule: str = "ring") -> AppliedSettings:
     """Apply ``spec`` to the calling process; warn once about what is not permitted.
 
     Parameters
@@ -423,6 +471,9 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
     threads_inherit : bool
         False: set ``SCHED_RESET_ON_FORK`` so that threads and processes created
         later start with the normal policy (they keep the affinity).
+    schedule : str
+        ``loop.schedule``: on ``pipelined`` the compensator and the emulator run off
+        the critical core (:func:`loop_cores`).
 
     Returns
     -------
@@ -441,9 +492,9 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
     # of the process (the soil node's: 0.14 s of kernel time), which on the critical
     # core at an RT priority would hold off the lower-priority node already running there.
     locked = _lock_memory(problems) if spec.lock_memory else False
-    core = critical_core(spec)
-    if core is not None:
-        _set_affinity({core}, all_threads, problems)
+    cores = loop_cores(spec, chain_role or role, schedule)
+    if cores is not None:
+        _set_affinity(cores, all_threads, problems)
     if spec.policy != "other":
         throttle = rt_throttle()
         if throttle is not None and throttle < 0:
@@ -510,11 +561,7 @@ def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
     problems: list[str] = []
     core = critical_core(spec)
     if core is not None:
-        try:
-            others = set(os.sched_getaffinity(0)) | set(range(os.cpu_count() or 1))
-        except (AttributeError, OSError):
-            others = set(range(os.cpu_count() or 1))
-        others.discard(core)
+        others = _other_cores(core)
         if others:
             _set_affinity(others, all_threads, problems)
         else:
