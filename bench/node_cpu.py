@@ -69,11 +69,15 @@ def thread_cpu(pid: int) -> dict[str, float]:
     return out
 
 
-def one_rate(rate: float, duration: float, workdir: Path) -> dict:
-    """One real-time run at ``rate``: the CPU per step of each loop process's threads over the loop's middle."""
-    out_dir = workdir / f"run-{rate:g}"
+def one_rate(rate: float, duration: float, workdir: Path, config: Path | None = None, name: str = "") -> dict:
+    """One real-time run at ``rate``: the CPU per step of each loop process's threads over the loop's middle.
+
+    ``config``: a test description (default: the built-in one); ``name``: the run's folder name.
+    The record also has the run's summary (``summary``).
+    """
+    out_dir = workdir / (name or f"run-{rate:g}")
     cmd, env = realtime_up(out_dir, duration, START_WITHIN_S, standin=False)
-    cmd += ["--rate", f"{rate:g}", "--quiet"]
+    cmd += ["--rate", f"{rate:g}", "--quiet"] + ([str(config)] if config else [])
     samples = []  # (time.time_ns(), {node: {thread: cpu_s}})
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     pids: dict[str, int] = {}
@@ -102,6 +106,7 @@ def one_rate(rate: float, duration: float, workdir: Path) -> dict:
     totals = {node: round(sum(threads.values()), 1) for node, threads in per_step.items()}
     loop_nodes = [n for n in totals if n != "recorder"]
     return record | dict(
+        summary=summary,
         window_s=round((tb - ta) * 1e-9, 2), steps=summary.get("steps"), n_steps=summary.get("n_steps"),
         soil_late=(summary.get("nodes", {}).get("soil") or {}).get("late"),
         cpu_us_per_step=per_step, node_total_us_per_step=totals,
@@ -121,6 +126,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="rtdsst-node-cpu-") as tmp:
         for rate in args.rates:
             r = one_rate(rate, args.duration, Path(tmp))
+            r.pop("summary", None)
             results.append(r)
             if "error" in r:
                 print(f"node_cpu: {rate:g} Hz: {r['error']} (exit {r['exit_code']}; {r['log_tail']})", flush=True)

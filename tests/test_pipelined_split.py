@@ -9,6 +9,7 @@ equal bit for bit. The ring's own bit-for-bit test is ``test_nodes_split.py``.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 
 import numpy as np
@@ -98,3 +99,45 @@ def test_the_link_node_and_a_lab_table_refuse_the_pipelined_schedule():
     with pytest.raises(ConfigError, match='table.link.kind = "udp"'):
         check_split_schedule(replace_in(config, "table.link.kind", "udp"))
     check_split_schedule(replace_in(config, "loop.schedule", "ring"), "link")  # the ring: always
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+def test_pipelined_in_real_time_equals_the_in_process_loop_bit_for_bit_through_the_mailboxes(tmp_path):
+    from rtdsst.bridge.mailbox import mailbox_path
+
+    toml = tmp_path / "pipelined.toml"
+    toml.write_text('[loop]\nschedule = "pipelined"\n')
+    proc, _ = _run(tmp_path / "run", "--config", str(toml), "--mode", "realtime", "--rate", "2048")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    run = tmp_path / "run"
+    summary = json.loads((run / "summary.json").read_text())
+    config = read_config(run / "config.json")
+    assert config.loop.mode == "realtime" and config.loop.rate == 2048
+    trace, ref = LoopTrace.load(run / "trace.npz"), _reference(config)
+    assert summary["steps"] == summary["n_steps"] == ref.n_steps
+    # each node on its own clock, late or not, and never an older input: the in-process loop's numbers
+    for channel in ("reference", "command", "measurement"):
+        assert np.array_equal(getattr(trace, channel), getattr(ref, channel)), channel
+    np.testing.assert_array_equal(trace.column("measurement", "command_step"), np.arange(ref.n_steps) - 1)
+    assert all(summary["nodes"][n]["held"] == 0 for n in ("soil", "compensator", "emulator"))
+    # the loop's data went through the mailboxes, not the bus: the recorder had them from the taps
+    rec = json.loads((run / "recorder.json").read_text())
+    key = f"rtdsst/{summary['run_id']}"
+    assert rec["messages"][f"{key}/table/measurement"] == rec["messages"][f"{key}/soil/reference"] == ref.n_steps
+    assert not any(mailbox_path(summary["run_id"], ch).exists() for ch in ("reference", "command", "measurement"))
+    # the soil keeps the critical core; its followers run on the others (where permitted)
+    cpus = {n: json.loads((run / f"{n}.json").read_text())["realtime"]["cpus"] for n in ("soil", "compensator",
+                                                                                       "emulator")}
+    if len(cpus["soil"]) == 1 and (os.cpu_count() or 1) > 1:
+        assert cpus["soil"][0] not in cpus["compensator"] + cpus["emulator"], cpus
+
+
+def test_pipelined_real_time_is_refused_across_hosts():
+    from rtdsst.config import TestConfig
+
+    config = replace_in(replace_in(TestConfig(), "loop.schedule", "pipelined"), "loop.mode", "realtime")
+    check_split_schedule(config)  # one host: accepted
+    with pytest.raises(ConfigError, match='zenoh.profile: found "multihost".*shared memory'):
+        check_split_schedule(replace_in(config, "zenoh.profile", "multihost"))
+    check_split_schedule(replace_in(replace_in(config, "zenoh.profile", "multihost"), "loop.mode", "lockstep"))

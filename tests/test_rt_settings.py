@@ -276,3 +276,27 @@ def test_above_the_chain_runs_the_block_over_the_soil_then_restores_the_role(mon
     with settings.above_the_chain(replace(spec, policy="other"), "link") as inside:
         assert inside == 0
     assert asked == []  # nothing to raise at the normal policy
+
+
+def test_on_the_pipelined_schedule_the_soil_keeps_the_critical_core_and_its_followers_leave_it(monkeypatch):
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2})
+    spec = RealtimeSpec(cpu=2)
+    ring = {role: settings.loop_cores(spec, role) for role in ("soil", "compensator", "emulator")}
+    assert ring == {"soil": {2}, "compensator": {2}, "emulator": {2}}  # the ring: one core, each hop wakes the next
+    piped = {role: settings.loop_cores(spec, role, "pipelined") for role in ("soil", "compensator", "emulator")}
+    assert piped == {"soil": {2}, "compensator": {0, 1}, "emulator": {0, 1}}
+    assert settings.loop_cores(replace(spec, pin=False), "emulator", "pipelined") is None
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0})
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    assert settings.loop_cores(replace(spec, cpu=0), "emulator", "pipelined") == {0}  # one core: all on it
+    monkeypatch.setattr(os, "cpu_count", lambda: 3)
+    # apply_realtime places a process by it
+    asked = []
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2})
+    monkeypatch.setattr(os, "sched_setaffinity", lambda tid, cpus: asked.append(set(cpus)))
+    monkeypatch.setattr(os, "sched_setscheduler", lambda *a: None)
+    monkeypatch.setattr(settings, "_mlockall", lambda flags: None)
+    monkeypatch.setattr(settings, "_prctl", lambda opt, arg: 0)
+    monkeypatch.setattr(settings, "_thread_ids", lambda: [7])
+    apply_realtime(spec, "compensator", schedule="pipelined")
+    assert asked and all(cpus == {0, 1} for cpus in asked)

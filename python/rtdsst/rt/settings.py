@@ -379,7 +379,8 @@ def loop_cores(spec: RealtimeSpec, role: str, schedule: str = "ring") -> set[int
     bounds the rate is their CPU per step, and the three do not fit in one core's
     period at 4096 Hz (``bench/node_cpu.py``). There the soil, the clock owner, keeps
     the critical core to itself, and the compensator and the table emulator run on
-    the other cores.
+    the other cores (at 2048 Hz, interleaved runs: 0.1-1.2 pp of late steps over the
+    idle loop this way, 1.4-1.8 pp with the compensator beside the soil).
 
     Parameters
     ----------

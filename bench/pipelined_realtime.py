@@ -1,0 +1,121 @@
+"""The split loop in real time on both schedules: late steps against the idle loop, CPU per step, accuracy.
+
+For each case (the ring at 1 kHz, the pipelined schedule at 1024, 2048 and 4096 Hz by
+default) this bench first runs the host's idle periodic loop at the case's rate for a
+few seconds (``bench/latency_baselines.py``'s, on the critical core under SCHED_FIFO,
+waiting as the soil does), then the default test with ``rtdsst-up --mode realtime``.
+It reports, per case:
+
+* each loop node's late steps (its ``late`` count over its steps; on the pipelined
+  schedule a follower's step is late only when its input came after its deadline) and
+  overruns, against the idle loop's late fraction in the same run;
+* each loop process's CPU per step, all its threads (``bench/node_cpu.py``'s reading);
+* the equipment and structure top against the integrated ``ess-eq`` solution.
+
+    .venv/bin/python bench/pipelined_realtime.py [--duration 60] [--cases ring:1000 pipelined:2048 ...]
+                                                 [--out bench/results/pipelined_realtime.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+try:
+    import rtdsst  # noqa: F401
+except ImportError:  # running from a checkout without an install
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/ itself
+
+from link_realtime import host_idle_loop  # noqa: E402
+from node_cpu import one_rate  # noqa: E402
+
+CASES = ("ring:1000", "pipelined:1024", "pipelined:2048", "pipelined:4096")
+LOOP_NODES = ("soil", "compensator", "emulator")
+IDLE_S = 5.0
+
+
+def parse_case(text: str) -> tuple[str, float]:
+    """``schedule:rate`` -> (schedule, rate [Hz])."""
+    schedule, _, rate = text.partition(":")
+    if schedule not in ("ring", "pipelined") or not rate:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected ring:RATE or pipelined:RATE")
+    return schedule, float(rate)
+
+
+def one_case(schedule: str, rate: float, duration: float, workdir: Path) -> dict:
+    """The idle loop at ``rate``, then the default test on ``schedule`` at ``rate`` in real time."""
+    idle = host_idle_loop(rate, IDLE_S)
+    config = workdir / f"{schedule}.toml"
+    config.write_text(f'[loop]\nschedule = "{schedule}"\n')
+    run = one_rate(rate, duration, workdir, config=config, name=f"{schedule}-{rate:g}")
+    summary = run.pop("summary", {}) or {}
+    run.pop("rate_hz", None)
+    nodes = {}
+    for name in LOOP_NODES:
+        node = (summary.get("nodes") or {}).get(name) or {}
+        steps = node.get("steps") or 0
+        nodes[name] = dict(steps=steps, late=node.get("late"), overruns=node.get("overruns"),
+                           skipped=node.get("skipped"), held=node.get("held"),
+                           late_fraction=(node.get("late") or 0) / steps if steps else None,
+                           cpus=(node.get("realtime") or {}).get("cpus"),
+                           wake_lateness_us=(node.get("pacer") or {}).get("lateness_us"))
+    eq = ((summary.get("comparison") or {}).get("ess-eq") or {})
+    accuracy = {part: {k: (eq.get(part) or {}).get(k) for k in ("peak_error_pct", "nrms_pct")}
+                for part in ("equipment_top", "structure_top")}
+    late = [n["late_fraction"] for n in nodes.values() if n["late_fraction"] is not None]
+    idle_late = idle.get("late_fraction")
+    return dict(schedule=schedule, rate_hz=rate, period_us=1e6 / rate, idle_loop=idle, nodes=nodes,
+                accuracy=accuracy, worst_late_fraction=max(late) if late else None,
+                worst_over_idle_pp=(100 * (max(late) - idle_late)) if late and idle_late is not None else None,
+                **run)
+
+
+def _print(case: dict) -> None:
+    idle = case["idle_loop"]
+    head = (f"{case['schedule']} at {case['rate_hz']:g} Hz ({case['period_us']:.0f} us): exit {case.get('exit_code')}, "
+            f"{case.get('steps')}/{case.get('n_steps')} steps; the idle loop late on "
+            f"{100 * idle.get('late_fraction', float('nan')):.2f} %")
+    print(head, flush=True)
+    cpu = case.get("node_total_us_per_step") or {}
+    for name, node in case["nodes"].items():
+        frac = node["late_fraction"]
+        print(f"  {name:12s} late {node['late']} ({'-' if frac is None else f'{100 * frac:.2f} %'}), overruns "
+              f"{node['overruns']}, cores {node['cpus']}, CPU {cpu.get(name, float('nan')):.1f} us per step",
+              flush=True)
+    eq = case["accuracy"]["equipment_top"]
+    if eq.get("nrms_pct") is not None:
+        print(f"  equipment top vs ess-eq: peak {eq['peak_error_pct']:+.2f} %, NRMS {eq['nrms_pct']:.2f} %; "
+              f"worst node {case['worst_over_idle_pp']:+.2f} pp over the idle loop", flush=True)
+    if "error" in case:
+        print(f"  {case['error']} ({case.get('log_tail')})", flush=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cases", type=parse_case, nargs="+", default=[parse_case(c) for c in CASES],
+                    help="schedule:rate of each run (default: %(default)s)".replace("%(default)s", " ".join(CASES)))
+    ap.add_argument("--duration", type=float, default=60.0, help="test length of each run [s] (default 60)")
+    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "pipelined_realtime.json")
+    args = ap.parse_args(argv)
+    meta = dict(command="python bench/pipelined_realtime.py " + " ".join(sys.argv[1:] if argv is None else argv),
+                cpus=os.cpu_count(), loadavg_start=list(os.getloadavg()), duration_s=args.duration, idle_s=IDLE_S)
+    cases = []
+    with tempfile.TemporaryDirectory(prefix="rtdsst-pipelined-rt-") as tmp:
+        for schedule, rate in args.cases:
+            cases.append(one_case(schedule, rate, args.duration, Path(tmp)))
+            _print(cases[-1])
+    meta["loadavg_end"] = list(os.getloadavg())
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(dict(meta=meta, cases=cases), indent=1) + "\n")
+    print(f"pipelined_realtime: wrote {args.out}")
+    return 0 if all(c.get("exit_code") == 0 for c in cases) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
