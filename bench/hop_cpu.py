@@ -14,8 +14,8 @@ deadline grid (the receiver half a period after the sender), for three transport
 ``udp``
     a loopback datagram (``sendto``, and a non-blocking ``recv`` until empty);
 ``mailbox``
-    a shared-memory slot with a sequence word (the writer makes it odd, writes, makes
-    it even; the reader retries a torn read): no system call at all.
+    the pipelined loop's own path (:mod:`rtdsst.bridge.mailbox`): the writer's last
+    messages in shared memory, each slot behind a sequence word; no system call at all.
 
 It reports each process's CPU per step (user + system of all its threads, from
 ``getrusage``) and the hop's cost over ``idle`` measured in the same run, and checks
@@ -32,11 +32,9 @@ import json
 import os
 import resource
 import socket
-import struct
 import subprocess
 import sys
 import time
-from multiprocessing import shared_memory
 from pathlib import Path
 
 try:
@@ -44,13 +42,12 @@ try:
 except ImportError:  # running from a checkout without an install
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
 
+from rtdsst.bridge import wire  # noqa: E402
 from rtdsst.config.schema import RealtimeSpec  # noqa: E402
 from rtdsst.rt.clock import abs_sleeper  # noqa: E402
 
 TRANSPORTS = ("idle", "zenoh", "udp", "mailbox")
-PAYLOAD = 120  # bytes: a measurement message of the paper's 5-DOF layout is about this size
-HEAD = struct.Struct("<qq")  # step, send time [ns]
-SEQ = struct.Struct("<Q")
+LAYOUT = wire.MEASUREMENT  # the paper's 5-DOF measurement, the largest loop message
 KEY = "rtdsst/bench/hop"
 SETTLE_S = 1.0  # sessions and sockets are open before the grids start
 
@@ -113,38 +110,29 @@ class _Udp:
 
 
 class _Mailbox:
-    def __init__(self, role: str, where: str):
-        self.owner = role == "rx"
-        self.shm = shared_memory.SharedMemory(name=where, create=self.owner, size=SEQ.size + PAYLOAD)
-        if not self.owner:  # attaching registers the segment too (Python < 3.13): only its creator unlinks it
-            from multiprocessing import resource_tracker
+    """The pipelined loop's own mailbox (:class:`rtdsst.bridge.mailbox.Mailbox`): the sender creates it."""
 
-            resource_tracker.unregister(self.shm._name, "shared_memory")
-        self.buf = self.shm.buf
-        self.seq = 0
+    def __init__(self, role: str, where: str):
+        from rtdsst.bridge.mailbox import Mailbox
+
+        self.path, self.box = Path(where), None
+        self.open = (lambda: Mailbox.create(self.path, LAYOUT.size)) if role == "tx" else \
+            (lambda: Mailbox.attach(self.path, LAYOUT.size))
+        self.box = self.open() if role == "tx" else None
 
     def send(self, data: bytes) -> None:
-        buf = self.buf
-        self.seq += 1
-        SEQ.pack_into(buf, 0, 2 * self.seq - 1)  # odd: being written
-        buf[SEQ.size:SEQ.size + len(data)] = data
-        SEQ.pack_into(buf, 0, 2 * self.seq)
+        self.box.write(wire.unpack_header(data).step, data)
 
     def newest(self):
-        buf = self.buf
-        while True:
-            before = SEQ.unpack_from(buf, 0)[0]
-            if before == 0:
+        if self.box is None:  # its writer starts after the receiver
+            self.box = self.open()
+            if self.box is None:
                 return None
-            data = bytes(buf[SEQ.size:SEQ.size + PAYLOAD])
-            if before % 2 == 0 and SEQ.unpack_from(buf, 0)[0] == before:
-                return data
+        return self.box.read(1 << 62)
 
     def close(self) -> None:
-        del self.buf
-        self.shm.close()
-        if self.owner:
-            self.shm.unlink()
+        if self.box is not None:
+            self.box.close()
 
 
 class _Idle:
@@ -180,7 +168,8 @@ def run_end(role: str, transport: str, where: str, rate: float, steps: int, t0_n
     period = int(round(1e9 / rate))
     phase = period // 2 if role == "rx" else 0
     sleep_until = abs_sleeper()
-    payload = bytearray(PAYLOAD)
+    payload = bytearray(LAYOUT.size)
+    values = [0.0] * len(LAYOUT.field_names)
     taken = behind = ahead = late = 0
     last = -1
     while time.monotonic_ns() < t0_ns - 50_000_000:
@@ -193,12 +182,12 @@ def run_end(role: str, transport: str, where: str, rate: float, steps: int, t0_n
         if time.monotonic_ns() - deadline > period // 10:
             late += 1
         if role == "tx":
-            HEAD.pack_into(payload, 0, k, time.time_ns())
+            LAYOUT.pack_into(payload, k, k * period, time.time_ns(), values, 0)  # idle packs too: hop = send
             end.send(bytes(payload))
         else:
             data = end.newest()
             if data is not None:
-                step = HEAD.unpack_from(data, 0)[0]
+                step = wire.unpack_header(data).step
                 if step != last:
                     taken += 1
                 behind += step < k
@@ -213,7 +202,8 @@ def measure(transport: str, rate: float, seconds: float, cpu: int, policy: str) 
     """Both ends of ``transport`` on core ``cpu`` for ``seconds``; their CPU per step."""
     steps = int(seconds * rate)
     tag = f"rtdsst-hop-{os.getpid()}-{transport}"
-    where = {"zenoh": f"/tmp/{tag}.sock", "udp": str(20000 + os.getpid() % 20000), "mailbox": tag}.get(transport, "")
+    where = {"zenoh": f"/tmp/{tag}.sock", "udp": str(20000 + os.getpid() % 20000),
+             "mailbox": f"/dev/shm/{tag}"}.get(transport, "")
     t0_ns = time.monotonic_ns() + int((SETTLE_S + 1.0) * 1e9)
     cmd = [sys.executable, __file__, "--end", "", "--transport", transport, "--where", where, "--rate", str(rate),
            "--steps", str(steps), "--t0", str(t0_ns), "--policy", policy]

@@ -69,15 +69,16 @@ def thread_cpu(pid: int) -> dict[str, float]:
     return out
 
 
-def one_rate(rate: float, duration: float, workdir: Path, config: Path | None = None, name: str = "") -> dict:
+def one_rate(rate: float, duration: float, workdir: Path, config: Path | None = None, name: str = "",
+             extra: tuple[str, ...] = ()) -> dict:
     """One real-time run at ``rate``: the CPU per step of each loop process's threads over the loop's middle.
 
-    ``config``: a test description (default: the built-in one); ``name``: the run's folder name.
-    The record also has the run's summary (``summary``).
+    ``config``: a test description (default: the built-in one); ``name``: the run's folder name;
+    ``extra``: more rtdsst-up options. The record also has the run's summary (``summary``).
     """
     out_dir = workdir / (name or f"run-{rate:g}")
     cmd, env = realtime_up(out_dir, duration, START_WITHIN_S, standin=False)
-    cmd += ["--rate", f"{rate:g}", "--quiet"] + ([str(config)] if config else [])
+    cmd += ["--rate", f"{rate:g}", "--quiet", *extra] + ([str(config)] if config else [])
     samples = []  # (time.time_ns(), {node: {thread: cpu_s}})
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     pids: dict[str, int] = {}

@@ -13,7 +13,10 @@ It reports, per case:
 * the equipment and structure top against the integrated ``ess-eq`` solution.
 
     .venv/bin/python bench/pipelined_realtime.py [--duration 60] [--cases ring:1000 pipelined:2048 ...]
-                                                 [--out bench/results/pipelined_realtime.json]
+                                                 [--motion SPEC] [--out bench/results/pipelined_realtime.json]
+
+The default motion is an artificial wave of a minute (the default test's El Centro
+record is 31 s long) on the default system.
 """
 
 from __future__ import annotations
@@ -38,6 +41,8 @@ from node_cpu import one_rate  # noqa: E402
 CASES = ("ring:1000", "pipelined:1024", "pipelined:2048", "pipelined:4096")
 LOOP_NODES = ("soil", "compensator", "emulator")
 IDLE_S = 5.0
+#: The default case's system under an artificial wave of a minute (the El Centro record is 31 s).
+MOTION = "synth:site=II,group=2,intensity=8,level=frequent,seed=1,duration=62"
 
 
 def parse_case(text: str) -> tuple[str, float]:
@@ -48,12 +53,13 @@ def parse_case(text: str) -> tuple[str, float]:
     return schedule, float(rate)
 
 
-def one_case(schedule: str, rate: float, duration: float, workdir: Path) -> dict:
-    """The idle loop at ``rate``, then the default test on ``schedule`` at ``rate`` in real time."""
+def one_case(schedule: str, rate: float, duration: float, workdir: Path, motion: str = "") -> dict:
+    """The idle loop at ``rate``, then the default test on ``schedule`` at ``rate`` in real time (under ``motion``)."""
     idle = host_idle_loop(rate, IDLE_S)
     config = workdir / f"{schedule}.toml"
     config.write_text(f'[loop]\nschedule = "{schedule}"\n')
-    run = one_rate(rate, duration, workdir, config=config, name=f"{schedule}-{rate:g}")
+    run = one_rate(rate, duration, workdir, config=config, name=f"{schedule}-{rate:g}",
+                   extra=("--motion", motion) if motion else ())
     summary = run.pop("summary", {}) or {}
     run.pop("rate_hz", None)
     nodes = {}
@@ -101,14 +107,17 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", type=parse_case, nargs="+", default=[parse_case(c) for c in CASES],
                     help="schedule:rate of each run (default: %(default)s)".replace("%(default)s", " ".join(CASES)))
     ap.add_argument("--duration", type=float, default=60.0, help="test length of each run [s] (default 60)")
+    ap.add_argument("--motion", default=MOTION, help="rtdsst-up --motion of every run ('': the default test's "
+                    "El Centro, 31 s; default: %(default)s)")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "pipelined_realtime.json")
     args = ap.parse_args(argv)
     meta = dict(command="python bench/pipelined_realtime.py " + " ".join(sys.argv[1:] if argv is None else argv),
-                cpus=os.cpu_count(), loadavg_start=list(os.getloadavg()), duration_s=args.duration, idle_s=IDLE_S)
+                cpus=os.cpu_count(), loadavg_start=list(os.getloadavg()), duration_s=args.duration, idle_s=IDLE_S,
+                motion=args.motion)
     cases = []
     with tempfile.TemporaryDirectory(prefix="rtdsst-pipelined-rt-") as tmp:
         for schedule, rate in args.cases:
-            cases.append(one_case(schedule, rate, args.duration, Path(tmp)))
+            cases.append(one_case(schedule, rate, args.duration, Path(tmp), args.motion))
             _print(cases[-1])
     meta["loadavg_end"] = list(os.getloadavg())
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -1,10 +1,8 @@
-"""bench/hop_cpu.py: each transport's receiver takes the sender's newest message, and a mailbox read is never torn."""
+"""bench/hop_cpu.py: every transport's receiver takes the newest message (the mailbox itself: test_mailbox.py)."""
 
 from __future__ import annotations
 
 import json
-import multiprocessing
-import os
 
 import pytest
 
@@ -13,34 +11,6 @@ from _bench import load_bench
 
 def _bench():
     return load_bench("hop_cpu")
-
-
-def _write_patterns(name: str, count: int) -> None:
-    bench = _bench()
-    box = bench._Mailbox("tx", name)
-    for i in range(count):  # each message one byte value throughout: a torn read mixes two
-        box.send(bytes([i % 251]) * bench.PAYLOAD)
-    box.close()
-
-
-def test_a_mailbox_read_beside_a_writer_process_is_always_one_whole_message():
-    bench = _bench()
-    name = f"rtdsst-test-hop-{os.getpid()}"
-    reader = bench._Mailbox("rx", name)
-    try:
-        writer = multiprocessing.get_context("spawn").Process(target=_write_patterns, args=(name, 200_000))
-        writer.start()
-        reads = set()
-        while writer.is_alive():
-            data = reader.newest()
-            if data is not None:
-                assert len(set(data)) == 1, f"a torn read: {sorted(set(data))[:5]}"
-                reads.add(data[0])
-        writer.join(10)
-        assert writer.exitcode == 0
-        assert len(reads) > 10  # it read while the writer wrote, not only its last message
-    finally:
-        reader.close()
 
 
 @pytest.mark.realtime

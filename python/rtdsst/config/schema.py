@@ -1014,7 +1014,8 @@ class RealtimeSpec:
     chain: bool = param(True, doc="with fifo/rr, each process of the loop above the one that sends to it: "
                                   "compensator = priority, emulator + 1, soil + 2. A message's receiver then runs "
                                   "at once, and the sender's bookkeeping after its put waits for the soil's slack "
-                                  "instead of lengthening the cycle; false: all at priority")
+                                  "instead of lengthening the cycle (the ring; on the pipelined schedule all run at "
+                                  "priority); false: all at priority")
     lock_memory: bool = param(True, doc="mlockall once the model is built (no page faults in the loop)")
     timer_slack_ns: int = param(1000, ge=0, doc="0: leave the kernel default (50 us)")
     wait: str = param("block", choices=("block", "callback", "sleep", "spin"),

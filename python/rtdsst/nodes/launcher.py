@@ -844,16 +844,27 @@ class Launcher:
         return proc.poll() is not None
 
     def _start_warm_core(self) -> None:
-        """The SCHED_IDLE busy loop on the critical core (``realtime.keep_warm``, :mod:`rtdsst.rt.warm`)."""
+        """The SCHED_IDLE busy loops on the loop's cores (``realtime.keep_warm``, :mod:`rtdsst.rt.warm`).
+
+        The critical core; on the pipelined schedule also the followers' cores
+        (:func:`rtdsst.rt.settings.loop_cores`): each of them wakes on its own clock there.
+        """
+        from rtdsst.rt.settings import loop_cores
+
         spec = self.config.realtime
         core = self.critical_core
+        self.warm_procs = []
         if not spec.keep_warm or core is None or self.config.loop.mode != "realtime":
             return
-        self.warm_proc = subprocess.Popen(
-            [sys.executable, "-m", "rtdsst.rt.warm", str(core)], stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
-            preexec_fn=_die_with_parent,
-        )
+        cores = {core}
+        if self.config.loop.schedule == "pipelined":
+            cores |= {min(loop_cores(spec, "emulator", "pipelined") or {core})}
+        for cpu in sorted(cores):
+            self.warm_procs.append(subprocess.Popen(
+                [sys.executable, "-m", "rtdsst.rt.warm", str(cpu)], stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                preexec_fn=_die_with_parent,
+            ))
 
     def _start_live_view(self) -> None:
         """The live view (``--live``): reads run.mcap as the recorder flushes it; off the bus and the critical core."""
@@ -889,13 +900,13 @@ class Launcher:
                 proc.kill()
 
     def _stop_warm_core(self) -> None:
-        proc = getattr(self, "warm_proc", None)
-        if proc is not None and proc.poll() is None:
-            proc.kill()  # holds nothing: no grace needed
-            try:
-                proc.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                pass
+        for proc in getattr(self, "warm_procs", ()):
+            if proc.poll() is None:
+                proc.kill()  # holds nothing: no grace needed
+                try:
+                    proc.wait(timeout=5.0)
+                except subprocess.TimeoutExpired:
+                    pass
 
     def _shutdown(self) -> None:
         """STOP on the bus, then SIGTERM, then SIGKILL: no process left behind."""

@@ -292,8 +292,14 @@ def _set_timer_slack(ns: int, problems: list[str]) -> None:
         problems.append(f"timer slack {ns} ns: {exc.strerror or exc}")
 
 
-def role_priority(spec: RealtimeSpec, role: str) -> int:
-    """The RT priority of ``role`` under ``spec`` (``priority`` plus its rank with ``chain``).
+def role_priority(spec: RealtimeSpec, role: str, schedule: str = "ring") -> int:
+    """The RT priority of ``role`` under ``spec`` (``priority`` plus its rank with ``chain``, in the ring).
+
+    The chain puts each receiver of the ring above its sender, so that a hop's put
+    runs its receiver at once. On the pipelined schedule no hop wakes anyone and every
+    loop process runs at ``priority``: ranked, the emulator polling for a late command
+    preempted the compensator computing it (at 2048 Hz the emulator was late on
+    0.9-6 % of its steps ranked, 0.005-0.05 % unranked).
 
     Parameters
     ----------
@@ -301,13 +307,15 @@ def role_priority(spec: RealtimeSpec, role: str) -> int:
         The ``[realtime]`` settings (``priority``, ``chain``).
     role : str
         The process's role (:data:`CHAIN_RANK`; other roles get ``priority``).
+    schedule : str
+        ``loop.schedule``.
 
     Returns
     -------
     int
         The SCHED_FIFO / SCHED_RR priority.
     """
-    return spec.priority + (CHAIN_RANK.get(role, 0) if spec.chain else 0)
+    return spec.priority + (CHAIN_RANK.get(role, 0) if spec.chain and schedule == "ring" else 0)
 
 
 def top_priority(spec: RealtimeSpec) -> int:
@@ -474,7 +482,8 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
         later start with the normal policy (they keep the affinity).
     schedule : str
         ``loop.schedule``: on ``pipelined`` the compensator and the emulator run off
-        the critical core (:func:`loop_cores`).
+        the critical core (:func:`loop_cores`), and the chain's ranks do not apply
+        (:func:`role_priority`).
 
     Returns
     -------
@@ -501,7 +510,7 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
         if throttle is not None and throttle < 0:
             _warn_once(["the kernel's RT throttle is disabled (sched_rt_runtime_us = -1): "
                         "a runaway RT loop can lock this core"], role)
-    _set_policy(spec.policy, role_priority(spec, chain_role or role), all_threads, problems,
+    _set_policy(spec.policy, role_priority(spec, chain_role or role, schedule), all_threads, problems,
                 reset_on_fork=not threads_inherit)
     if spec.timer_slack_ns > 0:
         _set_timer_slack(spec.timer_slack_ns, problems)
