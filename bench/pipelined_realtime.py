@@ -9,7 +9,8 @@ It reports, per case:
 * each loop node's late steps (its ``late`` count over its steps; on the pipelined
   schedule a follower's step is late only when its input came after its deadline) and
   overruns, against the idle loop's late fraction in the same run;
-* each loop process's CPU per step, all its threads (``bench/node_cpu.py``'s reading);
+* each loop process's CPU per step, all its threads (``bench/node_cpu.py``'s reading), and
+  its step's own work (from its input taken to its output put, the node's timing trace);
 * the equipment and structure top against the integrated ``ess-eq`` solution.
 
     .venv/bin/python bench/pipelined_realtime.py [--duration 60] [--cases ring:1000 pipelined:2048 ...]
@@ -53,6 +54,26 @@ def parse_case(text: str) -> tuple[str, float]:
     return schedule, float(rate)
 
 
+def step_work(run_dir: Path) -> dict:
+    """Each loop node's own work per step [us]: from its input taken to its output's put (p50, p99; middle 70 %)."""
+    import numpy as np
+
+    out = {}
+    for name in LOOP_NODES:
+        try:
+            with np.load(run_dir / f"{name}.npz") as z:
+                start, end = z["input_ns"].astype(np.int64), z["send_ns"].astype(np.int64)
+        except (OSError, KeyError):
+            continue
+        n = len(start)
+        ok = (start > 0) & (end >= start)
+        ok[: int(0.2 * n)] = ok[int(0.9 * n):] = False
+        if ok.any():
+            work = (end[ok] - start[ok]) * 1e-3
+            out[name] = dict(p50=round(float(np.percentile(work, 50)), 1), p99=round(float(np.percentile(work, 99)), 1))
+    return out
+
+
 def one_case(schedule: str, rate: float, duration: float, workdir: Path, motion: str = "") -> dict:
     """The idle loop at ``rate``, then the default test on ``schedule`` at ``rate`` in real time (under ``motion``)."""
     idle = host_idle_loop(rate, IDLE_S)
@@ -62,6 +83,7 @@ def one_case(schedule: str, rate: float, duration: float, workdir: Path, motion:
                    extra=("--motion", motion) if motion else ())
     summary = run.pop("summary", {}) or {}
     run.pop("rate_hz", None)
+    work = step_work(workdir / f"{schedule}-{rate:g}")
     nodes = {}
     for name in LOOP_NODES:
         node = (summary.get("nodes") or {}).get(name) or {}
@@ -69,7 +91,7 @@ def one_case(schedule: str, rate: float, duration: float, workdir: Path, motion:
         nodes[name] = dict(steps=steps, late=node.get("late"), overruns=node.get("overruns"),
                            skipped=node.get("skipped"), held=node.get("held"),
                            late_fraction=(node.get("late") or 0) / steps if steps else None,
-                           cpus=(node.get("realtime") or {}).get("cpus"),
+                           cpus=(node.get("realtime") or {}).get("cpus"), step_work_us=work.get(name),
                            wake_lateness_us=(node.get("pacer") or {}).get("lateness_us"))
     eq = ((summary.get("comparison") or {}).get("ess-eq") or {})
     accuracy = {part: {k: (eq.get(part) or {}).get(k) for k in ("peak_error_pct", "nrms_pct")}
@@ -91,9 +113,10 @@ def _print(case: dict) -> None:
     cpu = case.get("node_total_us_per_step") or {}
     for name, node in case["nodes"].items():
         frac = node["late_fraction"]
+        work = node.get("step_work_us") or {}
         print(f"  {name:12s} late {node['late']} ({'-' if frac is None else f'{100 * frac:.2f} %'}), overruns "
-              f"{node['overruns']}, cores {node['cpus']}, CPU {cpu.get(name, float('nan')):.1f} us per step",
-              flush=True)
+              f"{node['overruns']}, cores {node['cpus']}, CPU {cpu.get(name, float('nan')):.1f} us per step "
+              f"(its step's work p50 {work.get('p50', float('nan')):.1f} us)", flush=True)
     eq = case["accuracy"]["equipment_top"]
     if eq.get("nrms_pct") is not None:
         print(f"  equipment top vs ess-eq: peak {eq['peak_error_pct']:+.2f} %, NRMS {eq['nrms_pct']:.2f} %; "

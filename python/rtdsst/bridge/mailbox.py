@@ -15,7 +15,8 @@ Layout of the file ``/dev/shm/rtdsst-<run>-<channel>`` (little-endian):
     each a sequence word (u64, odd while the writer writes the slot) followed by one
     message of the channel's layout; step ``k`` is in slot ``k % depth``.
 
-The writer (the channel's one writer: the file is created with ``O_EXCL``, mode 0600)
+The writer (the channel's one writer: the file, mode 0600, is made whole under a name of
+its own and then linked in, which fails when the channel already has one)
 makes a slot's word odd, writes the message, makes the word even, then publishes
 ``newest``. A reader copies a slot and keeps the copy only if the word was even and
 unchanged around the copy (a sequence lock), and only if the message's own step is the
@@ -32,7 +33,7 @@ from pathlib import Path
 
 from rtdsst.bridge import wire
 
-__all__ = ["MAILBOX_DEPTH", "Mailbox", "mailbox_path", "uses_mailboxes"]
+__all__ = ["MAILBOX_DEPTH", "Mailbox", "mailbox_path", "remove_mailboxes", "uses_mailboxes"]
 
 #: Messages kept per channel: a follower that catches up after a stall of its core still
 #: reads each step it missed, up to this many (125 ms at 2048 Hz).
@@ -48,13 +49,50 @@ def uses_mailboxes(config) -> bool:
 
     In lockstep every node waits for the message its step takes, which a mailbox
     cannot wake it for; in the ring each hop wakes the next node. Both stay on Zenoh.
+
+    Parameters
+    ----------
+    config : TestConfig
+        The test description (``loop.schedule``, ``loop.mode``).
+
+    Returns
+    -------
+    bool
+        True on the pipelined schedule in real time.
     """
     return config.loop.schedule == "pipelined" and config.loop.mode == "realtime"
 
 
 def mailbox_path(run_id: str, channel: str) -> Path:
-    """The shared-memory file of ``channel`` in the run ``run_id``."""
+    """The shared-memory file of ``channel`` in the run ``run_id``.
+
+    Parameters
+    ----------
+    run_id : str
+        The run's id (``zenoh.run_id`` once resolved).
+    channel : str
+        ``reference``, ``command`` or ``measurement``.
+
+    Returns
+    -------
+    Path
+        ``/dev/shm/rtdsst-<run>-<channel>``.
+    """
     return _DIRECTORY / f"rtdsst-{run_id}-{channel}"
+
+
+def remove_mailboxes(run_id: str, channels) -> None:
+    """Remove the run's mailbox files: before its nodes start, and once they are gone (a killed writer leaves one).
+
+    Parameters
+    ----------
+    run_id : str
+        The run's id.
+    channels : iterable of str
+        The loop channels.
+    """
+    for channel in channels:
+        mailbox_path(run_id, channel).unlink(missing_ok=True)
 
 
 class Mailbox:
@@ -76,12 +114,18 @@ class Mailbox:
         self.path, self.size, self.depth, self.writer = Path(path), int(size), int(depth), writer
         self.stride = _WORD.size + self.size
         total = _HEAD + self.depth * self.stride
-        flags = os.O_RDWR | (os.O_CREAT | os.O_EXCL if writer else 0)
-        fd = os.open(self.path, flags, 0o600)
-        try:
-            if writer:
+        if writer:  # made whole under a name of its own, then linked in: a reader never sees it half made
+            part = self.path.with_name(f"{self.path.name}.{os.getpid()}.part")
+            fd = os.open(part, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o600)
+            try:
                 os.ftruncate(fd, total)
-            elif os.fstat(fd).st_size != total:
+                os.link(part, self.path)  # FileExistsError: the channel has a writer
+            finally:
+                part.unlink(missing_ok=True)
+        else:
+            fd = os.open(self.path, os.O_RDWR)
+        try:
+            if not writer and os.fstat(fd).st_size != total:
                 raise ValueError(f"{self.path}: {os.fstat(fd).st_size} B, expected {total} B "
                                  f"({self.depth} messages of {self.size} B): another layout's mailbox")
             self._map = mmap.mmap(fd, total)

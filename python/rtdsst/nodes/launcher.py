@@ -327,6 +327,7 @@ class Launcher:
         t_start = time.monotonic()
         try:
             self._open_session()
+            self._remove_mailboxes()  # a file a killed run of this id left would stop a writer's O_EXCL
             self._start_nodes(config_path)
             if self.off_critical:  # after the nodes started: they must not inherit it
                 from rtdsst.rt.settings import apply_off_critical
@@ -908,11 +909,20 @@ class Launcher:
                 except subprocess.TimeoutExpired:
                     pass
 
+    def _remove_mailboxes(self) -> None:
+        """The loop's shared-memory files of this run (:mod:`rtdsst.bridge.mailbox`), when it uses them."""
+        from rtdsst.bridge.mailbox import remove_mailboxes, uses_mailboxes
+        from rtdsst.nodes.runtime import LOOP_PATH
+
+        if uses_mailboxes(self.config):
+            remove_mailboxes(self.config.zenoh.run_id, LOOP_PATH)
+
     def _shutdown(self) -> None:
-        """STOP on the bus, then SIGTERM, then SIGKILL: no process left behind."""
+        """STOP on the bus, then SIGTERM, then SIGKILL: no process left behind (nor a mailbox file)."""
         self._stop_warm_core()
         try:
             self._shutdown_processes()
+            self._remove_mailboxes()
         finally:
             self._stop_live_view()  # after the recorder: it serves the run file to its end
             if getattr(self, "links", None) is not None:

@@ -132,7 +132,6 @@ class Inbox:
 
     def __init__(self):
         self._q: queue.SimpleQueue = queue.SimpleQueue()
-        self._front: collections.deque = collections.deque()  # returned by latest(): seen before the queue
 
     def callback(self, sample) -> None:
         self._q.put(sample.payload.to_bytes())
@@ -143,16 +142,12 @@ class Inbox:
 
     def get(self, timeout: float):
         """Next payload, or ``None`` after ``timeout`` seconds."""
-        if self._front:
-            return self._front.popleft()
         try:
             return self._q.get(timeout=timeout)
         except queue.Empty:
             return None
 
     def get_nowait(self):
-        if self._front:
-            return self._front.popleft()
         try:
             return self._q.get_nowait()
         except queue.Empty:
@@ -161,10 +156,6 @@ class Inbox:
     def push_back(self, data) -> None:
         """Return a payload taken too early (it goes behind those already queued)."""
         self._q.put(data)
-
-    def push_front(self, data) -> None:
-        """Return a payload taken too early; the next get sees it first."""
-        self._front.appendleft(data)
 
 
 class ChannelInbox:
@@ -199,10 +190,6 @@ class ChannelInbox:
     def push_back(self, data) -> None:
         """Return a payload taken too early; the next gets see it first."""
         self._pending.append(data)
-
-    def push_front(self, data) -> None:
-        """Return a payload taken too early; the next get sees it first (before any pushed back)."""
-        self._pending.appendleft(data)
 
     def get_nowait(self):
         if self._pending:
@@ -822,17 +809,15 @@ class NodeRuntime:
         """Newest message with step <= ``max_step`` already received, or ``None`` (no wait).
 
         Messages older than the newest one are dropped and counted as ``late`` by the
-        caller's policy. A channel has one writer, so its messages come in step order:
-        the scan stops at the first one after ``max_step``, which goes back to the
-        front of the inbox (classified, sequence and second writer, when a later call
-        takes it). The cost is the messages taken, never the backlog of a node behind
-        its input's writer (a full rescan made a node behind fall further behind).
+        caller's policy; newer ones stay queued for later, and are classified (sequence,
+        second writer) when a later call takes them.
         """
         if channel in self._mail_in:
             return self._latest_mailbox(channel, max_step)
         inbox = self.inboxes[channel]
         layout = self.layouts.channels[channel].layout
         best = None
+        keep = []
         seq = self.sequence[channel]
         while (data := inbox.get_nowait()) is not None:
             if not data:
@@ -840,17 +825,21 @@ class NodeRuntime:
             head = wire.unpack_header(data)
             if head.type_id == wire.MessageType.PROBE:
                 continue
-            if head.step > max_step:
-                inbox.push_front(data)
-                break
+            if head.step > max_step:  # classified when taken: a later call sees it again
+                keep.append(data)
+                continue
             kind = seq.classify(head.step, data)
             if kind is Arrival.CONFLICT:
+                for held in keep:
+                    inbox.push_back(held)
                 raise self._second_writer(channel, head.step)
             if kind is Arrival.DUPLICATE or kind is Arrival.OLD:
                 continue
             best = layout.unpack(data)
             if self.tap_publisher is not None:
                 self._to_tap(data)
+        for data in keep:
+            inbox.push_back(data)
         return best
 
     def _latest_mailbox(self, channel: str, max_step: int):
