@@ -108,7 +108,14 @@ def test_pipelined_in_real_time_equals_the_in_process_loop_bit_for_bit_through_t
 
     toml = tmp_path / "pipelined.toml"
     toml.write_text('[loop]\nschedule = "pipelined"\n')
-    proc, _ = _run(tmp_path / "run", "--config", str(toml), "--mode", "realtime", "--rate", "2048")
+    run_id = f"test-pipelined-{os.getpid()}"
+    stale = mailbox_path(run_id, "reference")  # a killed run of the same id left its file: removed first
+    stale.write_bytes(b"old")
+    try:
+        proc, _ = _run(tmp_path / "run", "--config", str(toml), "--mode", "realtime", "--rate", "2048",
+                       "--run-id", run_id)
+    finally:
+        stale.unlink(missing_ok=True)
     assert proc.returncode == 0, proc.stderr[-2000:]
     run = tmp_path / "run"
     summary = json.loads((run / "summary.json").read_text())

@@ -327,7 +327,7 @@ class Launcher:
         t_start = time.monotonic()
         try:
             self._open_session()
-            self._remove_mailboxes()  # a file a killed run of this id left would stop a writer's O_EXCL
+            self._remove_mailboxes()  # one a killed run of this id left would stop its writer
             self._start_nodes(config_path)
             if self.off_critical:  # after the nodes started: they must not inherit it
                 from rtdsst.rt.settings import apply_off_critical
@@ -845,27 +845,16 @@ class Launcher:
         return proc.poll() is not None
 
     def _start_warm_core(self) -> None:
-        """The SCHED_IDLE busy loops on the loop's cores (``realtime.keep_warm``, :mod:`rtdsst.rt.warm`).
-
-        The critical core; on the pipelined schedule also the followers' cores
-        (:func:`rtdsst.rt.settings.loop_cores`): each of them wakes on its own clock there.
-        """
-        from rtdsst.rt.settings import loop_cores
-
+        """The SCHED_IDLE busy loop on the critical core (``realtime.keep_warm``, :mod:`rtdsst.rt.warm`)."""
         spec = self.config.realtime
         core = self.critical_core
-        self.warm_procs = []
         if not spec.keep_warm or core is None or self.config.loop.mode != "realtime":
             return
-        cores = {core}
-        if self.config.loop.schedule == "pipelined":
-            cores |= {min(loop_cores(spec, "emulator", "pipelined") or {core})}
-        for cpu in sorted(cores):
-            self.warm_procs.append(subprocess.Popen(
-                [sys.executable, "-m", "rtdsst.rt.warm", str(cpu)], stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
-                preexec_fn=_die_with_parent,
-            ))
+        self.warm_proc = subprocess.Popen(
+            [sys.executable, "-m", "rtdsst.rt.warm", str(core)], stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+            preexec_fn=_die_with_parent,
+        )
 
     def _start_live_view(self) -> None:
         """The live view (``--live``): reads run.mcap as the recorder flushes it; off the bus and the critical core."""
@@ -901,13 +890,13 @@ class Launcher:
                 proc.kill()
 
     def _stop_warm_core(self) -> None:
-        for proc in getattr(self, "warm_procs", ()):
-            if proc.poll() is None:
-                proc.kill()  # holds nothing: no grace needed
-                try:
-                    proc.wait(timeout=5.0)
-                except subprocess.TimeoutExpired:
-                    pass
+        proc = getattr(self, "warm_proc", None)
+        if proc is not None and proc.poll() is None:
+            proc.kill()  # holds nothing: no grace needed
+            try:
+                proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                pass
 
     def _remove_mailboxes(self) -> None:
         """The loop's shared-memory files of this run (:mod:`rtdsst.bridge.mailbox`), when it uses them."""
