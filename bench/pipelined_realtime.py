@@ -54,15 +54,19 @@ def parse_case(text: str) -> tuple[str, float]:
     return schedule, float(rate)
 
 
-def step_work(run_dir: Path) -> dict:
-    """Each loop node's own work per step [us]: from its input taken to its output's put (p50, p99; middle 70 %)."""
+def step_work(run_dir: Path, schedule: str) -> dict:
+    """Each loop node's own work per step [us]: from its input taken to its output's put (p50, p99; middle 70 %).
+
+    The soil in the ring puts its reference at its deadline: its work ends before that wait (``computed_ns``).
+    """
     import numpy as np
 
     out = {}
     for name in LOOP_NODES:
+        last = "computed_ns" if name == "soil" and schedule == "ring" else "send_ns"
         try:
             with np.load(run_dir / f"{name}.npz") as z:
-                start, end = z["input_ns"].astype(np.int64), z["send_ns"].astype(np.int64)
+                start, end = z["input_ns"].astype(np.int64), z[last].astype(np.int64)
         except (OSError, KeyError):
             continue
         n = len(start)
@@ -83,7 +87,7 @@ def one_case(schedule: str, rate: float, duration: float, workdir: Path, motion:
                    extra=("--motion", motion) if motion else ())
     summary = run.pop("summary", {}) or {}
     run.pop("rate_hz", None)
-    work = step_work(workdir / f"{schedule}-{rate:g}")
+    work = step_work(workdir / f"{schedule}-{rate:g}", schedule)
     nodes = {}
     for name in LOOP_NODES:
         node = (summary.get("nodes") or {}).get(name) or {}
