@@ -103,6 +103,7 @@ def one_case(schedule: str, rate: float, duration: float, workdir: Path, motion:
     late = [n["late_fraction"] for n in nodes.values() if n["late_fraction"] is not None]
     idle_late = idle.get("late_fraction")
     return dict(schedule=schedule, rate_hz=rate, period_us=1e6 / rate, idle_loop=idle, nodes=nodes,
+                recorder_lost=summary.get("recorder_lost"), lost_total=summary.get("lost_total"),
                 accuracy=accuracy, worst_late_fraction=max(late) if late else None,
                 worst_over_idle_pp=(100 * (max(late) - idle_late)) if late and idle_late is not None else None,
                 **run)
@@ -124,7 +125,8 @@ def _print(case: dict) -> None:
     eq = case["accuracy"]["equipment_top"]
     if eq.get("nrms_pct") is not None:
         print(f"  equipment top vs ess-eq: peak {eq['peak_error_pct']:+.2f} %, NRMS {eq['nrms_pct']:.2f} %; "
-              f"worst node {case['worst_over_idle_pp']:+.2f} pp over the idle loop", flush=True)
+              f"worst node {case['worst_over_idle_pp']:+.2f} pp over the idle loop; lost {case['lost_total']} "
+              f"(recorder {case['recorder_lost']})", flush=True)
     if "error" in case:
         print(f"  {case['error']} ({case.get('log_tail')})", flush=True)
 

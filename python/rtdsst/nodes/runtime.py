@@ -416,7 +416,10 @@ class NodeRuntime:
 
         with warnings.catch_warnings():  # printed once on stderr by us, not as a Python warning
             warnings.simplefilter("ignore", RealtimeSettingWarning)
-            applied = apply_realtime(spec, self.name, schedule=self.config.loop.schedule)
+            # the pipelined placement is for its own clocks; in lockstep the nodes run flat out and
+            # on the recorder's core they starved it (taps dropped)
+            loop = self.config.loop
+            applied = apply_realtime(spec, self.name, schedule=loop.schedule if loop.mode == "realtime" else "ring")
         if applied.not_applied:
             print(f"rtdsst node {self.name}: warning: real-time settings not applied, running without them: "
                   + "; ".join(applied.not_applied), file=sys.stderr, flush=True)

@@ -481,9 +481,9 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
         False: set ``SCHED_RESET_ON_FORK`` so that threads and processes created
         later start with the normal policy (they keep the affinity).
     schedule : str
-        ``loop.schedule``: on ``pipelined`` the compensator and the emulator run off
-        the critical core (:func:`loop_cores`), and the chain's ranks do not apply
-        (:func:`role_priority`).
+        The schedule the loop runs on its clocks: ``pipelined`` (in real time) puts the
+        compensator and the emulator off the critical core (:func:`loop_cores`), and the
+        chain's ranks do not apply (:func:`role_priority`).
 
     Returns
     -------
