@@ -300,3 +300,16 @@ def test_on_the_pipelined_schedule_the_soil_keeps_the_critical_core_and_its_foll
     monkeypatch.setattr(settings, "_thread_ids", lambda: [7])
     apply_realtime(spec, "compensator", schedule="pipelined")
     assert asked and all(cpus == {0, 1} for cpus in asked)
+
+
+def test_off_critical_may_use_every_core_on_the_pipelined_schedule(monkeypatch):
+    calls = []
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.setattr(os, "sched_setaffinity", lambda tid, cpus: calls.append(set(cpus)))
+    monkeypatch.setattr(os, "sched_setscheduler", lambda *a: None)
+    monkeypatch.setattr(settings, "_thread_ids", lambda: [7])
+    apply_off_critical(RealtimeSpec(cpu=1), "recorder", nice=0)
+    assert calls and all(c == {0} for c in calls)  # the ring: off the critical core
+    calls.clear()
+    apply_off_critical(RealtimeSpec(cpu=1), "recorder", nice=0, schedule="pipelined")
+    assert calls and all(c == {0, 1} for c in calls)  # no hop wakes the soil's core: its idle time is free

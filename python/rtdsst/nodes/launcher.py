@@ -332,7 +332,9 @@ class Launcher:
             if self.off_critical:  # after the nodes started: they must not inherit it
                 from rtdsst.rt.settings import apply_off_critical
 
-                apply_off_critical(self.config.realtime, "rtdsst-up", nice=0)
+                loop = self.config.loop
+                apply_off_critical(self.config.realtime, "rtdsst-up", nice=0,
+                                   schedule=loop.schedule if loop.mode == "realtime" else "ring")
             self._wait_ready()
             self._start_live_view()
             self._start_warm_core()

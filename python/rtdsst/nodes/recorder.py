@@ -417,7 +417,9 @@ def run_recorder(
         if off_critical:  # after open: Zenoh's threads exist and are moved too
             from rtdsst.rt.settings import apply_off_critical
 
-            apply_off_critical(config.realtime, "recorder")
+            loop = config.loop
+            apply_off_critical(config.realtime, "recorder",
+                               schedule=loop.schedule if loop.mode == "realtime" else "ring")
         recorded = recorder.keys.recorded(recorder.tap)
         subscribers = [session.declare_subscriber(key, recorder.callback) for key in recorded]
         # the recorder's period changes at START (HANDSHAKE_STATUS_PERIOD_S before): _loop paces it

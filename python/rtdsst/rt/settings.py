@@ -545,12 +545,16 @@ def lab_spec(cpu: int | None = None) -> RealtimeSpec:
 
 
 def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
-                       all_threads: bool = True) -> AppliedSettings:
+                       all_threads: bool = True, schedule: str = "ring") -> AppliedSettings:
     """Keep an off-critical-path process (the recorder, a monitor) away from the critical core.
 
     The process is pinned to every allowed core except the critical one
     (:func:`critical_core`) and runs with the normal policy and a raised nice
     value. Without pinning (``spec.pin`` off) only the policy and nice value are set.
+    On the pipelined schedule in real time it may use every core: the followers run at
+    FIFO on the other cores (:func:`loop_cores`), and after a stall they catch up back
+    to back; on a 2-core machine that starved rtdsst-up's heartbeat for a second at
+    4096 Hz (a peer-lost stop), while the soil's core, which no hop wakes, had idle time.
 
     Parameters
     ----------
@@ -562,6 +566,8 @@ def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
         Nice value to add (0..19); higher is kinder to the critical processes.
     all_threads : bool
         Also apply affinity and policy to the threads that already exist.
+    schedule : str
+        The schedule the loop runs on its clocks (``pipelined`` in real time: every core).
 
     Returns
     -------
@@ -571,7 +577,7 @@ def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
     problems: list[str] = []
     core = critical_core(spec)
     if core is not None:
-        others = _other_cores(core)
+        others = _other_cores(core) | ({core} if schedule == "pipelined" else set())
         if others:
             _set_affinity(others, all_threads, problems)
         else:
