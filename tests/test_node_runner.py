@@ -44,7 +44,7 @@ class FakeRuntime:
     def timing_arrays(self, steps):
         return {k: a[:steps] for k, a in getattr(self, "timing", {}).items()}
 
-    def start_clock(self, clock, step_ns, realtime, phase=0.0):
+    def start_clock(self, clock, step_ns, realtime):
         self.calls.append(("clock", clock, realtime))
 
     def end_step(self, k):

@@ -8,10 +8,9 @@ cannot send a reference before it has the measurement it carries, so this costs 
 loop nothing, and each measurement wakes one process (the soil) instead of two on
 the critical core (measured at 2 kHz: measurement transit p50 197 -> 147 us).
 
-On the pipelined schedule in real time it keeps its own deadlines t0 + (k + phase + slip) dt
-(:meth:`rtdsst.nodes.runtime.NodeRuntime.wait_grid`; phase: :data:`GRID_PHASE`, 0.4 of a
-period before the soil's; slip: the soil's skipped periods, from the reference's header)
-and takes reference k-1 there; one not there yet is
+On the pipelined schedule in real time it keeps its own deadlines t0 + (k + slip) dt
+(:meth:`rtdsst.nodes.runtime.NodeRuntime.wait_grid`; slip: the soil's skipped periods,
+from the reference's header) and takes reference k-1 there; one not there yet is
 waited for, and the step counted late
 (:meth:`rtdsst.nodes.runtime.NodeRuntime.take_input`).
 
@@ -32,14 +31,6 @@ from rtdsst.nodes.runner import LoopNode
 from rtdsst.safety.divergence import check_values, row_bounds
 from rtdsst.safety.kinematics import CommandLimiter
 
-#: The compensator's deadlines on the pipelined schedule in real time, in periods from the soil's
-#: and the emulator's. Its input, reference k-1, is ready a few tens of microseconds after the
-#: soil's deadline (the soil has its core alone), while it shares its core with the emulator:
-#: 0.4 of a period earlier, the two do not wake at the same instant, and each of the three hops
-#: keeps more than half a period (4096 Hz, 3 interleaved pairs of 15 s: the soil late on 2.4-4.0 %
-#: of its steps, against 5.5-12 % at phase 0).
-GRID_PHASE = -0.4
-
 
 class CompensatorNode(LoopNode):
     name = "compensator"
@@ -57,7 +48,6 @@ class CompensatorNode(LoopNode):
         self.lag = hop_delays(config.loop.schedule).reference
         self.grid = config.loop.mode == "realtime" and config.loop.schedule == "pipelined"
         self.clock = "grid" if self.grid else "follows"
-        self.grid_phase = GRID_PHASE if self.grid else 0.0
         self.k = 0
 
     def step(self, k: int) -> None:

@@ -60,11 +60,8 @@ class LoopNode:
     name = ""
     #: Channels it publishes beyond ``wire.NODE_OUTPUTS[name]`` (the table's ramp).
     extra_outputs: tuple[str, ...] = ()
-    #: ``paced`` (owns the loop's clock), ``follows`` (driven by its inputs), ``wall``, or ``grid``
-    #: (the pipelined schedule in real time: its own deadlines).
+    #: ``paced`` (owns the loop's clock), ``follows`` (driven by its inputs) or ``wall``.
     clock = "follows"
-    #: With the ``grid`` clock: its deadlines' offset from the soil's, in periods.
-    grid_phase = 0.0
     #: Arrays of one row per step: name -> columns (0: one int64 value a step).
     traces: dict[str, int] = {}
     #: Keep its clock in real time (default: ``loop.mode == "realtime"``); a node may set it in ``build``.
@@ -162,7 +159,7 @@ def run_node(node: LoopNode, options: NodeOptions, runtime=NodeRuntime) -> int:
         io.allocate_timing(io.n_steps)
         node.start(io.n_steps)
         realtime = config.loop.mode == "realtime" if node.realtime is None else node.realtime
-        io.start_clock(node.clock, node.step_ns, realtime, node.grid_phase)
+        io.start_clock(node.clock, node.step_ns, realtime)
         try:
             for k in range(io.n_steps):
                 node.step(k)

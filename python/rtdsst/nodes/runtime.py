@@ -566,16 +566,14 @@ class NodeRuntime:
         return {name: a[:steps] for name, a in getattr(self, "timing", {}).items()}
 
     # --- clocks -----------------------------------------------------------------------
-    def start_clock(self, clock: str, step_ns: int, realtime: bool, phase: float = 0.0) -> None:
+    def start_clock(self, clock: str, step_ns: int, realtime: bool) -> None:
         """Set up the node's clock after START (``t0_ns`` known).
 
         ``paced``: the node owns the loop's clock; in real time :meth:`publish_paced`
         waits for the deadline t0 + k dt of each step (``realtime.pacer``). ``follows``:
         the node is driven by its inputs and, in real time, accounts for lateness
         against the owner's grid (:meth:`account`). ``wall``: the node samples at its own
-        instants (:meth:`sleep_until`). ``grid``: a follower on the pipelined schedule,
-        on its own deadlines t0 + (k + ``phase`` + slip) dt (:meth:`wait_grid`). In
-        lockstep no clock is waited for.
+        instants (:meth:`sleep_until`). In lockstep no clock is waited for.
         """
         self.step_ns = int(step_ns)
         self._slip = 0
@@ -592,7 +590,7 @@ class NodeRuntime:
         elif clock == "grid" and realtime:  # its own deadlines t0 + (k + slip) dt (the pipelined schedule)
             self.timing["lateness_ns"] = np.zeros(self.n_steps, dtype=np.int64)
             self.pacer = Pacer(self.step_ns, epoch_to_monotonic_ns(self.t0_ns), wait="block")  # it counts only
-            self._grid_t0_ns = self.pacer.t0_ns + int(round(phase * self.step_ns))
+            self._grid_t0_ns = self.pacer.t0_ns
             self._sleep_until = abs_sleeper()
         elif clock == "follows" and realtime:
             # deadline of step k: the end of the period its input opened, t0 + (k + 1 + slip) dt
@@ -664,7 +662,7 @@ class NodeRuntime:
         return pacer.skipped
 
     def wait_grid(self, step: int) -> int:
-        """A follower on the pipelined schedule: wait for its own deadline t0 + (step + phase + slip) dt.
+        """A follower on the pipelined schedule: wait for its own deadline t0 + (step + slip) dt.
 
         ``slip`` is the clock owner's skipped periods, from the newest input taken
         (:meth:`follow_slip`): its grid moves on with the owner's. Returns the
