@@ -3,9 +3,9 @@
 On the pipelined schedule in real time no node waits on a message: each takes, at its
 own deadline, the newest input its writer has published (:class:`rtdsst.nodes.runtime.HoldRule`).
 A channel then needs no wake-up and no queue, only the last few messages where the
-reader can see them. Over Zenoh each hop costs the two processes 60-75 us of CPU per
-step on a 2-core VM (``bench/hop_cpu.py``), about a third of a 4096 Hz period for each
-hop; through this mailbox it costs a few microseconds and no system call.
+reader can see them. Over Zenoh each hop costs the two processes 60-70 us of CPU per
+step on a 2-core VM (``bench/hop_cpu.py``), a quarter of a 4096 Hz period for each hop;
+through this mailbox 2-22 us, and no system call.
 
 Layout of the file ``/dev/shm/rtdsst-<run>-<channel>`` (little-endian):
 
