@@ -8,6 +8,12 @@ cannot send a reference before it has the measurement it carries, so this costs 
 loop nothing, and each measurement wakes one process (the soil) instead of two on
 the critical core (measured at 2 kHz: measurement transit p50 197 -> 147 us).
 
+On the pipelined schedule in real time it keeps its own deadlines t0 + (k + slip) dt
+(:meth:`rtdsst.nodes.runtime.NodeRuntime.wait_grid`; slip: the soil's skipped periods,
+from the reference's header) and takes reference k-1 there; one not there yet is
+waited for, and the step counted late
+(:meth:`rtdsst.nodes.runtime.NodeRuntime.take_input`).
+
 Safety: the command path enforces the table's limits
 (:class:`rtdsst.safety.CommandLimiter`: stroke, velocity and acceleration of the
 commanded motion; saturated and counted, abort with ``limits.on_limit = "abort"``);
@@ -40,12 +46,19 @@ class CompensatorNode(LoopNode):
             self.block.compensator = CheckedCompensator(self.block.compensator, self.amax, self)
         self.block.reset()
         self.lag = hop_delays(config.loop.schedule).reference
+        self.grid = config.loop.mode == "realtime" and config.loop.schedule == "pipelined"
+        self.clock = "grid" if self.grid else "follows"
         self.k = 0
 
     def step(self, k: int) -> None:
         io = self.io
         self.k = k
-        if k >= self.lag:
+        if self.grid:
+            deadline = io.wait_grid(k)
+            ref = io.take_input("reference", k - self.lag, deadline) if k >= self.lag else None
+            slip = io.follow_slip(ref)
+            reference, a_table = (0.0, 0.0) if ref is None else (ref.values[0], ref.values[I_REF_A_TABLE])
+        elif k >= self.lag:
             ref = io.receive("reference", k - self.lag)
             reference, a_table, slip = ref.values[0], ref.values[I_REF_A_TABLE], ref.slip
         else:  # pipelined step 0: no reference yet, the loop at rest

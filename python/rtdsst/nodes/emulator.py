@@ -13,6 +13,10 @@ Clocks (``emulator.clock``):
     result stays exact); a full period or more is an overrun. The deadline is on the
     soil's grid, which moves on when the soil skips periods: the header's ``slip``
     says by how much (:meth:`rtdsst.rt.Pacer.account`: it counts, never waits).
+    On the pipelined schedule in real time it keeps its own deadlines instead,
+    t0 + (k + slip) dt (slip from the command's header), and computes sample k there
+    once command k-1 is in its mailbox (:mod:`rtdsst.bridge.mailbox`): it still never
+    holds, so the result equals lockstep's; a command after the deadline is *late*.
 ``wall``
     advances with real time like hardware: sample k is computed at
     t0 + (k + 1/2) dt whether or not command k has arrived. If it has not, the
@@ -82,7 +86,10 @@ class EmulatorNode(LoopNode):
         self.governor, self.table = table_governor(self.block)
         self.wall = config.emulator.clock == "wall"
         self.clock = "wall" if self.wall else "follows"
-        self.step = self._step_wall if self.wall else self._step_sample
+        grid = config.loop.mode == "realtime" and config.loop.schedule == "pipelined" and not self.wall
+        if grid:  # pipelined in real time: its own deadlines
+            self.clock = "grid"
+        self.step = self._step_wall if self.wall else self._step_grid if grid else self._step_sample
         self.wall_wait = "spin" if config.realtime.wait == "spin" else "sleep"
         self.lag = hop_delays(config.loop.schedule).command  # sample k applies command k - lag
         self.hold = HoldRule(HOLD_LIMIT)
@@ -117,6 +124,23 @@ class EmulatorNode(LoopNode):
         values = row.tolist()
         self.guard.check(k, drive, self._applied(drive), values)
         io.publish("measurement", k, k * self.step_ns, values)
+
+    def _step_grid(self, k: int) -> None:
+        """Pipelined in real time: sample k at t0 + (k + slip) dt, once command k-1 is there (late if after)."""
+        io = self.io
+        deadline = io.wait_grid(k)
+        drive_step = k - self.lag
+        if drive_step >= 0:
+            cmd = io.take_input("command", drive_step, deadline)
+            drive, slip = cmd.values[0], io.follow_slip(cmd)
+        else:  # sample 0: no command yet, the table at rest
+            drive, slip = 0.0, io.follow_slip(None)
+        io.mark_input(k)
+        row = self.trace["measurement"][k]
+        self.block.step(k, drive, row, drive_step)
+        values = row.tolist()
+        self.guard.check(k, drive, self._applied(drive), values)
+        io.publish("measurement", k, k * self.step_ns, values, slip)
 
     def _applied(self, drive: float) -> float:
         """The command the table's governor applied (the drive itself without a governor)."""

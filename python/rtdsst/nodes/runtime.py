@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import collections
 import json
+import os
 import queue
 import sys
 import threading
@@ -46,7 +47,7 @@ from rtdsst.nodes.session import (
     side_publisher_options,
     status_values,
 )
-from rtdsst.rt.clock import Pacer, epoch_to_monotonic_ns, pacer_wait_for
+from rtdsst.rt.clock import Pacer, abs_sleeper, epoch_to_monotonic_ns, pacer_wait_for
 from rtdsst.safety.faults import Fault
 from rtdsst.safety.sequence import Arrival, SequenceCounter
 from rtdsst.safety.watchdog import PeerWatchdog
@@ -276,6 +277,8 @@ class NodeRuntime:
         self.n_steps = 0
         self.pacer: Pacer | None = None
         self._paced_step = -1  # the last step whose bookkeeping publish_paced did
+        self._late_deadline = -1  # the deadline of the last step counted late (pipelined: once per step)
+        self.deadline_ns = 0  # the clock owner's deadline of its current step (pipelined; monotonic)
         safety = getattr(self.config, "safety", None) or SafetySpec()  # the schema's defaults, not a second set
         period = safety.heartbeat_period
         self._wait_slice_s = min(0.1, period)  # a blocked receive keeps the heartbeat at this pace
@@ -331,7 +334,37 @@ class NodeRuntime:
         self._init_tap(side)
         self.abort_publisher = self.side.declare_publisher(self.keys.abort, **side)
         self.event_publisher = self.side.declare_publisher(self.keys.event(self.name), **side)
+        self._open_mailboxes()
         self.state = wire.NodeState.WAITING
+
+    def _open_mailboxes(self) -> None:
+        """The loop's data through shared memory (:func:`rtdsst.bridge.mailbox.uses_mailboxes`).
+
+        This node's loop outputs are created now, before READY, so that each exists
+        when the test starts; its inputs are attached when first read. Zenoh still
+        carries the handshake's probes on the loop keys, and everything else.
+        """
+        from rtdsst.bridge.mailbox import Mailbox, mailbox_path, uses_mailboxes
+
+        self._mail_out, self._mail_in = {}, {}
+        config = self.config
+        if not uses_mailboxes(config):
+            return
+
+        channels = self.layouts.channels
+        for ch in self.outputs:
+            if ch in LOOP_PATH:
+                self._mail_out[ch] = Mailbox.create(mailbox_path(config.zenoh.run_id, ch), channels[ch].layout.size)
+        self._mail_in = {ch: None for ch in self.inputs if ch in LOOP_PATH}
+
+    def _mailbox_in(self, channel: str):
+        box = self._mail_in[channel]
+        if box is None:
+            from rtdsst.bridge.mailbox import Mailbox, mailbox_path
+
+            box = self._mail_in[channel] = Mailbox.attach(mailbox_path(self.config.zenoh.run_id, channel),
+                                                          self.layouts.channels[channel].layout.size)
+        return box
 
     def _init_tap(self, pub: dict) -> None:
         """The recording tap (``recorder.tap``): this node's data messages, batched for the recorder.
@@ -383,7 +416,10 @@ class NodeRuntime:
 
         with warnings.catch_warnings():  # printed once on stderr by us, not as a Python warning
             warnings.simplefilter("ignore", RealtimeSettingWarning)
-            applied = apply_realtime(spec, self.name)
+            # the pipelined placement is for its own clocks; in lockstep the nodes run flat out and
+            # on the recorder's core they starved it (taps dropped)
+            loop = self.config.loop
+            applied = apply_realtime(spec, self.name, schedule=loop.schedule if loop.mode == "realtime" else "ring")
         if applied.not_applied:
             print(f"rtdsst node {self.name}: warning: real-time settings not applied, running without them: "
                   + "; ".join(applied.not_applied), file=sys.stderr, flush=True)
@@ -434,6 +470,9 @@ class NodeRuntime:
             self.publish_status(force=True)
         except Exception:  # closing must not mask the node's own error
             pass
+        for box in list(getattr(self, "_mail_out", {}).values()) + list(getattr(self, "_mail_in", {}).values()):
+            if box is not None:
+                box.close()
         side = getattr(self, "side", None)
         close_session(getattr(self, "session", None), getattr(self, "_subscribers", ()))
         if side is not None and side is not getattr(self, "session", None):
@@ -548,6 +587,11 @@ class NodeRuntime:
                     wait = pacer_wait_for(self.applied.policy if self.applied is not None else "other")
                 # the Pacer's first deadline is its t0 + one period: start its grid one period early
                 self.pacer = Pacer(self.step_ns, epoch_to_monotonic_ns(self.t0_ns) - self.step_ns, wait=wait)
+        elif clock == "grid" and realtime:  # its own deadlines t0 + (k + slip) dt (the pipelined schedule)
+            self.timing["lateness_ns"] = np.zeros(self.n_steps, dtype=np.int64)
+            self.pacer = Pacer(self.step_ns, epoch_to_monotonic_ns(self.t0_ns), wait="block")  # it counts only
+            self._grid_t0_ns = self.pacer.t0_ns
+            self._sleep_until = abs_sleeper()
         elif clock == "follows" and realtime:
             # deadline of step k: the end of the period its input opened, t0 + (k + 1 + slip) dt
             self.pacer = Pacer(self.step_ns, epoch_to_monotonic_ns(self.t0_ns), wait="block")
@@ -596,6 +640,81 @@ class NodeRuntime:
             self.counts["overruns"] = self.pacer.overruns
         return self._slip
 
+    def wait_deadline(self, step: int) -> int:
+        """The clock owner on the pipelined schedule: wait for step ``step``'s deadline; returns the slip.
+
+        Its input is then taken (:meth:`take_input`, against :attr:`deadline_ns`) and
+        its output published at once (:meth:`publish`). The late and skip rules are
+        :meth:`publish_paced`'s. Without a pacer (lockstep) it returns at once.
+        """
+        pacer = self.pacer
+        if pacer is None:
+            return 0
+        late, overruns = pacer.late, pacer.overruns
+        self.deadline_ns = pacer.next_deadline_ns
+        self.timing["computed_ns"][step] = time.time_ns()
+        self.timing["lateness_ns"][step] = pacer.wait_next()
+        if step:  # step 0 waits for START's t0; it cannot be late
+            self.counts["late"] += pacer.late - late
+            self.counts["overruns"] += pacer.overruns - overruns
+            if pacer.late > late:
+                self._late_deadline = self.deadline_ns
+        return pacer.skipped
+
+    def wait_grid(self, step: int) -> int:
+        """A follower on the pipelined schedule: wait for its own deadline t0 + (step + slip) dt.
+
+        ``slip`` is the clock owner's skipped periods, from the newest input taken
+        (:meth:`follow_slip`): its grid moves on with the owner's. Returns the
+        deadline (monotonic ns; 0 without a pacer). The wake-up's
+        lateness goes into the timing trace and the pacer's histogram, and a full
+        period or more is an overrun; the step is counted *late* only when its input
+        was not there (:meth:`take_input`): a follower's step has its whole period to
+        reach the next node, which takes it at its own deadline. Behind its grid it
+        does not sleep but yields: the other follower on its core runs at the same
+        FIFO priority, and a process that never blocks would hold it off until it
+        had caught up. Without a pacer (lockstep) it returns at once.
+        """
+        pacer = self.pacer
+        if pacer is None:
+            return 0
+        deadline = self._grid_t0_ns + (step + self._slip) * self.step_ns
+        if time.monotonic_ns() < deadline:
+            self._sleep_until(deadline)
+        else:
+            os.sched_yield()
+        overruns = pacer.overruns
+        self.timing["lateness_ns"][step] = pacer.account(deadline)
+        self.counts["overruns"] += pacer.overruns - overruns
+        return deadline
+
+    def take_input(self, channel: str, step: int, deadline_ns: int) -> wire.Message:
+        """A node's input on the pipelined schedule in real time: message ``step``, taken at its deadline.
+
+        It is normally there: its writer had the whole period before. When it is not,
+        the node waits for it (:meth:`receive`) and never computes with an older one,
+        so the run equals lockstep's bit for bit; the step is then *late* when the
+        message came more than the pacer's threshold (10 % of a period) after the
+        deadline (``deadline_ns``, monotonic; a step the pacer already counted late
+        for its wake-up is not counted twice).
+        """
+        msg = self.latest(channel, step)
+        if msg is not None and msg.step == step:
+            return msg
+        msg = self.receive(channel, step)
+        pacer = self.pacer
+        if pacer is not None and self._late_deadline != deadline_ns \
+                and time.monotonic_ns() - deadline_ns > pacer.late_threshold_ns:
+            self.counts["late"] += 1
+            self._late_deadline = deadline_ns
+        return msg
+
+    def follow_slip(self, msg) -> int:
+        """The clock owner's skipped periods, from the header of the input ``msg`` taken (None: unchanged)."""
+        if msg is not None:
+            self._slip = wire.unwrap_slip(self._slip, msg.slip)
+        return self._slip
+
     def end_step(self, step: int) -> None:
         """After step ``step``: its bookkeeping, unless :meth:`publish_paced` did it."""
         if self._paced_step != step:
@@ -623,7 +742,11 @@ class NodeRuntime:
         buf = self._buffers[channel]
         now = time.time_ns()
         self._layouts[channel].pack_into(buf, step, sample_time_ns, now, values, slip)
-        self.publishers[channel].put(bytes(buf))
+        box = self._mail_out.get(channel)
+        if box is not None:
+            box.write(step, buf)
+        else:
+            self.publishers[channel].put(bytes(buf))
         if self._t_send is not None and channel == self.outputs[0] and 0 <= step < len(self._t_send):
             self._t_send[step] = now
             self._t_done[step] = time.time_ns()
@@ -641,6 +764,8 @@ class NodeRuntime:
         (:class:`~rtdsst.safety.sequence.SequenceCounter`): a SEQUENCE fault naming the
         key. While it waits it keeps its heartbeat and watches its peers'.
         """
+        if channel in self._mail_in:
+            return self._receive_mailbox(channel, step, timeout)
         layout = self.layouts.channels[channel].layout
         inbox = self.inboxes[channel]
         seq = self.sequence[channel]
@@ -690,6 +815,8 @@ class NodeRuntime:
         caller's policy; newer ones stay queued for later, and are classified (sequence,
         second writer) when a later call takes them.
         """
+        if channel in self._mail_in:
+            return self._latest_mailbox(channel, max_step)
         inbox = self.inboxes[channel]
         layout = self.layouts.channels[channel].layout
         best = None
@@ -717,6 +844,55 @@ class NodeRuntime:
         for data in keep:
             inbox.push_back(data)
         return best
+
+    def _latest_mailbox(self, channel: str, max_step: int):
+        """:meth:`latest` from the channel's mailbox: its newest message <= ``max_step``, if not taken before."""
+        box = self._mailbox_in(channel)
+        data = None if box is None else box.read(max_step)
+        if data is None:
+            return None
+        head = wire.unpack_header(data)
+        seq = self.sequence[channel]
+        if head.step <= seq.newest:
+            if seq.classify(head.step, data) is Arrival.CONFLICT:
+                raise self._second_writer(channel, head.step)
+            return None
+        seq.classify(head.step, data)
+        if self.tap_publisher is not None:
+            self._to_tap(data)
+        return self.layouts.channels[channel].layout.unpack(data)
+
+    def _receive_mailbox(self, channel: str, step: int, timeout: float | None):
+        """:meth:`receive` from a mailbox: poll it until message ``step`` is there.
+
+        The sample-clock emulator on the pipelined schedule (it waits for its command,
+        so its result stays exact) and the soil's last measurement. It polls every
+        eighth of a period and, as :meth:`receive` does while it waits, keeps its
+        heartbeat and watches its peers, STOP and aborts.
+        """
+        limit = self.options.timeout if timeout is None else timeout
+        poll_s = max(self.step_ns / 8e9, 20e-6)
+        end = due = None
+        while True:
+            msg = self._latest_mailbox(channel, step)
+            if msg is not None and msg.step == step:
+                return msg
+            now = time.monotonic()
+            if end is None:
+                end, due = now + limit, now + self._wait_slice_s
+            if now >= due:
+                due = now + self._wait_slice_s
+                self.poll_control()
+                self.publish_status()
+                if time.time_ns() >= self._tap_due_ns:
+                    self.flush_tap()
+                self.check_safety()
+                if self.stop_requested:
+                    raise NodeStopped(self.reason)
+            if now >= end:
+                raise Fault(wire.AbortCause.PEER_LOST, f"{self.name}: no {channel} message {step} within {limit:g} s",
+                            step)
+            time.sleep(poll_s)
 
     def _second_writer(self, channel: str, step: int) -> Fault:
         """The SEQUENCE fault of a loop key with two writers (a step that came twice, different)."""

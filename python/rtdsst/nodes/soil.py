@@ -15,6 +15,13 @@ back-to-back steps to catch up would hit the table as a jerk). The physics never
 skips a step: the soil always integrates every dt; after an overrun the test runs
 that many periods behind the START clock.
 
+On the pipelined schedule in real time (:mod:`rtdsst.loop.schedule`) it waits for its
+deadline first (the same grid, late and skip rules), then takes measurement k-1, which
+the emulator had the whole period before to publish, computes reference k and
+publishes it at once. A measurement not there yet is waited for, and the step counted
+late (:meth:`rtdsst.nodes.runtime.NodeRuntime.take_input`): it never computes with
+an older one. In lockstep it waits for measurement k-1, as in the ring.
+
 Safety: a non-finite or out-of-bound reference (``safety.max_acceleration``) is a
 divergence: it is never sent. Its safe state is to send nothing more (the table node
 ramps the table down).
@@ -44,6 +51,8 @@ class SoilNode(LoopNode):
         self.bounds = row_bounds(wire.REFERENCE, config.safety)
         self.names = wire.REFERENCE.field_names
         self.previous = None  # measurement k-1's values (none before step 0)
+        # pipelined in real time: its input taken at its deadline (waited for only when late)
+        self.grid = self.realtime and config.loop.schedule == "pipelined"
         self.elapsed_s = None
 
     def start(self, n_steps: int) -> None:
@@ -54,7 +63,12 @@ class SoilNode(LoopNode):
     def step(self, k: int) -> None:
         io = self.io
         sent, received = self.trace["sent_ns"], self.trace["received_ns"]
-        if k > 0:
+        slip = io.wait_deadline(k) if self.grid else 0
+        if self.grid and k > 0:
+            self.previous = io.take_input("measurement", k - 1, io.deadline_ns).values
+            received[k - 1] = now = time.time_ns()
+            io.note_cycle(now - sent[k - 1])
+        elif k > 0:
             self.previous = io.receive("measurement", k - 1).values
             received[k - 1] = now = time.time_ns()
             io.note_cycle(now - sent[k - 1])
@@ -63,7 +77,10 @@ class SoilNode(LoopNode):
         self.block.step_measured(k, self.previous, row)  # a_table (the compensator's feedback) travels with it
         values = row.tolist()  # floats: checked and packed at half the cost of numpy scalars
         check_values(values, self.names, self.bounds, "soil reference", k)
-        sent[k] = io.publish_paced("reference", k, values)
+        if self.grid:
+            sent[k] = io.publish("reference", k, k * self.step_ns, values, slip)
+        else:
+            sent[k] = io.publish_paced("reference", k, values)
         if k == io.n_steps - 1:  # the last measurement closes the last cycle
             io.receive("measurement", k)
             received[k] = now = time.time_ns()

@@ -44,6 +44,7 @@ __all__ = [
     "AppliedSettings",
     "above_the_chain",
     "critical_core",
+    "loop_cores",
     "lab_spec",
     "RealtimeSettingWarning",
     "apply_off_critical",
@@ -64,6 +65,9 @@ _POLICY_NAMES = {"other": "SCHED_OTHER", "fifo": "SCHED_FIFO", "rr": "SCHED_RR"}
 _RT_THROTTLE_PATH = Path("/proc/sys/kernel/sched_rt_runtime_us")
 
 _warned: set[str] = set()
+
+#: The loop processes that leave the critical core to the soil on the pipelined schedule.
+PIPELINED_OFF_CRITICAL = ("compensator", "emulator")
 
 
 class RealtimeSettingWarning(UserWarning):
@@ -288,8 +292,14 @@ def _set_timer_slack(ns: int, problems: list[str]) -> None:
         problems.append(f"timer slack {ns} ns: {exc.strerror or exc}")
 
 
-def role_priority(spec: RealtimeSpec, role: str) -> int:
-    """The RT priority of ``role`` under ``spec`` (``priority`` plus its rank with ``chain``).
+def role_priority(spec: RealtimeSpec, role: str, schedule: str = "ring") -> int:
+    """The RT priority of ``role`` under ``spec`` (``priority`` plus its rank with ``chain``, in the ring).
+
+    The chain puts each receiver of the ring above its sender, so that a hop's put
+    runs its receiver at once. On the pipelined schedule no hop wakes anyone and every
+    loop process runs at ``priority``: ranked, the emulator polling for a late command
+    preempted the compensator computing it (at 2048 Hz the emulator was late on
+    0.9-6 % of its steps ranked, 0.005-0.05 % unranked).
 
     Parameters
     ----------
@@ -297,13 +307,15 @@ def role_priority(spec: RealtimeSpec, role: str) -> int:
         The ``[realtime]`` settings (``priority``, ``chain``).
     role : str
         The process's role (:data:`CHAIN_RANK`; other roles get ``priority``).
+    schedule : str
+        ``loop.schedule``.
 
     Returns
     -------
     int
         The SCHED_FIFO / SCHED_RR priority.
     """
-    return spec.priority + (CHAIN_RANK.get(role, 0) if spec.chain else 0)
+    return spec.priority + (CHAIN_RANK.get(role, 0) if spec.chain and schedule == "ring" else 0)
 
 
 def top_priority(spec: RealtimeSpec) -> int:
@@ -356,6 +368,50 @@ def above_the_chain(spec: RealtimeSpec, role: str):
         _warn_once(problems, role)
 
 
+def _other_cores(core: int) -> set[int]:
+    """The cores of this machine but ``core``."""
+    try:
+        cores = set(os.sched_getaffinity(0)) | set(range(os.cpu_count() or 1))
+    except (AttributeError, OSError):
+        cores = set(range(os.cpu_count() or 1))
+    cores.discard(core)
+    return cores
+
+
+def loop_cores(spec: RealtimeSpec, role: str, schedule: str = "ring") -> set[int] | None:
+    """The cores of a loop process: the critical core, or off it for a pipelined follower.
+
+    In the ring the three loop processes share the critical core: each hop wakes the
+    next one, and on one core a wake-up costs no cross-core signal. On the pipelined
+    schedule nobody waits on a message and each process wakes on its own clock; what
+    bounds the rate is their CPU per step, and the three do not fit in one core's
+    period at 4096 Hz (``bench/node_cpu.py``). There the soil, the clock owner, keeps
+    the critical core to itself, and the compensator and the table emulator run on
+    the other cores (at 2048 Hz, interleaved runs: 0.1-1.2 pp of late steps over the
+    idle loop this way, 1.4-1.8 pp with the compensator beside the soil).
+
+    Parameters
+    ----------
+    spec : RealtimeSpec
+        The ``[realtime]`` settings (``pin``, ``cpu``).
+    role : str
+        The process's role.
+    schedule : str
+        ``loop.schedule`` (``ring`` or ``pipelined``).
+
+    Returns
+    -------
+    set of int or None
+        The cores, or None without pinning.
+    """
+    core = critical_core(spec)
+    if core is None:
+        return None
+    if schedule == "pipelined" and role in PIPELINED_OFF_CRITICAL:
+        return _other_cores(core) or {core}
+    return {core}
+
+
 def _check_spec(spec: RealtimeSpec) -> None:
     top = max(CHAIN_RANK.values()) if spec.chain else 0
     if spec.policy in ("fifo", "rr") and not 1 <= spec.priority <= 99 - top:
@@ -403,7 +459,8 @@ def critical_core(spec: RealtimeSpec) -> int | None:
 
 
 def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
-                   threads_inherit: bool = True, chain_role: str | None = None) -> AppliedSettings:
+                   threads_inherit: bool = True, chain_role: str | None = None,
+                   schedule: str = "ring") -> AppliedSettings:
     """Apply ``spec`` to the calling process; warn once about what is not permitted.
 
     Parameters
@@ -423,6 +480,10 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
     threads_inherit : bool
         False: set ``SCHED_RESET_ON_FORK`` so that threads and processes created
         later start with the normal policy (they keep the affinity).
+    schedule : str
+        The schedule the loop runs on its clocks: ``pipelined`` (in real time) puts the
+        compensator and the emulator off the critical core (:func:`loop_cores`), and the
+        chain's ranks do not apply (:func:`role_priority`).
 
     Returns
     -------
@@ -441,15 +502,15 @@ def apply_realtime(spec: RealtimeSpec, role: str, *, all_threads: bool = True,
     # of the process (the soil node's: 0.14 s of kernel time), which on the critical
     # core at an RT priority would hold off the lower-priority node already running there.
     locked = _lock_memory(problems) if spec.lock_memory else False
-    core = critical_core(spec)
-    if core is not None:
-        _set_affinity({core}, all_threads, problems)
+    cores = loop_cores(spec, chain_role or role, schedule)
+    if cores is not None:
+        _set_affinity(cores, all_threads, problems)
     if spec.policy != "other":
         throttle = rt_throttle()
         if throttle is not None and throttle < 0:
             _warn_once(["the kernel's RT throttle is disabled (sched_rt_runtime_us = -1): "
                         "a runaway RT loop can lock this core"], role)
-    _set_policy(spec.policy, role_priority(spec, chain_role or role), all_threads, problems,
+    _set_policy(spec.policy, role_priority(spec, chain_role or role, schedule), all_threads, problems,
                 reset_on_fork=not threads_inherit)
     if spec.timer_slack_ns > 0:
         _set_timer_slack(spec.timer_slack_ns, problems)
@@ -484,12 +545,16 @@ def lab_spec(cpu: int | None = None) -> RealtimeSpec:
 
 
 def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
-                       all_threads: bool = True) -> AppliedSettings:
+                       all_threads: bool = True, schedule: str = "ring") -> AppliedSettings:
     """Keep an off-critical-path process (the recorder, a monitor) away from the critical core.
 
     The process is pinned to every allowed core except the critical one
     (:func:`critical_core`) and runs with the normal policy and a raised nice
     value. Without pinning (``spec.pin`` off) only the policy and nice value are set.
+    On the pipelined schedule in real time it may use every core: the followers run at
+    FIFO on the other cores (:func:`loop_cores`), and after a stall they catch up back
+    to back; on a 2-core machine that starved rtdsst-up's heartbeat for a second at
+    4096 Hz (a peer-lost stop), while the soil's core, which no hop wakes, had idle time.
 
     Parameters
     ----------
@@ -501,6 +566,8 @@ def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
         Nice value to add (0..19); higher is kinder to the critical processes.
     all_threads : bool
         Also apply affinity and policy to the threads that already exist.
+    schedule : str
+        The schedule the loop runs on its clocks (``pipelined`` in real time: every core).
 
     Returns
     -------
@@ -510,11 +577,7 @@ def apply_off_critical(spec: RealtimeSpec, role: str, *, nice: int = 10,
     problems: list[str] = []
     core = critical_core(spec)
     if core is not None:
-        try:
-            others = set(os.sched_getaffinity(0)) | set(range(os.cpu_count() or 1))
-        except (AttributeError, OSError):
-            others = set(range(os.cpu_count() or 1))
-        others.discard(core)
+        others = _other_cores(core) | ({core} if schedule == "pipelined" else set())
         if others:
             _set_affinity(others, all_threads, problems)
         else:
