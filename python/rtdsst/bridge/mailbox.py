@@ -60,7 +60,9 @@ def uses_mailboxes(config) -> bool:
     bool
         True on the pipelined schedule in real time.
     """
-    return config.loop.schedule == "pipelined" and config.loop.mode == "realtime"
+    from rtdsst.loop.schedule import clock_schedule
+
+    return clock_schedule(config) == "pipelined"
 
 
 def mailbox_path(run_id: str, channel: str) -> Path:

@@ -65,3 +65,23 @@ def hop_delays(schedule: str) -> HopDelays:
     if schedule == "pipelined":
         return HopDelays(reference=1, command=1, measurement=1)
     raise ValueError(f"loop.schedule: found {schedule!r}, expected one of {', '.join(LOOP_SCHEDULES)}")
+
+
+def clock_schedule(config) -> str:
+    """The schedule the split processes' clocks follow: ``pipelined`` only on that schedule in real time.
+
+    There each node keeps its own clock and takes its inputs from shared memory
+    (docs/realtime.md); in lockstep every node waits for each message, as in the ring,
+    and so the processes are placed and prioritised as the ring's.
+
+    Parameters
+    ----------
+    config : TestConfig
+        The test description (``loop.schedule``, ``loop.mode``).
+
+    Returns
+    -------
+    str
+        ``"pipelined"`` or ``"ring"``.
+    """
+    return "pipelined" if config.loop.schedule == "pipelined" and config.loop.mode == "realtime" else "ring"

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from rtdsst.bridge import wire
 from rtdsst.loop.blocks import I_REF_A_TABLE, N_COMMAND
-from rtdsst.loop.schedule import hop_delays
+from rtdsst.loop.schedule import clock_schedule, hop_delays
 from rtdsst.nodes.runner import LoopNode
 from rtdsst.safety.divergence import check_values, row_bounds
 from rtdsst.safety.kinematics import CommandLimiter
@@ -46,7 +46,7 @@ class CompensatorNode(LoopNode):
             self.block.compensator = CheckedCompensator(self.block.compensator, self.amax, self)
         self.block.reset()
         self.lag = hop_delays(config.loop.schedule).reference
-        self.grid = config.loop.mode == "realtime" and config.loop.schedule == "pipelined"
+        self.grid = clock_schedule(config) == "pipelined"
         self.clock = "grid" if self.grid else "follows"
         self.k = 0
 

@@ -47,7 +47,7 @@ import time
 import numpy as np
 
 from rtdsst.bridge import wire
-from rtdsst.loop.schedule import hop_delays
+from rtdsst.loop.schedule import clock_schedule, hop_delays
 from rtdsst.nodes.runner import LoopNode
 from rtdsst.nodes.runtime import NodeFailure
 from rtdsst.rt.clock import sleep_until_epoch
@@ -86,7 +86,7 @@ class EmulatorNode(LoopNode):
         self.governor, self.table = table_governor(self.block)
         self.wall = config.emulator.clock == "wall"
         self.clock = "wall" if self.wall else "follows"
-        grid = config.loop.mode == "realtime" and config.loop.schedule == "pipelined" and not self.wall
+        grid = clock_schedule(config) == "pipelined" and not self.wall
         if grid:  # pipelined in real time: its own deadlines
             self.clock = "grid"
         self.step = self._step_wall if self.wall else self._step_grid if grid else self._step_sample

@@ -330,11 +330,10 @@ class Launcher:
             self._remove_mailboxes()  # one a killed run of this id left would stop its writer
             self._start_nodes(config_path)
             if self.off_critical:  # after the nodes started: they must not inherit it
+                from rtdsst.loop.schedule import clock_schedule
                 from rtdsst.rt.settings import apply_off_critical
 
-                loop = self.config.loop
-                apply_off_critical(self.config.realtime, "rtdsst-up", nice=0,
-                                   schedule=loop.schedule if loop.mode == "realtime" else "ring")
+                apply_off_critical(self.config.realtime, "rtdsst-up", nice=0, schedule=clock_schedule(self.config))
             self._wait_ready()
             self._start_live_view()
             self._start_warm_core()

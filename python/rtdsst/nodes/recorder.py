@@ -415,11 +415,10 @@ def run_recorder(
         session = open_session(profile or config.zenoh.profile, listen=listen, connect=connect,
                                zenoh_threads=config.realtime.zenoh_threads)
         if off_critical:  # after open: Zenoh's threads exist and are moved too
+            from rtdsst.loop.schedule import clock_schedule
             from rtdsst.rt.settings import apply_off_critical
 
-            loop = config.loop
-            apply_off_critical(config.realtime, "recorder",
-                               schedule=loop.schedule if loop.mode == "realtime" else "ring")
+            apply_off_critical(config.realtime, "recorder", schedule=clock_schedule(config))
         recorded = recorder.keys.recorded(recorder.tap)
         subscribers = [session.declare_subscriber(key, recorder.callback) for key in recorded]
         # the recorder's period changes at START (HANDSHAKE_STATUS_PERIOD_S before): _loop paces it

@@ -412,14 +412,14 @@ class NodeRuntime:
             return None
         import warnings
 
+        from rtdsst.loop.schedule import clock_schedule
         from rtdsst.rt.settings import RealtimeSettingWarning, apply_realtime
 
         with warnings.catch_warnings():  # printed once on stderr by us, not as a Python warning
             warnings.simplefilter("ignore", RealtimeSettingWarning)
             # the pipelined placement is for its own clocks; in lockstep the nodes run flat out and
             # on the recorder's core they starved it (taps dropped)
-            loop = self.config.loop
-            applied = apply_realtime(spec, self.name, schedule=loop.schedule if loop.mode == "realtime" else "ring")
+            applied = apply_realtime(spec, self.name, schedule=clock_schedule(self.config))
         if applied.not_applied:
             print(f"rtdsst node {self.name}: warning: real-time settings not applied, running without them: "
                   + "; ".join(applied.not_applied), file=sys.stderr, flush=True)

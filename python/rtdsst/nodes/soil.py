@@ -33,6 +33,7 @@ import time
 
 from rtdsst.bridge import wire
 from rtdsst.loop.blocks import N_REFERENCE
+from rtdsst.loop.schedule import clock_schedule
 from rtdsst.nodes.runner import LoopNode
 from rtdsst.nodes.runtime import NodeFailure
 from rtdsst.safety.divergence import check_values, row_bounds
@@ -52,7 +53,7 @@ class SoilNode(LoopNode):
         self.names = wire.REFERENCE.field_names
         self.previous = None  # measurement k-1's values (none before step 0)
         # pipelined in real time: its input taken at its deadline (waited for only when late)
-        self.grid = self.realtime and config.loop.schedule == "pipelined"
+        self.grid = self.realtime and clock_schedule(config) == "pipelined"
         self.elapsed_s = None
 
     def start(self, n_steps: int) -> None:
