@@ -7,7 +7,7 @@ import multiprocessing
 import pytest
 
 from rtdsst.bridge import wire
-from rtdsst.bridge.mailbox import Mailbox, uses_mailboxes
+from rtdsst.bridge.mailbox import Mailbox
 from rtdsst.config import TestConfig, replace_in
 
 LAYOUT = wire.COMMAND
@@ -88,7 +88,9 @@ def test_a_read_beside_a_writer_process_is_always_one_whole_message_of_the_step_
 
 
 def test_the_pipelined_schedule_in_real_time_is_the_one_that_uses_mailboxes():
+    from rtdsst.loop.schedule import clock_schedule
+
     config = replace_in(TestConfig(), "loop.schedule", "pipelined")
-    assert uses_mailboxes(replace_in(config, "loop.mode", "realtime"))
-    assert not uses_mailboxes(replace_in(config, "loop.mode", "lockstep"))  # each node waits on Zenoh
-    assert not uses_mailboxes(replace_in(replace_in(config, "loop.schedule", "ring"), "loop.mode", "realtime"))
+    assert clock_schedule(replace_in(config, "loop.mode", "realtime")) == "pipelined"
+    assert clock_schedule(replace_in(config, "loop.mode", "lockstep")) == "ring"  # each node waits on Zenoh
+    assert clock_schedule(replace_in(replace_in(config, "loop.schedule", "ring"), "loop.mode", "realtime")) == "ring"

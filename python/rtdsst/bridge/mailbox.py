@@ -33,7 +33,7 @@ from pathlib import Path
 
 from rtdsst.bridge import wire
 
-__all__ = ["MAILBOX_DEPTH", "Mailbox", "mailbox_path", "remove_mailboxes", "uses_mailboxes"]
+__all__ = ["MAILBOX_DEPTH", "Mailbox", "mailbox_path", "remove_mailboxes"]
 
 #: Messages kept per channel: a follower that catches up after a stall of its core still
 #: reads each step it missed, up to this many (125 ms at 2048 Hz).
@@ -42,27 +42,6 @@ _WORD = struct.Struct("<Q")
 _HEAD = _WORD.size
 _DIRECTORY = Path("/dev/shm")
 _RETRIES = 8  # torn copies in a row before a read gives up (the writer rewrites the slot each step)
-
-
-def uses_mailboxes(config) -> bool:
-    """Whether the loop's data go through mailboxes: the pipelined schedule in real time.
-
-    In lockstep every node waits for the message its step takes, which a mailbox
-    cannot wake it for; in the ring each hop wakes the next node. Both stay on Zenoh.
-
-    Parameters
-    ----------
-    config : TestConfig
-        The test description (``loop.schedule``, ``loop.mode``).
-
-    Returns
-    -------
-    bool
-        True on the pipelined schedule in real time.
-    """
-    from rtdsst.loop.schedule import clock_schedule
-
-    return clock_schedule(config) == "pipelined"
 
 
 def mailbox_path(run_id: str, channel: str) -> Path:

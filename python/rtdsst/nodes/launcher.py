@@ -901,10 +901,11 @@ class Launcher:
 
     def _remove_mailboxes(self) -> None:
         """The loop's shared-memory files of this run (:mod:`rtdsst.bridge.mailbox`), when it uses them."""
-        from rtdsst.bridge.mailbox import remove_mailboxes, uses_mailboxes
+        from rtdsst.bridge.mailbox import remove_mailboxes
+        from rtdsst.loop.schedule import clock_schedule
         from rtdsst.nodes.runtime import LOOP_PATH
 
-        if uses_mailboxes(self.config):
+        if clock_schedule(self.config) == "pipelined":
             remove_mailboxes(self.config.zenoh.run_id, LOOP_PATH)
 
     def _shutdown(self) -> None:

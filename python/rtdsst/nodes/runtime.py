@@ -338,17 +338,18 @@ class NodeRuntime:
         self.state = wire.NodeState.WAITING
 
     def _open_mailboxes(self) -> None:
-        """The loop's data through shared memory (:func:`rtdsst.bridge.mailbox.uses_mailboxes`).
+        """The loop's data through shared memory, on the pipelined schedule in real time.
 
         This node's loop outputs are created now, before READY, so that each exists
         when the test starts; its inputs are attached when first read. Zenoh still
         carries the handshake's probes on the loop keys, and everything else.
         """
-        from rtdsst.bridge.mailbox import Mailbox, mailbox_path, uses_mailboxes
+        from rtdsst.bridge.mailbox import Mailbox, mailbox_path
+        from rtdsst.loop.schedule import clock_schedule
 
         self._mail_out, self._mail_in = {}, {}
         config = self.config
-        if not uses_mailboxes(config):
+        if clock_schedule(config) != "pipelined":
             return
 
         channels = self.layouts.channels
@@ -797,16 +798,20 @@ class NodeRuntime:
                     self._to_tap(data)
                 return msg
             data = None
-            self.poll_control()
-            self.publish_status()  # keep the heartbeat (and the recorder's batch) while blocked on an input
-            if time.time_ns() >= self._tap_due_ns:
-                self.flush_tap()
-            self.check_safety()
-            if self.stop_requested:
-                raise NodeStopped(self.reason)
-            if end is not None and time.monotonic() >= end:
-                raise Fault(wire.AbortCause.PEER_LOST, f"{self.name}: no {channel} message {step} within {limit:g} s",
-                            step)
+            self._while_waiting(channel, step, end, limit)
+
+    def _while_waiting(self, channel: str, step: int, end: float | None, limit: float) -> None:
+        """A receive that waits: heartbeat (and the recorder's batch) kept, STOP, aborts, peers, its time limit."""
+        self.poll_control()
+        self.publish_status()
+        if time.time_ns() >= self._tap_due_ns:
+            self.flush_tap()
+        self.check_safety()
+        if self.stop_requested:
+            raise NodeStopped(self.reason)
+        if end is not None and time.monotonic() >= end:
+            raise Fault(wire.AbortCause.PEER_LOST, f"{self.name}: no {channel} message {step} within {limit:g} s",
+                        step)
 
     def latest(self, channel: str, max_step: int):
         """Newest message with step <= ``max_step`` already received, or ``None`` (no wait).
@@ -852,12 +857,11 @@ class NodeRuntime:
         if data is None:
             return None
         head = wire.unpack_header(data)
-        seq = self.sequence[channel]
-        if head.step <= seq.newest:
-            if seq.classify(head.step, data) is Arrival.CONFLICT:
-                raise self._second_writer(channel, head.step)
+        kind = self.sequence[channel].classify(head.step, data)
+        if kind is Arrival.CONFLICT:
+            raise self._second_writer(channel, head.step)
+        if kind is Arrival.DUPLICATE or kind is Arrival.OLD:  # taken before
             return None
-        seq.classify(head.step, data)
         if self.tap_publisher is not None:
             self._to_tap(data)
         return self.layouts.channels[channel].layout.unpack(data)
@@ -880,18 +884,9 @@ class NodeRuntime:
             now = time.monotonic()
             if end is None:
                 end, due = now + limit, now + self._wait_slice_s
-            if now >= due:
+            if now >= due or now >= end:
                 due = now + self._wait_slice_s
-                self.poll_control()
-                self.publish_status()
-                if time.time_ns() >= self._tap_due_ns:
-                    self.flush_tap()
-                self.check_safety()
-                if self.stop_requested:
-                    raise NodeStopped(self.reason)
-            if now >= end:
-                raise Fault(wire.AbortCause.PEER_LOST, f"{self.name}: no {channel} message {step} within {limit:g} s",
-                            step)
+                self._while_waiting(channel, step, end, limit)
             time.sleep(poll_s)
 
     def _second_writer(self, channel: str, step: int) -> Fault:
