@@ -81,9 +81,12 @@ def one_rate(rate: float, duration: float, workdir: Path, config: Path | None = 
     cmd += ["--rate", f"{rate:g}", "--quiet", *extra] + ([str(config)] if config else [])
     samples = []  # (time.time_ns(), {node: {thread: cpu_s}})
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    pids: dict[str, int] = {}
+    pids: dict[str, int] = {}  # by process: its nodes joined by "+" (the followers may share one)
     while proc.poll() is None:
-        pids.update(node_pids(out_dir))  # rtdsst-up starts them one by one: the first scan may miss some
+        by_pid: dict[int, list] = {}
+        for node, pid in node_pids(out_dir).items():  # rtdsst-up starts them one by one: a scan may miss some
+            by_pid.setdefault(pid, []).append(node)
+        pids.update(("+".join(nodes), pid) for pid, nodes in by_pid.items())
         if pids:
             samples.append((time.time_ns(), {node: thread_cpu(pid) for node, pid in pids.items()}))
         time.sleep(SAMPLE_S)

@@ -9,11 +9,13 @@ It reports, per case:
 * each loop node's late steps (its ``late`` count over its steps; on the pipelined
   schedule a follower's step is late only when its input came after its deadline) and
   overruns, against the idle loop's late fraction in the same run;
-* each loop process's CPU per step, all its threads (``bench/node_cpu.py``'s reading), and
-  its step's own work (from its input taken to its output put, the node's timing trace);
+* each loop process's CPU per step, all its threads (``bench/node_cpu.py``'s reading; the
+  compensator and the emulator share one process on the pipelined schedule unless the
+  case says ``separate``, ``realtime.followers``), and each node's step's own work (from
+  its input taken to its output put, the node's timing trace);
 * the equipment and structure top against the integrated ``ess-eq`` solution.
 
-    .venv/bin/python bench/pipelined_realtime.py [--duration 60] [--cases ring:1000 pipelined:2048 ...]
+    .venv/bin/python bench/pipelined_realtime.py [--duration 60] [--cases ring:1000 pipelined:2048:separate ...]
                                                  [--motion SPEC] [--out bench/results/pipelined_realtime.json]
 
 The default motion is an artificial wave of a minute (the default test's El Centro
@@ -39,19 +41,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/ itself
 from link_realtime import host_idle_loop  # noqa: E402
 from node_cpu import one_rate  # noqa: E402
 
-CASES = ("ring:1000", "pipelined:1024", "pipelined:2048", "pipelined:4096")
+CASES = ("ring:1000", "pipelined:1024", "pipelined:2048", "pipelined:4096", "pipelined:2048:separate",
+         "pipelined:4096:separate")
+FOLLOWERS = ("one-process", "separate")  # realtime.followers
 LOOP_NODES = ("soil", "compensator", "emulator")
 IDLE_S = 5.0
 #: The default case's system under an artificial wave of a minute (the El Centro record is 31 s).
 MOTION = "synth:site=II,group=2,intensity=8,level=frequent,seed=1,duration=62"
 
 
-def parse_case(text: str) -> tuple[str, float]:
-    """``schedule:rate`` -> (schedule, rate [Hz])."""
-    schedule, _, rate = text.partition(":")
-    if schedule not in ("ring", "pipelined") or not rate:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected ring:RATE or pipelined:RATE")
-    return schedule, float(rate)
+def parse_case(text: str) -> tuple[str, float, str]:
+    """``schedule:rate[:followers]`` -> (schedule, rate [Hz], ``realtime.followers``, default one-process)."""
+    schedule, _, rest = text.partition(":")
+    rate, _, followers = rest.partition(":")
+    followers = followers or FOLLOWERS[0]
+    if schedule not in ("ring", "pipelined") or not rate or followers not in FOLLOWERS:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected ring:RATE or pipelined:RATE[:one-process|separate]")
+    return schedule, float(rate), followers
 
 
 def step_work(run_dir: Path, schedule: str) -> dict:
@@ -78,16 +84,20 @@ def step_work(run_dir: Path, schedule: str) -> dict:
     return out
 
 
-def one_case(schedule: str, rate: float, duration: float, workdir: Path, motion: str = "") -> dict:
-    """The idle loop at ``rate``, then the default test on ``schedule`` at ``rate`` in real time (under ``motion``)."""
+def one_case(schedule: str, rate: float, duration: float, workdir: Path, motion: str = "",
+             followers: str = FOLLOWERS[0]) -> dict:
+    """The idle loop at ``rate``, then the default test on ``schedule`` at ``rate`` in real time (under ``motion``).
+
+    ``followers``: ``realtime.followers`` (the compensator and the emulator in one process or two, pipelined).
+    """
     idle = host_idle_loop(rate, IDLE_S)
-    config = workdir / f"{schedule}.toml"
-    config.write_text(f'[loop]\nschedule = "{schedule}"\n')
-    run = one_rate(rate, duration, workdir, config=config, name=f"{schedule}-{rate:g}",
-                   extra=("--motion", motion) if motion else ())
+    name = f"{schedule}-{rate:g}-{followers}"
+    config = workdir / f"{name}.toml"
+    config.write_text(f'[loop]\nschedule = "{schedule}"\n[realtime]\nfollowers = "{followers}"\n')
+    run = one_rate(rate, duration, workdir, config=config, name=name, extra=("--motion", motion) if motion else ())
     summary = run.pop("summary", {}) or {}
     run.pop("rate_hz", None)
-    work = step_work(workdir / f"{schedule}-{rate:g}", schedule)
+    work = step_work(workdir / name, schedule)
     nodes = {}
     for name in LOOP_NODES:
         node = (summary.get("nodes") or {}).get(name) or {}
@@ -102,7 +112,8 @@ def one_case(schedule: str, rate: float, duration: float, workdir: Path, motion:
                 for part in ("equipment_top", "structure_top")}
     late = [n["late_fraction"] for n in nodes.values() if n["late_fraction"] is not None]
     idle_late = idle.get("late_fraction")
-    return dict(schedule=schedule, rate_hz=rate, period_us=1e6 / rate, idle_loop=idle, nodes=nodes,
+    return dict(schedule=schedule, rate_hz=rate, followers=followers if schedule == "pipelined" else None,
+                period_us=1e6 / rate, idle_loop=idle, nodes=nodes,
                 recorder_lost=summary.get("recorder_lost"), lost_total=summary.get("lost_total"),
                 accuracy=accuracy, worst_late_fraction=max(late) if late else None,
                 worst_over_idle_pp=(100 * (max(late) - idle_late)) if late and idle_late is not None else None,
@@ -111,7 +122,9 @@ def one_case(schedule: str, rate: float, duration: float, workdir: Path, motion:
 
 def _print(case: dict) -> None:
     idle = case["idle_loop"]
-    head = (f"{case['schedule']} at {case['rate_hz']:g} Hz ({case['period_us']:.0f} us): exit {case.get('exit_code')}, "
+    followers = f", followers: {case['followers']}" if case.get("followers") else ""
+    head = (f"{case['schedule']} at {case['rate_hz']:g} Hz ({case['period_us']:.0f} us{followers}): "
+            f"exit {case.get('exit_code')}, "
             f"{case.get('steps')}/{case.get('n_steps')} steps; the idle loop late on "
             f"{100 * idle.get('late_fraction', float('nan')):.2f} %")
     print(head, flush=True)
@@ -120,8 +133,11 @@ def _print(case: dict) -> None:
         frac = node["late_fraction"]
         work = node.get("step_work_us") or {}
         print(f"  {name:12s} late {node['late']} ({'-' if frac is None else f'{100 * frac:.2f} %'}), overruns "
-              f"{node['overruns']}, cores {node['cpus']}, CPU {cpu.get(name, float('nan')):.1f} us per step "
-              f"(its step's work p50 {work.get('p50', float('nan')):.1f} us)", flush=True)
+              f"{node['overruns']}, cores {node['cpus']}, its step's work p50 {work.get('p50', float('nan')):.1f} us",
+              flush=True)
+    if cpu:
+        print("  CPU per step, each process (all threads): "
+              + ", ".join(f"{process} {us:.1f} us" for process, us in cpu.items()), flush=True)
     eq = case["accuracy"]["equipment_top"]
     if eq.get("nrms_pct") is not None:
         print(f"  equipment top vs ess-eq: peak {eq['peak_error_pct']:+.2f} %, NRMS {eq['nrms_pct']:.2f} %; "
@@ -134,7 +150,7 @@ def _print(case: dict) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", type=parse_case, nargs="+", default=[parse_case(c) for c in CASES],
-                    help="schedule:rate of each run (default: %(default)s)".replace("%(default)s", " ".join(CASES)))
+                    help="schedule:rate[:one-process|separate] of each run (default: " + " ".join(CASES) + ")")
     ap.add_argument("--duration", type=float, default=60.0, help="test length of each run [s] (default 60)")
     ap.add_argument("--motion", default=MOTION, help="rtdsst-up --motion of every run ('': the default test's "
                     "El Centro, 31 s; default: %(default)s)")
@@ -145,8 +161,8 @@ def main(argv=None) -> int:
                 motion=args.motion)
     cases = []
     with tempfile.TemporaryDirectory(prefix="rtdsst-pipelined-rt-") as tmp:
-        for schedule, rate in args.cases:
-            cases.append(one_case(schedule, rate, args.duration, Path(tmp), args.motion))
+        for schedule, rate, followers in args.cases:
+            cases.append(one_case(schedule, rate, args.duration, Path(tmp), args.motion, followers))
             _print(cases[-1])
     meta["loadavg_end"] = list(os.getloadavg())
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -25,7 +25,7 @@ def realtime_up(out_dir: Path, duration: float, start_within: float, standin: bo
 
 
 def node_pids(out_dir: Path) -> dict[str, int]:
-    """pids of the node processes rtdsst-up started for ``out_dir`` (their command lines name it)."""
+    """pid of each node rtdsst-up started for ``out_dir`` (from their command lines; nodes in one process share it)."""
     found = {}
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
@@ -35,7 +35,9 @@ def node_pids(out_dir: Path) -> dict[str, int]:
         except OSError:
             continue
         if b"rtdsst.cli.node_cmd" in argv and str(out_dir).encode() in argv:
-            found[argv[argv.index(b"rtdsst.cli.node_cmd") + 1].decode()] = int(entry)
+            names = [argv[argv.index(b"rtdsst.cli.node_cmd") + 1]]  # and the nodes sharing its process
+            names += [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == b"--and"]
+            found.update((name.decode(), int(entry)) for name in names)
     return found
 
 

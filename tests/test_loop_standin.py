@@ -143,7 +143,7 @@ def alive(pid: int) -> bool:
 
 
 def node_pids(out_dir) -> dict:
-    """pids of the node processes started for ``out_dir`` (scanning /proc cmdlines)."""
+    """pid of each node started for ``out_dir`` (scanning /proc cmdlines; nodes sharing a process, its pid)."""
     import os
 
     found = {}
@@ -156,7 +156,9 @@ def node_pids(out_dir) -> dict:
         except OSError:
             continue
         if b"rtdsst.cli.node_cmd" in argv and str(out_dir).encode() in argv:
-            found[argv[argv.index(b"rtdsst.cli.node_cmd") + 1].decode()] = int(entry)
+            names = [argv[argv.index(b"rtdsst.cli.node_cmd") + 1]]  # and the nodes sharing its process
+            names += [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == b"--and"]
+            found.update((name.decode(), int(entry)) for name in names)
     return found
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rtdsst.bridge import wire
-from rtdsst.config import TestConfig
+from rtdsst.config import TestConfig, replace_in
 from rtdsst.errors import ConfigError
 from rtdsst.nodes.runner import LoopNode, run_node
 from rtdsst.nodes.runtime import NodeOptions, NodeStopped
@@ -178,3 +178,116 @@ def test_a_placed_node_writes_its_files_at_the_normal_policy_after_its_session_c
                           realtime_settings=applied)
     run_node(node, options, runtime=lambda o, extra_outputs=(): FakeRuntime(o, extra_outputs))
     assert order == (["safe stop", "close", "normal", "files"] if applied else ["safe stop", "close", "files"])
+
+
+# --- several nodes in one process (the followers of the pipelined schedule in real time) -------------------------
+
+
+class GridNode(CountingNode):
+    """A follower on the pipelined schedule's grid; notes each step in the shared ``order``."""
+
+    clock = "grid"
+
+    def __init__(self, name, order, **kw):
+        super().__init__(**kw)
+        self.name, self.order = name, order
+        self.traces = {name: 2}
+
+    def step(self, k):
+        self.order.append((self.name, k))
+        if k == self.fail_at:
+            raise self.error
+        self.trace[self.name][k] = (k, -k)
+
+
+class StoppableRuntime(FakeRuntime):
+    def request_stop(self, reason):
+        self.stop_reason = reason
+
+
+def _run_together(nodes, tmp_path, **runtime_kw):
+    from rtdsst.nodes.runner import run_nodes
+
+    FakeRuntime.instances.clear()
+    members = [(n, NodeOptions(n.name, TestConfig(), out_dir=tmp_path, blocks="rtdsst.loop.build")) for n in nodes]
+    code = run_nodes(members, runtime=lambda o, extra_outputs=(): StoppableRuntime(o, extra_outputs, **runtime_kw))
+    return code, list(FakeRuntime.instances)
+
+
+def test_nodes_sharing_a_process_step_in_turn_each_with_its_own_files(tmp_path):
+    order = []
+    emulator, compensator = GridNode("emulator", order), GridNode("compensator", order)
+    code, ios = _run_together([emulator, compensator], tmp_path)
+    assert code == ExitCode.OK
+    assert order == [(name, k) for k in range(5) for name in ("emulator", "compensator")]
+    for name in ("emulator", "compensator"):
+        stats, arrays = _files(tmp_path, name)
+        assert stats["state"] == "done" and stats["steps"] == 5
+        assert arrays[name][:, 0].tolist() == [0, 1, 2, 3, 4]
+    assert [rt.options.realtime_settings for rt in ios] == [False, False]  # only the first would apply them
+
+
+def test_a_fault_of_one_node_ends_the_other_in_its_safe_state_at_once(tmp_path):
+    order = []
+    emulator = GridNode("emulator", order)
+    compensator = GridNode("compensator", order, fail_at=3, error=Fault(wire.AbortCause.DIVERGENCE,
+                                                                        "drive diverged", 3))
+    code, ios = _run_together([emulator, compensator], tmp_path)
+    assert code == ExitCode.FAULT  # the process's worst: the compensator's own fault
+    assert order[-2:] == [("emulator", 3), ("compensator", 3)]  # nothing stepped after it
+    assert ios[1].announced is compensator.stopped_with  # its fault is announced, by it
+    assert ios[0].announced is None or getattr(ios[0].announced, "external", False)
+    followed = emulator.stopped_with  # the table node ramps the table down: its safe state
+    assert followed is not None and followed.external and followed.cause == wire.AbortCause.DIVERGENCE
+    assert "compensator in this process ended" in followed.describe()
+    assert _files(tmp_path, "emulator")[0]["state"] == "stopped"
+    assert _files(tmp_path, "compensator")[0]["state"] == "failed"
+
+
+def test_only_followers_on_the_grid_clock_share_a_process(tmp_path, capsys):
+    order = []
+    soil = GridNode("soil", order)
+    soil.clock = "paced"  # the clock owner: stepping it in turn would hold its deadline for the others
+    code, ios = _run_together([GridNode("emulator", order), soil], tmp_path)
+    assert code == ExitCode.USAGE and ios == [] and order == []
+    err = capsys.readouterr().err
+    assert "soil runs on the 'paced' clock" in err and 'expected "grid"' in err
+
+
+def test_a_node_that_cannot_join_stops_the_other_s_handshake(tmp_path):
+    code, ios = _run_together([GridNode("emulator", []), GridNode("compensator", [])], tmp_path,
+                              fail_handshake=RuntimeError("handshake not done after 5 s"))
+    assert code == ExitCode.FAULT
+    assert all("could not join" in rt.stop_reason for rt in ios)
+    assert all(_files(tmp_path, n)[0]["state"] == "failed" for n in ("emulator", "compensator"))
+
+
+def test_the_followers_share_a_process_only_pipelined_in_real_time_with_the_sample_clock():
+    from rtdsst.nodes.runner import process_groups
+
+    names = ("soil", "compensator", "emulator", "recorder")
+    pipelined = replace_in(replace_in(TestConfig(), "loop.schedule", "pipelined"), "loop.mode", "realtime")
+    assert process_groups(pipelined, names) == (("soil",), ("emulator", "compensator"), ("recorder",))
+    alone = ((n,) for n in names)
+    assert process_groups(replace_in(pipelined, "realtime.followers", "separate"), names) == tuple(alone)
+    for key, value in (("loop.mode", "lockstep"), ("loop.schedule", "ring"), ("emulator.clock", "wall")):
+        assert process_groups(replace_in(pipelined, key, value), names) == tuple((n,) for n in names), key
+    assert process_groups(pipelined, ("soil", "compensator", "recorder")) == (("soil",), ("compensator",),
+                                                                               ("recorder",))
+
+
+def test_every_stop_signal_handler_of_a_process_hears_a_signal():
+    import os
+    import signal
+
+    from rtdsst.nodes.session import StopSignals
+
+    heard = []
+    first = StopSignals(lambda why: heard.append(("first", why)))
+    second = StopSignals(lambda why: heard.append(("second", why)))
+    try:
+        os.kill(os.getpid(), signal.SIGTERM)
+    finally:
+        second.restore()
+        first.restore()
+    assert heard == [("second", "signal SIGTERM"), ("first", "signal SIGTERM")]

@@ -103,11 +103,12 @@ def test_the_link_node_and_a_lab_table_refuse_the_pipelined_schedule():
 
 @pytest.mark.slow
 @pytest.mark.realtime
-def test_pipelined_in_real_time_equals_the_in_process_loop_bit_for_bit_through_the_mailboxes(tmp_path):
+@pytest.mark.parametrize("followers", ["one-process", "separate"])
+def test_pipelined_in_real_time_equals_the_in_process_loop_bit_for_bit_through_the_mailboxes(tmp_path, followers):
     from rtdsst.bridge.mailbox import mailbox_path
 
     toml = tmp_path / "pipelined.toml"
-    toml.write_text('[loop]\nschedule = "pipelined"\n')
+    toml.write_text(f'[loop]\nschedule = "pipelined"\n[realtime]\nfollowers = "{followers}"\n')
     run_id = f"test-pipelined-{os.getpid()}"
     stale = mailbox_path(run_id, "reference")  # a killed run of the same id left its file: removed first
     stale.write_bytes(b"old")
@@ -138,6 +139,12 @@ def test_pipelined_in_real_time_equals_the_in_process_loop_bit_for_bit_through_t
                                                                                        "emulator")}
     if len(cpus["soil"]) == 1 and (os.cpu_count() or 1) > 1:
         assert cpus["soil"][0] not in cpus["compensator"] + cpus["emulator"], cpus
+    # the followers in one process (its one wake-up a step) or a process each; the soil in its own
+    pid = {n: p["pid"] for n, p in summary["processes"].items()}
+    assert pid["soil"] not in (pid["compensator"], pid["emulator"])
+    assert (pid["compensator"] == pid["emulator"]) == (followers == "one-process"), pid
+    logs = {p.name for p in (run / "logs").iterdir()}
+    assert ("emulator+compensator.log" in logs) == (followers == "one-process"), logs
 
 
 def test_pipelined_real_time_is_refused_across_hosts():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from rtdsst.cli.overrides import add_override_arguments, apply_overrides
@@ -46,6 +47,11 @@ def _add_arguments(p) -> None:
     p.add_argument("--timeout", type=float, default=20.0, help="longest wait for one input or the handshake [s]")
     p.add_argument("--start-timeout", type=float, default=300.0, help="longest wait for the start handshake [s]")
     p.add_argument("--blocks", default="rtdsst.loop.build", help="module building the loop blocks")
+    p.add_argument("--and", dest="cohosted", nargs=argparse.REMAINDER, default=[], metavar="NAME ...",
+                   help="another loop node in this process, with its own options (every option after it "
+                        "is its own; it may end with --and in turn). Step k of each runs in the order given, "
+                        "on one clock: followers on the pipelined schedule in real time only (rtdsst-up "
+                        "starts the emulator --and the compensator so)")
     p.set_defaults(func=run)
 
 
@@ -91,13 +97,28 @@ def run_loop(args) -> int:
 def run(args) -> int:
     # The real-time settings are applied by the node itself once its model is built
     # (NodeRuntime, before the session opens): mlockall/FIFO during the build made it > 10x slower.
+    from rtdsst.nodes import run_process
+
+    options = _node_options(args)
+    cohosted = []
+    rest = args.cohosted
+    while rest:  # NAME [options] [--and NAME [options] ...]: the same options, for each node
+        parser = argparse.ArgumentParser(prog="rtdsst node ... --and")
+        _add_arguments(parser)
+        more = parser.parse_args(rest)
+        cohosted.append((more.name, _node_options(more)))
+        rest = more.cohosted
+    return run_process(args.name, options, cohosted)
+
+
+def _node_options(args):
+    """The :class:`~rtdsst.nodes.runtime.NodeOptions` of one node from its command-line options."""
     from rtdsst.config import load_config
     from rtdsst.config.run_id import require_run_id
-    from rtdsst.nodes import run_process
     from rtdsst.nodes.runtime import NodeOptions
 
     config = require_run_id(apply_overrides(load_config(args.config), args), f"rtdsst node {args.name}")
-    options = NodeOptions(
+    return NodeOptions(
         name=args.name,
         config=config,
         profile=config.zenoh.profile,
@@ -111,7 +132,6 @@ def run(args) -> int:
         blocks=args.blocks,
         realtime_settings=True,
     )
-    return run_process(args.name, options)
 
 
 def main(argv=None) -> int:

@@ -1027,6 +1027,10 @@ class RealtimeSpec:
                                doc="single: all of a process's Zenoh runtimes on one worker thread (ZENOH_RUNTIME), so "
                                    "a message wakes fewer threads; default: Zenoh's own pools. A ZENOH_RUNTIME "
                                    "already in the environment wins")
+    followers: str = param("one-process", choices=("one-process", "separate"),
+                           doc="on the pipelined schedule in real time: one-process: the compensator and the "
+                               "emulator (sample clock) share one process and its one wake-up a step, the "
+                               "emulator's step first; separate: a process each (docs/realtime.md)")
     pacer: str = param("auto", choices=("auto", "sleep", "hybrid"),
                        doc="how the soil waits for its deadline: sleep, or hybrid (sleep, then spin the last quarter "
                            "period, at most 200 us); auto: hybrid under fifo/rr, sleep otherwise")

@@ -22,14 +22,30 @@ NODE_MODULES = {
 }
 
 
-def run_process(name: str, options) -> int:
-    """Run process ``name`` (:data:`NODE_MODULES`) with ``options``; returns its exit code."""
+def run_process(name: str, options, cohosted=()) -> int:
+    """Run process ``name`` (:data:`NODE_MODULES`) with ``options``; returns its exit code.
+
+    ``cohosted``: ``(name, options)`` of further loop nodes stepped in this process after
+    it, on its clock (:func:`rtdsst.nodes.runner.run_nodes`).
+    """
     import importlib
+
+    from rtdsst.errors import ConfigError
 
     module = importlib.import_module(NODE_MODULES[name])
     node_class = getattr(module, "NODE", None)
     if node_class is None:
+        if cohosted:
+            raise ConfigError(f"rtdsst node {name} --and ...: the {name} is not a loop node; only loop nodes "
+                              "share a process")
         return int(module.run_node(options))
-    from rtdsst.nodes.runner import run_node
+    from rtdsst.nodes.runner import run_nodes
 
-    return run_node(node_class(), options)
+    members = [(node_class(), options)]
+    for other, other_options in cohosted:
+        other_class = getattr(importlib.import_module(NODE_MODULES[other]), "NODE", None)
+        if other_class is None:
+            raise ConfigError(f"rtdsst node {name} --and {other}: the {other} is not a loop node; only loop nodes "
+                              "share a process")
+        members.append((other_class(), other_options))
+    return run_nodes(members)

@@ -3,14 +3,17 @@
 Without options it runs the built-in default test (the paper's system under the
 default El Centro record, realtime at 1 kHz) and writes ``runs/<timestamp>/``:
 ``run.mcap`` (every message, by the recorder), ``summary.json``, ``config.json``
-(the effective test description), one ``<node>.json``/``.npz`` per process and
-``logs/<node>.log``.
+(the effective test description), one ``<node>.json``/``.npz`` per node and
+``logs/<process>.log`` (``emulator+compensator.log`` for the two followers that
+share a process on the pipelined schedule in real time:
+:func:`rtdsst.nodes.runner.process_groups`).
 
 Sequence: resolve the ground motion once (``RUN_DIR/motion.csv``, at the loop's
 samples, named in ``config.json`` as ``motion.resolved``: every process reads that
 record), open a Zenoh session, start every node as ``python -m rtdsst.cli.node_cmd
-NAME``, wait until each reports READY (its subscribers heard a probe on every input:
-no message lost at start), send START with t0, show progress on stderr, and stop
+NAME`` (``NAME ... --and NAME ...`` for nodes sharing a process), wait until each
+reports READY (its subscribers heard a probe on every input: no message lost at
+start), send START with t0, show progress on stderr, and stop
 everything at the end, on Ctrl-C/SIGTERM, or as soon as any process dies (exit
 code 1, naming it and why).
 
@@ -47,7 +50,7 @@ from rtdsst.config import replace_in, write_config_json
 from rtdsst.config.run_id import resolve_run_id
 from rtdsst.errors import ConfigError, DemandError, OutputError, RtdsstError
 from rtdsst.json_io import json_default
-from rtdsst.nodes.runner import DEFAULT_BLOCKS, blocks_module, check_split_schedule
+from rtdsst.nodes.runner import DEFAULT_BLOCKS, blocks_module, check_split_schedule, process_groups
 from rtdsst.nodes.session import (
     LAUNCHER_NAME,
     ExitCode,
@@ -281,7 +284,9 @@ class Launcher:
         self.loop_nodes = LOOP_NODES + (self.table,)  # the processes of the loop, started or not
         self.names = self.loop_nodes + (() if args.no_recorder else ("recorder",))  # everyone in the handshake
         self.started = tuple(n for n in self.names if not (self.outside and n == self.table))
-        self.procs: dict[str, subprocess.Popen] = {}
+        self.procs: dict[str, subprocess.Popen] = {}  # by node: nodes sharing a process share its entry
+        self.groups = process_groups(self.config, self.started)
+        self.label = {name: "+".join(group) for group in self.groups for name in group}  # its process, logs/
         self.status: dict[str, tuple] = {}
         self.interrupted = ""
         self.keys = wire.Keys(self.config.zenoh.run_id)
@@ -483,22 +488,30 @@ class Launcher:
             print(f"rtdsst-up: waiting for the table node started elsewhere (table.link.kind = outside), e.g. "
                   f"rtdsst node {self.table} --run-id {self.config.zenoh.run_id}{where} --config <this test's TOML>; "
                   f"--start-timeout {self.options.start_timeout:g} s", file=sys.stderr, flush=True)
-        for name in self.started:
-            cmd = [sys.executable, "-m", "rtdsst.cli.node_cmd", name, "--config", str(config_path),
-                   "--out", str(self.run_dir), "--timeout", str(self.options.timeout),
-                   "--start-timeout", str(self.options.start_timeout), "--blocks", self.options.blocks]
-            cmd += self.links.node_args[name]
-            log = open(self.run_dir / "logs" / f"{name}.log", "wb")
-            self.procs[name] = subprocess.Popen(
+        for group in self.groups:
+            cmd = [sys.executable, "-m", "rtdsst.cli.node_cmd"]
+            for i, name in enumerate(group):  # the others step after the first, in its process (--and)
+                cmd += (["--and"] if i else []) + [
+                    name, "--config", str(config_path), "--out", str(self.run_dir),
+                    "--timeout", str(self.options.timeout), "--start-timeout", str(self.options.start_timeout),
+                    "--blocks", self.options.blocks] + self.links.node_args[name]
+            log = open(self.run_dir / "logs" / f"{self.label[group[0]]}.log", "wb")
+            proc = subprocess.Popen(
                 cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                 start_new_session=True,  # Ctrl-C reaches rtdsst-up only; it stops the nodes in order
                 preexec_fn=_die_with_parent,
             )
             log.close()
+            for name in group:
+                self.procs[name] = proc
             try:  # readable the moment the process ends: death is seen at once
-                self.pidfds[name] = os.pidfd_open(self.procs[name].pid)
+                self.pidfds[group[0]] = os.pidfd_open(proc.pid)
             except (AttributeError, OSError):
                 pass
+
+    def _processes(self) -> list:
+        """Each process started, once (nodes sharing a process share its entry in :attr:`procs`)."""
+        return list({id(p): p for p in self.procs.values()}.values())
 
     # --- status -----------------------------------------------------------------------
     def _read_status(self, timeout: float) -> None:
@@ -528,7 +541,8 @@ class Launcher:
             code = proc.poll()
             if code is None or (code == 0 and name in allow_exit):
                 continue
-            raise UpFailure(f"process {name} (pid {proc.pid}) {self._exit_text(code)}: {self._last_log_line(name)}")
+            raise UpFailure(f"process {self.label.get(name, name)} (pid {proc.pid}) {self._exit_text(code)}: "
+                            f"{self._last_log_line(name)}")
 
     @staticmethod
     def _exit_text(code: int) -> str:
@@ -538,7 +552,8 @@ class Launcher:
 
     def _last_log_line(self, name: str) -> str:
         try:
-            lines = (self.run_dir / "logs" / f"{name}.log").read_text(errors="replace").strip().splitlines()
+            lines = (self.run_dir / "logs" / f"{self.label.get(name, name)}.log").read_text(
+                errors="replace").strip().splitlines()
         except OSError:
             lines = []
         return lines[-1] if lines else "no output"
@@ -627,7 +642,8 @@ class Launcher:
         rank, name, proc, code = min(bad, key=lambda b: b[0])
         cause = wire.AbortCause.PROCESS_DIED
         return UpFault(name, cause,
-                       f"process {name} (pid {proc.pid}) {self._exit_text(code)}: {self._last_log_line(name)}",
+                       f"process {self.label.get(name, name)} (pid {proc.pid}) {self._exit_text(code)}: "
+                       f"{self._last_log_line(name)}",
                        follower=rank == 2)
 
     def _abort_seen(self) -> UpFault | None:
@@ -920,7 +936,7 @@ class Launcher:
                 self.links.close()  # after the nodes: the secure router carries their last messages
 
     def _shutdown_processes(self) -> None:
-        alive = [p for p in self.procs.values() if p.poll() is None]
+        alive = [p for p in self._processes() if p.poll() is None]
         if alive and self.session is not None:
             try:
                 self.control.put(wire.CONTROL.pack(0, 0, time.time_ns(), (wire.ControlCode.STOP, 0)))
@@ -929,7 +945,7 @@ class Launcher:
         # after a fault the safe stop already waited for the nodes: escalate sooner
         graces = (0.2, 2.0, 5.0) if self.fault is not None else (5.0, 5.0, 5.0)
         for sig, grace in zip((None, signal.SIGTERM, signal.SIGKILL), graces):
-            alive = [p for p in self.procs.values() if p.poll() is None]
+            alive = [p for p in self._processes() if p.poll() is None]
             if not alive:
                 break
             for p in alive:

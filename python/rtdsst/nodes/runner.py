@@ -32,6 +32,7 @@ from __future__ import annotations
 import importlib
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -139,45 +140,124 @@ def check_split_schedule(config, node: str = "") -> None:
                           "loop passes its data through shared memory")
 
 
+#: The followers that share one process on the pipelined schedule in real time
+#: (``realtime.followers = "one-process"``), in step order: the emulator's measurement
+#: goes to the soil, the clock owner, so it is put first; the compensator's command is
+#: for the emulator's next step.
+COHOSTED_FOLLOWERS = ("emulator", "compensator")
+
+
+def process_groups(config, names) -> tuple[tuple[str, ...], ...]:
+    """The processes that run the nodes ``names``: each a tuple of the nodes it steps, in order.
+
+    One node a process, except on the pipelined schedule in real time with the
+    sample-clock emulator and ``realtime.followers = "one-process"``: the compensator
+    and the emulator then share one (:data:`COHOSTED_FOLLOWERS`, :func:`run_nodes`), so
+    their core wakes once a step instead of twice (a paced wake-up alone costs a
+    process 20-35 us of CPU on a VM; docs/realtime.md).
+
+    Parameters
+    ----------
+    config : TestConfig
+        The effective test description.
+    names : sequence of str
+        The processes to start, in start order.
+
+    Returns
+    -------
+    tuple of tuple of str
+        The groups, in the order of their first node in ``names``.
+    """
+    from rtdsst.loop.schedule import clock_schedule
+
+    names = tuple(names)
+    shared = (clock_schedule(config) == "pipelined" and config.realtime.followers == "one-process"
+              and config.emulator.clock != "wall" and all(n in names for n in COHOSTED_FOLLOWERS))
+    groups = []
+    for name in names:
+        if shared and name in COHOSTED_FOLLOWERS:
+            if name == names[min(names.index(n) for n in COHOSTED_FOLLOWERS)]:
+                groups.append(COHOSTED_FOLLOWERS)
+            continue
+        groups.append((name,))
+    return tuple(groups)
+
+
 def run_node(node: LoopNode, options: NodeOptions, runtime=NodeRuntime) -> int:
     """Run ``node`` as the process ``options.name`` from build to files; returns the exit code.
 
     ``runtime`` makes the node's bus from ``(options, extra_outputs=...)`` (tests give a fake one).
     """
-    config = options.config
-    name = options.name or node.name
-    io = None
-    code = ExitCode.OK
+    return run_nodes([(node, options)], runtime)
+
+
+def run_nodes(members, runtime=NodeRuntime) -> int:
+    """Run the loop nodes ``members`` in this process, each step in their order; returns the exit code.
+
+    ``members`` is a list of ``(node, options)``; one is the usual process
+    (:func:`run_node`). Several share the process's clock (:func:`check_cohosted`:
+    followers on the pipelined schedule in real time, :func:`process_groups`): each
+    keeps its own session, handshake, heartbeat, traces and files, and step k of each
+    runs in turn, so the process wakes once a step. The first node's ``[realtime]``
+    settings are the process's. An early end of one ends the others at once, each in
+    its safe state (they only followed it: exit code SAFE_STOP), and the process exits
+    with the worst code of its nodes.
+
+    ``runtime`` makes each node's bus from ``(options, extra_outputs=...)`` (tests give a fake one).
+    """
+    members = [(node, options if i == 0 else replace(options, realtime_settings=False))
+               for i, (node, options) in enumerate(members)]
+    names = [options.name or node.name for node, options in members]
+    ios: list = [None] * len(members)
+    codes = [ExitCode.OK] * len(members)
     try:
-        check_split_schedule(config, name)
-        node.factory = blocks_module(options.blocks)
-        node.step_ns = config.loop.period_ns
-        node.realtime_settings = options.realtime_settings
-        node.build(config)
-        io = node.io = runtime(options, extra_outputs=node.extra_outputs)
-        io.handshake()
-        io.allocate_timing(io.n_steps)
-        node.start(io.n_steps)
-        realtime = config.loop.mode == "realtime" if node.realtime is None else node.realtime
-        io.start_clock(node.clock, node.step_ns, realtime)
+        for (node, options), name in zip(members, names):
+            config = options.config
+            check_split_schedule(config, name)
+            node.factory = blocks_module(options.blocks)
+            node.step_ns = config.loop.period_ns
+            node.realtime_settings = options.realtime_settings
+            node.build(config)
+        check_cohosted(members, names)
+        for i, (node, options) in enumerate(members):
+            ios[i] = node.io = runtime(options, extra_outputs=node.extra_outputs)
+        _handshake(ios, names)
+        for (node, options), io in zip(members, ios):
+            io.allocate_timing(io.n_steps)
+            node.start(io.n_steps)
+            realtime = options.config.loop.mode == "realtime" if node.realtime is None else node.realtime
+            io.start_clock(node.clock, node.step_ns, realtime)
+        steppers = [(node.step, io.end_step) for (node, _), io in zip(members, ios)]
+        current = 0
         try:
-            for k in range(io.n_steps):
-                node.step(k)
-                io.end_step(k)
-            io.state = wire.NodeState.DONE
-        except Exception as exc:  # any early end while running: announce it, then the safe state
-            code, fault = _end_running(io, name, exc)
-            node.safe_stop(fault)
+            for k in range(ios[0].n_steps):
+                for current in range(len(steppers)):  # which one, should it end the loop
+                    step, end_step = steppers[current]
+                    step(k)
+                    end_step(k)
+            for io in ios:
+                io.state = wire.NodeState.DONE
+        except Exception as exc:  # any early end while running: announce it, then the safe states
+            codes[current], fault = _end_running(ios[current], names[current], exc)
+            members[current][0].safe_stop(fault)
+            for i, (node, _) in enumerate(members):
+                if i != current:
+                    codes[i], followed = _end_running(ios[i], names[i], _cohost_ended(names[current], fault))
+                    node.safe_stop(followed)
     except NodeStopped as exc:  # before START (a signal, STOP, an abort): nothing moved
-        io.state = wire.NodeState.STOPPED
-        io.reason = str(exc)
-        code = ExitCode.SAFE_STOP
+        for i, io in enumerate(ios):
+            if io is not None:
+                io.state = wire.NodeState.STOPPED
+                io.reason = str(exc)
+            codes[i] = ExitCode.SAFE_STOP
     except Exception as exc:  # before START: it could not join the test
-        code = _end_before_start(io, name, exc)
+        for i, name in enumerate(names):
+            codes[i] = _end_before_start(ios[i], name, exc)
     finally:
-        if io is not None:
-            io.close()
-        if options.realtime_settings:
+        for io in ios:
+            if io is not None:
+                io.close()
+        if members[0][1].realtime_settings:
             # the loop, its safe stop and its last messages are over (the session closed at its
             # priority, so they all left): the files at the normal policy. At the chain's priority on
             # the critical core this work held off the kernel's deferred network work (its softirq
@@ -186,9 +266,80 @@ def run_node(node: LoopNode, options: NodeOptions, runtime=NodeRuntime) -> int:
             from rtdsst.rt import settings
 
             settings.restore_normal()
-        if io is not None:
-            _write_files(options.out_dir, name, node, io)
-    return int(code)
+        for (node, options), name, io in zip(members, names, ios):
+            if io is not None:
+                if getattr(io, "applied", None) is None and getattr(ios[0], "applied", None) is not None:
+                    io.applied = ios[0].applied  # the process's settings, applied once
+                _write_files(options.out_dir, name, node, io)
+    return int(_worst(codes))
+
+
+def check_cohosted(members, names) -> None:
+    """Several nodes share a process only as followers on the pipelined schedule in real time.
+
+    Each then keeps its own deadlines on the soil's grid (the ``grid`` clock, set by its
+    ``build``) and takes step k-1 of its inputs, so stepping them in turn never waits
+    for a node further on in the same process. A ring, lockstep, the clock owner or the
+    wall-clock emulator would: refused.
+
+    Raises
+    ------
+    ConfigError
+        A node of several in one process is not on the ``grid`` clock.
+    """
+    if len(members) < 2:
+        return
+    for (node, _), name in zip(members, names):
+        if node.clock != "grid":
+            raise ConfigError(f"rtdsst node {' --and '.join(names)}: {name} runs on the {node.clock!r} clock, "
+                              'expected "grid": nodes share a process only as followers on the pipelined '
+                              'schedule in real time (loop.schedule = "pipelined", --mode realtime, the '
+                              'emulator on its sample clock)')
+
+
+def _handshake(ios, names) -> None:
+    """Every node's handshake at once (each waits for START on its own session; threads for several)."""
+    if len(ios) == 1:
+        ios[0].handshake()
+        return
+    import threading
+
+    errors: list = [None] * len(ios)
+
+    def run(i):
+        try:
+            ios[i].handshake()
+        except BaseException as exc:  # handed to the main thread
+            errors[i] = exc
+            for j, other in enumerate(ios):  # the others stop waiting for a START that will not help
+                if j != i:
+                    other.request_stop(f"{names[j]}: {names[i]} in this process could not join ({exc})")
+
+    threads = [threading.Thread(target=run, args=(i,), name=f"handshake-{name}") for i, name in enumerate(names)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    first = next((e for e in errors if e is not None and not isinstance(e, NodeStopped)), None)
+    first = first or next((e for e in errors if e is not None), None)
+    if first is not None:
+        raise first
+
+
+def _cohost_ended(name: str, fault: Fault) -> Fault:
+    """What a node whose process companion ``name`` ended early with ``fault`` follows (external)."""
+    followed = Fault(fault.cause, f"{name} in this process ended: {fault.describe()}", fault.step,
+                     node=fault.node or name)
+    followed.external = True
+    return followed
+
+
+def _worst(codes) -> ExitCode:
+    """The exit code of a process from its nodes': a fault, then a user error, then a safe stop, then OK."""
+    for code in (ExitCode.FAULT, ExitCode.USAGE, ExitCode.SAFE_STOP):
+        if code in codes:
+            return code
+    return max(codes, default=ExitCode.OK)
 
 
 def _as_fault(exc: BaseException, name: str, step: int) -> Fault:

@@ -144,6 +144,8 @@ class StopSignals:
     The handlers stay until :meth:`restore` is called, which a process never does
     before its files are closed: a second SIGTERM while the recording closes must not
     cut it. Outside the main thread (a runtime inside a test) nothing is installed.
+    Several in one process (nodes sharing it) all stop: a handler also calls the one
+    it replaced when that is another :class:`StopSignals`'s.
 
     Parameters
     ----------
@@ -163,11 +165,14 @@ class StopSignals:
         for sig in self.SIGNALS:
             self._previous[sig] = signal.signal(sig, self._handler)
 
-    def _handler(self, signum, _frame) -> None:
+    def _handler(self, signum, frame) -> None:
         name = signal.Signals(signum).name
         if not self.received:
             self.received = name
         self.on_stop(f"signal {name}")
+        previous = self._previous.get(signum)
+        if isinstance(getattr(previous, "__self__", None), StopSignals):  # nodes sharing a process: each one stops
+            previous(signum, frame)
 
     def restore(self) -> None:
         """Put the previous handlers back (an embedded process, once everything is closed)."""
