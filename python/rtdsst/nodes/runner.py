@@ -25,6 +25,10 @@ k, each followed by the bookkeeping of :meth:`NodeRuntime.end_step`; 6. on any
 exception while running: the fault is announced on ``abort`` (unless it came from
 elsewhere) and ``safe_stop`` runs; 7. the session closes (last tap batch, final
 status) and ``RUN_DIR/<name>.json`` / ``.npz`` are written, whatever happened.
+
+The followers of the pipelined schedule in real time may share a process
+(:func:`process_groups`, :func:`run_nodes`): the same life for each of them, their
+steps k in turn on one wake-up.
 """
 
 from __future__ import annotations
