@@ -232,6 +232,32 @@ def test_a_divergence_aborts_safely_and_is_named(tmp_path, block, kind):
     assert any("divergence" in e.message and e.source == block for e in rec.events)
 
 
+def test_a_divergence_in_the_followers_shared_process_still_ramps_the_table_to_rest(tmp_path):
+    """Pipelined in real time the compensator and the emulator share a process: its fault ends the emulator at once,
+    which ramps the table down as it does for a fault that comes over the bus."""
+    names = ("soil", "compensator", "emulator", "recorder")
+    fault_step = 400
+    toml = tmp_path / "pipelined.toml"
+    toml.write_text('[loop]\nschedule = "pipelined"\n')
+    out = tmp_path / "run"
+    proc, lines = standin.launch_up(out, blocks="test_fault_blocks", config=toml,
+                                    env_extra={"RTDSST_TEST_FAULT": f"compensator:big:{fault_step}"})
+    pids, seen = standin.wait_running(proc, lines, out, names)
+    assert pids["compensator"] == pids["emulator"] != pids["soil"]  # one process for the two followers
+    exit_ns, text = _finish(proc, lines, seen)
+    assert proc.returncode == 1, text
+    assert "process compensator" in text and "divergence" in text and f"step {fault_step}" in text, text
+    _assert_all_gone(pids)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fault"]["process"] == "compensator" and summary["fault"]["cause"] == "divergence"
+    emulator = json.loads((out / "emulator.json").read_text())
+    assert emulator["state"] == "stopped" and "compensator in this process ended" in emulator["reason"]
+    assert json.loads((out / "compensator.json").read_text())["state"] == "failed"
+    rec, n, _ = _check_recording(out, None)
+    assert n["measurement"] <= fault_step + 1
+    _check_ramp(out, summary, rec)
+
+
 def test_a_limit_with_on_limit_abort_stops_the_test_at_the_compensator(tmp_path):
     config = tmp_path / "limits.toml"
     # the stand-in's windowed 0.7 m/s^2 sine (4 s) needs more than 0.3 m/s^2 of drive after ~1 s
