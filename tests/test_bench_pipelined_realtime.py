@@ -16,7 +16,7 @@ def test_a_case_names_its_schedule_rate_and_followers():
     for bad in ("pipelined", "lockstep:1000", "pipelined:2048:shared"):
         with pytest.raises(argparse.ArgumentTypeError, match="expected ring:RATE or pipelined:RATE"):
             bench.parse_case(bad)
-    # the stored run compares both ways of running the followers at 2048 and 4096 Hz
+    # the stored run compares both ways of the followers at 2048 and 4096 Hz
     assert {"pipelined:2048", "pipelined:4096", "pipelined:2048:separate", "pipelined:4096:separate"} <= set(bench.CASES)
 
 
