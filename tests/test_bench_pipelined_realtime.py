@@ -17,7 +17,8 @@ def test_a_case_names_its_schedule_rate_and_followers():
         with pytest.raises(argparse.ArgumentTypeError, match="expected ring:RATE or pipelined:RATE"):
             bench.parse_case(bad)
     # the stored run compares both ways of the followers at 2048 and 4096 Hz
-    assert {"pipelined:2048", "pipelined:4096", "pipelined:2048:separate", "pipelined:4096:separate"} <= set(bench.CASES)
+    compared = {"pipelined:2048", "pipelined:4096", "pipelined:2048:separate", "pipelined:4096:separate"}
+    assert compared <= set(bench.CASES)
 
 
 def test_the_nodes_of_one_process_share_its_pid(tmp_path, monkeypatch):
