@@ -131,14 +131,19 @@ def test_with_on_limit_abort_the_first_saturation_is_a_limit_fault_after_saturat
 
 
 class _Runtime:
-    """What the emulator's ramp-down uses of its node runtime: step count, publish, status, events."""
+    """What the emulator's ramp-down uses of its node runtime: step count, publish, status, events, the taps."""
 
     def __init__(self, steps: int):
         self.counts = {"steps": steps}
         self.published, self.events = [], []
+        self.flushed_before = None  # how many ramp samples were out when the recorder's batch left
 
     def publish(self, channel, k, t_ns, values):
         self.published.append((channel, k))
+
+    def flush_tap(self):
+        if self.flushed_before is None:
+            self.flushed_before = len(self.published)
 
     def publish_status(self):
         pass
@@ -183,6 +188,7 @@ def test_the_emulators_guard_and_ramp_take_the_tables_governor_and_bring_it_to_r
                            pace=False)
     assert info["start_state"] == start and info["within_limits"], info["plan"]
     assert len(rows) == info["samples"] == round(config.limits.ramp_down / dt) == len(runtime.published)
+    assert runtime.flushed_before == 0  # the messages held for the recorder left before the ramp's burst of puts
     assert governor.velocity_command == 0.0 and table.applied_command == 0.0  # held at rest by exact zeros
     assert info["at_rest"] and abs(info["end_velocity"]) <= 1e-3 and abs(info["end_displacement"]) <= 0.25
     level, text = runtime.events[-1]

@@ -202,6 +202,10 @@ def ramp_down(runtime, block, guard: TableGuard, config, fault: Fault, step_ns: 
     if hasattr(block, "limits"):  # during the ramp a limit is saturated, never a reason to stop
         block.limits = dataclasses.replace(block.limits, on_limit="saturate")
     k0 = runtime.counts["steps"]
+    # the data messages held for the recorder (the last commands the table applied, which a killed
+    # compensator never sent it) leave first: behind the ramp's burst of puts on the same link they were
+    # dropped, in 2 of 8 runs of a killed compensator
+    runtime.flush_tap()
     row = block.row  # the run's measurement row
     rows = np.zeros((len(plan), row.size))
     start_ns = time.time_ns()
