@@ -258,6 +258,32 @@ def test_a_divergence_in_the_followers_shared_process_still_ramps_the_table_to_r
     _check_ramp(out, summary, rec)
 
 
+def test_sigkill_of_the_followers_shared_process_stops_the_test_and_names_both(tmp_path):
+    """Pipelined in real time: one kill ends the compensator and the emulator; rtdsst-up names the process by both."""
+    names = ("soil", "compensator", "emulator", "recorder")
+    toml = tmp_path / "pipelined.toml"
+    toml.write_text('[loop]\nschedule = "pipelined"\n')
+    out = tmp_path / "run"
+    proc, lines = standin.launch_up(out, config=toml)
+    pids, seen = standin.wait_running(proc, lines, out, names)
+    assert pids["compensator"] == pids["emulator"]
+    time.sleep(1.0)
+    os.kill(pids["emulator"], signal.SIGKILL)
+    exit_ns, text = _finish(proc, lines, seen)
+    assert proc.returncode == 1, text
+    assert "process emulator+compensator" in text and "SIGKILL" in text, text
+    _assert_all_gone(pids)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fault"]["process"] in ("compensator", "emulator")
+    assert summary["processes"]["soil"]["exit_code"] in (0, 3)
+    assert summary["processes"]["compensator"]["exit_code"] == summary["processes"]["emulator"]["exit_code"] < 0
+    rec = _read_mcap(out)  # completed from the soil's file: it opens, each data channel contiguous from 0
+    for ch in DATA:
+        topic = _topic(rec, _run_id(out), ch)
+        steps = np.asarray(topic.steps) if topic is not None else np.zeros(0, dtype=np.uint64)
+        assert np.array_equal(steps, np.arange(steps.size)), ch
+
+
 def test_a_limit_with_on_limit_abort_stops_the_test_at_the_compensator(tmp_path):
     config = tmp_path / "limits.toml"
     # the stand-in's windowed 0.7 m/s^2 sine (4 s) needs more than 0.3 m/s^2 of drive after ~1 s
