@@ -13,6 +13,8 @@ It reports, per case:
   compensator and the emulator share one process on the pipelined schedule unless the
   case says ``separate``, ``realtime.followers``), and each node's step's own work (from
   its input taken to its output put, the node's timing trace);
+* each hop's latency, from its writer's put of step k to its reader taking it (on the
+  pipelined schedule at the reader's next deadline: about a period by design);
 * the equipment and structure top against the integrated ``ess-eq`` solution.
 
     .venv/bin/python bench/pipelined_realtime.py [--duration 60] [--cases ring:1000 pipelined:2048:separate ...]
@@ -84,6 +86,41 @@ def step_work(run_dir: Path, schedule: str) -> dict:
     return out
 
 
+#: The loop's hops: (channel, writer, reader).
+HOPS = (("reference", "soil", "compensator"), ("command", "compensator", "emulator"),
+        ("measurement", "emulator", "soil"))
+
+
+def hop_latency(run_dir: Path, schedule: str) -> dict:
+    """Each hop's latency [us]: the writer's put of step k to the reader taking it (p50, p99; middle 70 %).
+
+    The reader takes step k at its own step k + d, d the hop's delay on ``schedule``
+    (:func:`rtdsst.loop.schedule.hop_delays`): pipelined, every hop waits for the
+    reader's next deadline, so its latency is about a period less the writer's offset in it.
+    """
+    import numpy as np
+
+    from rtdsst.loop.schedule import hop_delays
+
+    delays = hop_delays(schedule)
+    out = {}
+    for channel, writer, reader in HOPS:
+        d = getattr(delays, channel)
+        try:
+            with np.load(run_dir / f"{writer}.npz") as w, np.load(run_dir / f"{reader}.npz") as r:
+                sent, taken = w["send_ns"].astype(np.int64), r["input_ns"].astype(np.int64)
+        except (OSError, KeyError):
+            continue
+        n = min(sent.size, taken.size)
+        sent, taken = sent[: n - d], taken[d:n]
+        ok = (sent > 0) & (taken >= sent)
+        ok[: int(0.2 * ok.size)] = ok[int(0.9 * ok.size):] = False
+        if ok.any():
+            lat = (taken[ok] - sent[ok]) * 1e-3
+            out[channel] = {q: round(float(np.percentile(lat, int(q[1:]))), 1) for q in ("p50", "p99")}
+    return out
+
+
 def one_case(schedule: str, rate: float, duration: float, workdir: Path, motion: str = "",
              followers: str = FOLLOWERS[0]) -> dict:
     """The idle loop at ``rate``, then the default test on ``schedule`` at ``rate`` in real time (under ``motion``).
@@ -98,6 +135,7 @@ def one_case(schedule: str, rate: float, duration: float, workdir: Path, motion:
     summary = run.pop("summary", {}) or {}
     run.pop("rate_hz", None)
     work = step_work(workdir / name, schedule)
+    hops = hop_latency(workdir / name, schedule)
     nodes = {}
     for name in LOOP_NODES:
         node = (summary.get("nodes") or {}).get(name) or {}
@@ -113,7 +151,7 @@ def one_case(schedule: str, rate: float, duration: float, workdir: Path, motion:
     late = [n["late_fraction"] for n in nodes.values() if n["late_fraction"] is not None]
     idle_late = idle.get("late_fraction")
     return dict(schedule=schedule, rate_hz=rate, followers=followers if schedule == "pipelined" else None,
-                period_us=1e6 / rate, idle_loop=idle, nodes=nodes,
+                period_us=1e6 / rate, idle_loop=idle, nodes=nodes, hop_latency_us=hops,
                 recorder_lost=summary.get("recorder_lost"), lost_total=summary.get("lost_total"),
                 accuracy=accuracy, worst_late_fraction=max(late) if late else None,
                 worst_over_idle_pp=(100 * (max(late) - idle_late)) if late and idle_late is not None else None,
@@ -135,6 +173,10 @@ def _print(case: dict) -> None:
         print(f"  {name:12s} late {node['late']} ({'-' if frac is None else f'{100 * frac:.2f} %'}), overruns "
               f"{node['overruns']}, cores {node['cpus']}, its step's work p50 {work.get('p50', float('nan')):.1f} us",
               flush=True)
+    hops = case.get("hop_latency_us") or {}
+    if hops:
+        print("  hops, put to taken, p50 / p99: " + ", ".join(f"{ch} {h['p50']:.0f} / {h['p99']:.0f} us"
+                                                          for ch, h in hops.items()), flush=True)
     if cpu:
         print("  CPU per step, each process (all threads): "
               + ", ".join(f"{process} {us:.1f} us" for process, us in cpu.items()), flush=True)

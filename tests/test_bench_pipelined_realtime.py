@@ -39,3 +39,20 @@ def test_the_nodes_of_one_process_share_its_pid(tmp_path, monkeypatch):
 
     monkeypatch.setattr(up_runs, "Path", Cmdline)
     assert up_runs.node_pids(tmp_path / "run") == {"soil": 11, "emulator": 12, "compensator": 12}
+
+
+@pytest.mark.parametrize("schedule, delays", [("pipelined", (1, 1, 1)), ("ring", (0, 0, 1))])
+def test_a_hop_is_timed_from_its_put_to_the_reader_s_step_that_takes_it(tmp_path, schedule, delays):
+    import numpy as np
+
+    bench = load_bench("pipelined_realtime")
+    n, period = 100, 1_000_000  # ns
+    grid = np.arange(n, dtype=np.int64) * period + 10_000_000
+    put = {"soil": 20_000, "compensator": 300_000, "emulator": 600_000}  # each node's put in its period [ns]
+    take = {"compensator": 50_000, "emulator": 350_000, "soil": 5_000}  # each reader's take of its input [ns]
+    for name in ("soil", "compensator", "emulator"):
+        np.savez(tmp_path / f"{name}.npz", send_ns=grid + put[name], input_ns=grid + take[name])
+    hops = bench.hop_latency(tmp_path, schedule)
+    for (channel, writer, reader), d in zip(bench.HOPS, delays):
+        expected = (d * period + take[reader] - put[writer]) * 1e-3  # [us]
+        assert hops[channel] == {"p50": pytest.approx(expected), "p99": pytest.approx(expected)}, channel
