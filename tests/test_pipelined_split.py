@@ -129,10 +129,17 @@ def test_pipelined_in_real_time_equals_the_in_process_loop_bit_for_bit_through_t
         assert np.array_equal(getattr(trace, channel), getattr(ref, channel)), channel
     np.testing.assert_array_equal(trace.column("measurement", "command_step"), np.arange(ref.n_steps) - 1)
     assert all(summary["nodes"][n]["held"] == 0 for n in ("soil", "compensator", "emulator"))
-    # the loop's data went through the mailboxes, not the bus: the recorder had them from the taps
-    rec = json.loads((run / "recorder.json").read_text())
+    # the loop's data went through the mailboxes, not the bus: the recorder had them from the taps (on a noisy
+    # host the followers' catch-up at FIFO can starve it: rtdsst-up then completes its file from the nodes'
+    # files, once seen with two processes of followers), and the run file has every step
     key = f"rtdsst/{summary['run_id']}"
-    assert rec["messages"][f"{key}/table/measurement"] == rec["messages"][f"{key}/soil/reference"] == ref.n_steps
+    if not summary.get("recorder_lost"):
+        rec = json.loads((run / "recorder.json").read_text())
+        assert rec["messages"][f"{key}/table/measurement"] == rec["messages"][f"{key}/soil/reference"] == ref.n_steps
+    from rtdsst.recording import read_run
+
+    recording = read_run(run / "run.mcap")
+    assert len(recording[f"{key}/table/measurement"]) == len(recording[f"{key}/soil/reference"]) == ref.n_steps
     assert not any(mailbox_path(summary["run_id"], ch).exists() for ch in ("reference", "command", "measurement"))
     # the soil keeps the critical core; its followers run on the others (where permitted)
     cpus = {n: json.loads((run / f"{n}.json").read_text())["realtime"]["cpus"] for n in ("soil", "compensator",
