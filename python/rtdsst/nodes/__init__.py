@@ -33,19 +33,15 @@ def run_process(name: str, options, cohosted=()) -> int:
     from rtdsst.errors import ConfigError
 
     module = importlib.import_module(NODE_MODULES[name])
-    node_class = getattr(module, "NODE", None)
-    if node_class is None:
-        if cohosted:
-            raise ConfigError(f"rtdsst node {name} --and ...: the {name} is not a loop node; only loop nodes "
-                              "share a process")
+    if getattr(module, "NODE", None) is None and not cohosted:
         return int(module.run_node(options))
     from rtdsst.nodes.runner import run_nodes
 
-    members = [(node_class(), options)]
-    for other, other_options in cohosted:
-        other_class = getattr(importlib.import_module(NODE_MODULES[other]), "NODE", None)
-        if other_class is None:
-            raise ConfigError(f"rtdsst node {name} --and {other}: the {other} is not a loop node; only loop nodes "
-                              "share a process")
-        members.append((other_class(), other_options))
+    members = []
+    for node_name, node_options in ((name, options), *cohosted):
+        node_class = getattr(importlib.import_module(NODE_MODULES[node_name]), "NODE", None)
+        if node_class is None:
+            raise ConfigError(f"rtdsst node {name} --and ...: the {node_name} is not a loop node; only loop "
+                              "nodes share a process")
+        members.append((node_class(), node_options))
     return run_nodes(members)

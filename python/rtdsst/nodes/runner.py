@@ -179,11 +179,9 @@ def process_groups(config, names) -> tuple[tuple[str, ...], ...]:
               and config.emulator.clock != "wall" and all(n in names for n in COHOSTED_FOLLOWERS))
     groups = []
     for name in names:
-        if shared and name in COHOSTED_FOLLOWERS:
-            if name == names[min(names.index(n) for n in COHOSTED_FOLLOWERS)]:
-                groups.append(COHOSTED_FOLLOWERS)
-            continue
-        groups.append((name,))
+        group = COHOSTED_FOLLOWERS if shared and name in COHOSTED_FOLLOWERS else (name,)
+        if group not in groups:  # the shared one where its first node is
+            groups.append(group)
     return tuple(groups)
 
 
